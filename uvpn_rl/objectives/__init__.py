@@ -1,0 +1,1 @@
+"""uvpn_rl.objectives"""

@@ -1,0 +1,13 @@
+"""Goal-conditioned environments: the batched point-mass Maze, dm-control tasks, and collector factories.
+
+Importing this package registers the gymnasium id ``uvpn_rl/PointMaze-v0``.
+"""
+
+from .geodesic import GeodesicOracle
+from .layout import Layout, available_layouts, load_layout
+from .gym_maze import GYM_ID, PointMazeGymEnv, register as _register_gym
+from .maze import MazeEnv
+
+_register_gym()
+
+__all__ = ["MazeEnv", "PointMazeGymEnv", "GYM_ID", "Layout", "load_layout", "available_layouts", "GeodesicOracle"]

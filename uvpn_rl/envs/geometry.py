@@ -5,6 +5,8 @@ All functions work on a batch of points ``[B, 2]`` and walls ``[W, 4]`` (``x0, y
 
 from __future__ import annotations
 
+import math
+
 import torch
 
 __all__ = ["inside_walls", "sweep", "render_positions", "render_background"]
@@ -27,39 +29,29 @@ def sweep(pos: torch.Tensor, delta: torch.Tensor, walls: torch.Tensor, size: flo
 
     Swept (continuous) collision with the slab method: for each wall the entry time ``t`` in ``[0, 1]``
     of the segment ``pos + t * delta`` is computed and the move stops ``CONTACT_MARGIN`` before the earliest
-    one, so no step size can tunnel through a wall. A wall that already contains ``pos`` (it was inserted on
-    top of the robot) does not block, so the robot can leave it.
+    one, so no step size can tunnel through a wall. The arena is one more box, whose exit time bounds ``t``.
+    A wall that already contains ``pos`` (it was inserted on top of the robot) does not block, so the robot
+    can leave it.
     """
-    eps = 1e-12
-    t_stop = torch.ones(pos.shape[:-1], dtype=pos.dtype, device=pos.device)
-    # Arena: the largest t keeping the point inside [-size, size]^2 (shrunk by the margin).
     lim = size - CONTACT_MARGIN
-    for k in range(2):
-        d, p = delta[..., k], pos[..., k]
-        t_hi = torch.where(d > eps, (lim - p) / d.clamp_min(eps), torch.ones_like(p))
-        t_lo = torch.where(d < -eps, (-lim - p) / d.clamp_max(-eps), torch.ones_like(p))
-        t_stop = torch.minimum(t_stop, torch.minimum(t_hi, t_lo).clamp(0.0, 1.0))
+    arena = torch.tensor([[-lim, -lim, lim, lim]], dtype=pos.dtype, device=pos.device)
+    boxes = torch.cat([arena, walls.to(pos.dtype)]) if walls.numel() else arena  # [1 + W, 4]
+    p = pos.unsqueeze(-2)  # [B, 1, 2]
+    eps = 1e-12
+    # A still axis gets a tiny velocity: its slab is then crossed at +-1e12, i.e. always or never.
+    d = torch.where(delta.abs() < eps, torch.full_like(delta, eps), delta).unsqueeze(-2)
+    inv = d.reciprocal()
+    t1, t2 = (boxes[:, :2] - p) * inv, (boxes[:, 2:] - p) * inv  # [B, 1 + W, 2]
+    t_enter = torch.minimum(t1, t2).amax(-1)  # [B, 1 + W]
+    t_exit = torch.maximum(t1, t2).amin(-1)
+    t_stop = t_exit[..., 0].clamp(0.0, 1.0)  # leaving the arena
     if walls.numel():
-        p = pos.unsqueeze(-2)  # [B, 1, 2]
-        d = delta.unsqueeze(-2)
-        lo, hi = walls[:, :2], walls[:, 2:]  # [W, 2]
-        inv = 1.0 / torch.where(d.abs() > eps, d, torch.full_like(d, eps))
-        t1, t2 = (lo - p) * inv, (hi - p) * inv
-        tmin, tmax = torch.minimum(t1, t2), torch.maximum(t1, t2)
-        # Axis with no motion: the slab is either always (inside) or never (outside) crossed.
-        still = d.abs() <= eps
-        in_slab = (p > lo) & (p < hi)
-        big = torch.full_like(tmin, float("inf"))
-        tmin = torch.where(still, torch.where(in_slab, -big, big), tmin)
-        tmax = torch.where(still, torch.where(in_slab, big, -big), tmax)
-        t_enter = tmin.max(-1).values  # [B, W]
-        t_exit = tmax.min(-1).values
-        hit = (t_enter <= t_exit) & (t_enter >= 0.0) & (t_enter <= 1.0)
-        t_hit = torch.where(hit, t_enter, torch.full_like(t_enter, float("inf"))).min(-1).values
-        step_len = delta.norm(dim=-1).clamp_min(eps)
-        t_wall = (t_hit - CONTACT_MARGIN / step_len).clamp_min(0.0)
+        te, tx = t_enter[..., 1:], t_exit[..., 1:]
+        hit = (te <= tx) & (te >= 0.0) & (te <= 1.0)
+        t_hit = torch.where(hit, te, torch.full_like(te, 2.0)).amin(-1)
+        t_wall = (t_hit - CONTACT_MARGIN / delta.norm(dim=-1).clamp_min(eps)).clamp_min(0.0)
         t_stop = torch.minimum(t_stop, t_wall)
-    return pos + delta * t_stop.unsqueeze(-1)
+    return torch.addcmul(pos, delta, t_stop.unsqueeze(-1))
 
 
 def render_background(walls: torch.Tensor, size: float, height: int, width: int,
@@ -78,18 +70,30 @@ def render_positions(background: torch.Tensor, pos: torch.Tensor, size: float, h
                      color=(0, 0, 255)) -> torch.Tensor:
     """Draw the robot (a square of half-width ``half_extent``) at ``pos [*B, 2]`` on ``background``.
 
-    Returns uint8 ``[*B, 3, H, W]``; one broadcasted ``where`` for the whole batch.
+    Returns uint8 ``[*B, 3, H, W]``: a copy of the background per frame, then one scatter of the robot's
+    pixels for the whole batch (a pixel is drawn when its centre lies within the square; at least one is).
     """
     _, H, W = background.shape
     batch = pos.shape[:-1]
-    pos = pos.reshape(-1, 2)
-    xs = -size + (torch.arange(W, dtype=pos.dtype, device=pos.device) + 0.5) * (2 * size / W)
-    ys = size - (torch.arange(H, dtype=pos.dtype, device=pos.device) + 0.5) * (2 * size / H)
-    # At least one pixel is drawn: the extent is never below half a pixel.
+    pos = pos.reshape(-1, 2).to(torch.float32)
+    n = pos.shape[0]
+    out = background.unsqueeze(0).expand(n, 3, H, W).clone()
+    if n == 0:
+        return out.reshape(*batch, 3, H, W)
     ext = max(half_extent, size / min(H, W))
-    mx = (xs - pos[:, 0:1]).abs() <= ext  # [B, W]
-    my = (ys - pos[:, 1:2]).abs() <= ext  # [B, H]
-    mask = (my.unsqueeze(-1) & mx.unsqueeze(-2)).unsqueeze(1)  # [B, 1, H, W]
-    col = torch.tensor(color, dtype=torch.uint8, device=pos.device).view(1, 3, 1, 1)
-    out = torch.where(mask, col, background.unsqueeze(0))
+    px, py = 2 * size / W, 2 * size / H
+    # Pixel c has centre x = -size + (c + 0.5) px; drawn when |x - pos_x| <= ext.
+    c0 = torch.ceil((pos[:, 0] - ext + size) / px - 0.5).clamp(0, W - 1).long()
+    c1 = torch.floor((pos[:, 0] + ext + size) / px - 0.5).clamp(0, W - 1).long()
+    r0 = torch.ceil((size - pos[:, 1] - ext) / py - 0.5).clamp(0, H - 1).long()
+    r1 = torch.floor((size - pos[:, 1] + ext) / py - 0.5).clamp(0, H - 1).long()
+    k = int(math.floor(2 * ext / min(px, py))) + 2
+    off = torch.arange(k, device=pos.device)
+    cols, rows = c0[:, None] + off, r0[:, None] + off  # [n, k]
+    valid = (cols <= c1[:, None]).unsqueeze(1) & (rows <= r1[:, None]).unsqueeze(2)  # [n, k(rows), k(cols)]
+    flat = (torch.arange(n, device=pos.device)[:, None, None] * (3 * H * W) + rows.clamp_max(H - 1)[:, :, None] * W
+            + cols.clamp_max(W - 1)[:, None, :])[valid]
+    view = out.view(-1)
+    for ch in range(3):
+        view[flat + ch * H * W] = color[ch]
     return out.reshape(*batch, 3, H, W)

@@ -180,17 +180,25 @@ class MazeEnv(EnvBase):
             raise ValueError(f"{what} {p} (batch element {i}) is {where} of layout {self.layout.name!r}")
         return points
 
+    def _render(self, points: torch.Tensor, rows: torch.Tensor | None) -> torch.Tensor:
+        """Frames of the robot at ``points``; with ``rows``, only those rows are drawn (the rest is unset)."""
+        if rows is None:
+            return render_positions(self.background, points, self.size, self.robot_half_extent)
+        out = torch.empty(*self.batch_size, 3, self.image_size, self.image_size, dtype=torch.uint8,
+                          device=self.device)
+        out[rows] = render_positions(self.background, points[rows], self.size, self.robot_half_extent)
+        return out
+
     def _observe(self, pos: torch.Tensor, goal: torch.Tensor, steps: torch.Tensor,
-                 goal_pixels: torch.Tensor | None = None) -> TensorDict:
+                 goal_pixels: torch.Tensor | None = None, rows: torch.Tensor | None = None) -> TensorDict:
         success = ((pos - goal).norm(dim=-1, keepdim=True) <= self.success_radius)
         out = {"position": pos, "goal_position": goal, "success": success, "step_count": steps}
         if self.state_mode:
             out["observation"] = pos
             out["goal"] = goal
         if self.pixel_mode:
-            out["pixels"] = render_positions(self.background, pos, self.size, self.robot_half_extent)
-            out["goal_pixels"] = (goal_pixels if goal_pixels is not None else
-                                  render_positions(self.background, goal, self.size, self.robot_half_extent))
+            out["pixels"] = self._render(pos, rows)
+            out["goal_pixels"] = goal_pixels if goal_pixels is not None else self._render(goal, rows)
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
 
     def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
@@ -203,10 +211,32 @@ class MazeEnv(EnvBase):
         goal = (self._check_points(given["goal_position"], "goal position") if "goal_position" in given.keys()
                 else self.sample_free(n))
         steps = torch.zeros(*self.batch_size, 1, dtype=torch.int64, device=self.device)
-        td = self._observe(pos, goal, steps)
+        reset = given.get("_reset", None) if tensordict is not None else None
+        rows = None if reset is None or reset.all() else reset.reshape(self.batch_size).nonzero().squeeze(-1)
+        td = self._observe(pos, goal, steps, rows=rows)
         false = torch.zeros(*self.batch_size, 1, dtype=torch.bool, device=self.device)
         td.update({"done": false, "terminated": false.clone(), "truncated": false.clone()})
         return td
+
+    def _reset_proc_data(self, tensordict, tensordict_reset):
+        # Partial (auto-)resets: EnvBase merges old and new values with a masked `where` over every key, which
+        # for uint8 frames costs ~10x a copy. Only the reset rows are copied here instead; the rows that were
+        # not reset keep their values, and the merged tensors are new (the trajectory already written keeps
+        # the old ones).
+        reset = tensordict.get("_reset", None) if tensordict is not None else None
+        if reset is None or reset.all():
+            return super()._reset_proc_data(tensordict, tensordict_reset)
+        self._complete_done(self.full_done_spec, tensordict_reset)
+        rows = tensordict.pop("_reset").reshape(self.batch_size).nonzero().squeeze(-1)
+        for key, new in tensordict_reset.items():
+            old = tensordict.get(key, None)
+            if old is None:
+                merged = torch.zeros_like(new)
+            else:
+                merged = old.clone()
+            merged[rows] = new[rows]
+            tensordict.set(key, merged)
+        return tensordict
 
     def _delta(self, action: torch.Tensor) -> torch.Tensor:
         if self.action_mode == "discrete":

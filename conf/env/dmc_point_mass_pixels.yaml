@@ -1,0 +1,12 @@
+# dm-control point_mass (easy), goal-conditioned, pixels observations, a fixed set of discrete directions.
+kind: dmc             # maze | dmc
+domain: point_mass      # dm-control domain
+task: easy            # dm-control task
+obs_mode: pixels       # state | pixels
+action_mode: discrete # discrete direction set
+num_directions: 8     # size of the discrete action set
+success_radius: null  # null: the task default (point mass 0.03, reacher target radius)
+max_steps: 200        # episode length before truncation
+image_size: 64        # side of pixel observations
+num_envs: 1           # dm-control envs are single (ignored)
+seed: 0               # env seed (offset per worker by the collector)

@@ -1,0 +1,93 @@
+"""Build any goal-conditioned environment of uvpn_rl from its slice of the config (``make_env(cfg.env)``)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Mapping, Optional
+
+from torchrl.envs import EnvBase
+
+__all__ = ["EnvConfig", "make_env", "EnvFactory", "as_config"]
+
+ENV_KINDS = ("maze", "dmc")
+
+
+@dataclass
+class EnvConfig:
+    """Environment config; the keys of ``conf/env/*.yaml``."""
+
+    kind: str = "maze"  # "maze" (the paper's point-mass Maze) or "dmc" (dm-control)
+    layout: Any = "c_maze"  # maze: layout name, YAML path or {"size", "walls"} mapping
+    domain: str = "point_mass"  # dmc: domain name (point_mass, reacher)
+    task: str = "easy"  # dmc: task name
+    obs_mode: str = "state"  # "state", "pixels" (or "both" for the maze)
+    action_mode: str = "discrete"  # "discrete" (a fixed direction set) or "continuous"
+    num_directions: int = 8  # size of the discrete action set
+    step_size: float = 0.1  # maze: length of one move (arena is [-1, 1]^2)
+    success_radius: Optional[float] = None  # arrival radius (maze default: step_size; dmc: task default)
+    max_steps: int = 100  # episode length before truncation
+    image_size: int = 64  # side of pixel observations
+    num_envs: int = 8  # maze: episodes batched in one env (dmc envs are single)
+    seed: int = 0  # env seed (collectors offset it per worker)
+
+
+def as_config(cfg: Any, cls=EnvConfig):
+    """A ``cls`` instance from a dataclass, a mapping or an OmegaConf node; unknown keys raise ``ValueError``."""
+    if isinstance(cfg, cls):
+        return cfg
+    if cfg is None:
+        return cls()
+    if dataclasses.is_dataclass(cfg):
+        cfg = dataclasses.asdict(cfg)
+    try:
+        from omegaconf import DictConfig, OmegaConf
+
+        if isinstance(cfg, DictConfig):
+            cfg = OmegaConf.to_container(cfg, resolve=True)
+    except ImportError:  # pragma: no cover
+        pass
+    if not isinstance(cfg, Mapping):
+        raise TypeError(f"expected a {cls.__name__}, a mapping or a DictConfig, got {type(cfg).__name__}")
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(cfg) - names)
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} keys {unknown}; valid keys: {sorted(names)}")
+    return cls(**cfg)
+
+
+def make_env(cfg: Any = None, *, seed: int | None = None, device: Any = "cpu") -> EnvBase:
+    """A TorchRL env from an :class:`EnvConfig` (or mapping). ``seed`` overrides ``cfg.seed``."""
+    cfg = as_config(cfg)
+    seed = cfg.seed if seed is None else seed
+    if cfg.kind == "maze":
+        from .maze import MazeEnv
+
+        return MazeEnv(cfg.layout, batch_size=[cfg.num_envs], obs_mode=cfg.obs_mode, action_mode=cfg.action_mode,
+                       num_directions=cfg.num_directions, step_size=cfg.step_size,
+                       success_radius=cfg.success_radius, max_steps=cfg.max_steps, image_size=cfg.image_size,
+                       seed=seed, device=device)
+    if cfg.kind == "dmc":
+        from .dmc import make_dmc_env
+
+        if cfg.obs_mode not in ("state", "pixels"):
+            raise ValueError(f"dm-control obs_mode must be 'state' or 'pixels', got {cfg.obs_mode!r}")
+        kwargs = {} if cfg.success_radius is None else {"success_radius": cfg.success_radius}
+        return make_dmc_env(cfg.domain, cfg.task, from_pixels=cfg.obs_mode == "pixels", image_size=cfg.image_size,
+                            max_steps=cfg.max_steps, num_directions=cfg.num_directions, seed=seed, device=device,
+                            **kwargs)
+    raise ValueError(f"unknown env kind {cfg.kind!r}; expected one of {ENV_KINDS}")
+
+
+class EnvFactory:
+    """A picklable ``create_env_fn`` for (spawned) collector workers: ``EnvFactory(cfg)()`` builds the env."""
+
+    def __init__(self, cfg: Any = None, seed: int | None = None) -> None:
+        self.cfg = dataclasses.asdict(as_config(cfg))
+        self.seed = seed
+
+    def __call__(self, **kwargs) -> EnvBase:
+        return make_env(self.cfg, seed=kwargs.pop("seed", self.seed), **kwargs)
+
+    def __repr__(self) -> str:
+        return f"EnvFactory({self.cfg})"

@@ -74,8 +74,8 @@ def make_env(cfg: Any = None, *, seed: int | None = None, device: Any = "cpu") -
             raise ValueError(f"dm-control obs_mode must be 'state' or 'pixels', got {cfg.obs_mode!r}")
         kwargs = {} if cfg.success_radius is None else {"success_radius": cfg.success_radius}
         return make_dmc_env(cfg.domain, cfg.task, from_pixels=cfg.obs_mode == "pixels", image_size=cfg.image_size,
-                            max_steps=cfg.max_steps, num_directions=cfg.num_directions, seed=seed, device=device,
-                            **kwargs)
+                            max_steps=cfg.max_steps, num_directions=cfg.num_directions,
+                            discrete=cfg.action_mode == "discrete", seed=seed, device=device, **kwargs)
     raise ValueError(f"unknown env kind {cfg.kind!r}; expected one of {ENV_KINDS}")
 
 

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any, Mapping, Optional
+from typing import Any, Optional
 
 from torchrl.envs import EnvBase
+
+from .._config import as_config as _as_config
 
 __all__ = ["EnvConfig", "make_env", "EnvFactory", "as_config"]
 
@@ -33,27 +35,8 @@ class EnvConfig:
 
 
 def as_config(cfg: Any, cls=EnvConfig):
-    """A ``cls`` instance from a dataclass, a mapping or an OmegaConf node; unknown keys raise ``ValueError``."""
-    if isinstance(cfg, cls):
-        return cfg
-    if cfg is None:
-        return cls()
-    if dataclasses.is_dataclass(cfg):
-        cfg = dataclasses.asdict(cfg)
-    try:
-        from omegaconf import DictConfig, OmegaConf
-
-        if isinstance(cfg, DictConfig):
-            cfg = OmegaConf.to_container(cfg, resolve=True)
-    except ImportError:  # pragma: no cover
-        pass
-    if not isinstance(cfg, Mapping):
-        raise TypeError(f"expected a {cls.__name__}, a mapping or a DictConfig, got {type(cfg).__name__}")
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(cfg) - names)
-    if unknown:
-        raise ValueError(f"unknown {cls.__name__} keys {unknown}; valid keys: {sorted(names)}")
-    return cls(**cfg)
+    """An :class:`EnvConfig` (or ``cls``) from a dataclass, mapping or OmegaConf node; see :func:`uvpn_rl._config.as_config`."""
+    return _as_config(cfg, cls)
 
 
 def make_env(cfg: Any = None, *, seed: int | None = None, device: Any = "cpu") -> EnvBase:

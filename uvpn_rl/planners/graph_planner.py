@@ -1,0 +1,337 @@
+"""Planning on the episodic memory graph as TensorDict modules (paper sections 2.3, 3.1, 6.3).
+
+:class:`GraphPlanner` localises an observation and a goal on the graph and plans between them with one of the
+unified priorities; :class:`PlanFollowingPolicy` turns the plan into actions, re-plans every step, prunes the
+edges the agent fails to traverse, marks traversed edges visited, and resets the visited mask with the goal.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
+
+from ..graph import PRIORITIES, EpisodicMemoryGraph
+
+__all__ = ["GraphPlanner", "PlanFollowingPolicy", "PLAN_KEYS"]
+
+#: Keys a planner writes (besides the waypoint observation).
+PLAN_KEYS = ("waypoint_index", "start_index", "goal_index", "plan_hops", "plan_length", "reachable",
+             "nodes_expanded", "nodes_generated")
+
+_VALUE_PRIORITIES = ("uvpn", "uvpn_star")
+_METRIC_PRIORITIES = ("greedy", "astar")
+
+
+class GraphPlanner(TensorDictModuleBase):
+    """Plan from the observation to the goal on an :class:`~uvpn_rl.graph.EpisodicMemoryGraph`.
+
+    Both are localised on the nearest vertex by the local metric (its embedding ``psi``, cached per vertex in the
+    graph's ``embedding_key``). The heuristic toward the goal vertex is, per priority:
+
+    * ``bfs``, ``dijkstra``: none;
+    * ``greedy``, ``astar``: the local-metric distance ``||psi_v - psi_goal||``;
+    * ``uvpn``, ``uvpn_star``: the learned value ``V(v, goal) = ||phi_v - phi_goal||`` of a
+      :class:`~uvpn_rl.modules.DistanceValue`, from value embeddings ``phi`` cached for all vertices in one batched
+      pass (recomputed when the graph changes, or on :meth:`refresh`).
+
+    In keys: ``[observation_key, goal_key]`` (``[*B, *obs]``). Out keys: ``waypoint_key`` (the next vertex's
+    observation, ``[*B, *obs]``), ``"waypoint_index"``, ``"start_index"``, ``"goal_index"``, ``"plan_hops"`` (int64),
+    ``"plan_length"`` (float32, sum of edge weights; inf when unreachable), ``"reachable"`` (bool),
+    ``"nodes_expanded"`` and ``"nodes_generated"`` (int64), all ``[*B]``. When the start vertex is the goal vertex
+    the waypoint is the goal vertex itself.
+
+    Args:
+        graph: the graph (vertex data must hold ``vertex_observation_key`` and the local-metric embedding).
+        embed: the local metric (a module with ``embed``) or a callable ``obs -> psi``.
+        value: a value network with ``embed`` and ``distance_from_embeddings``; needed by ``uvpn``/``uvpn_star``.
+        priority: one of :data:`~uvpn_rl.graph.PRIORITIES`.
+        heuristic_weight: ``w`` in ``D + w * H``.
+        mask_key: optional key of an int64 ``[*B]`` entry choosing the visited-edge mask of each row.
+    """
+
+    def __init__(self, graph: EpisodicMemoryGraph, embed, *, value=None, priority: str = "uvpn_star",
+                 heuristic_weight: float = 1.0, observation_key: NestedKey = "observation",
+                 goal_key: NestedKey = "goal", waypoint_key: NestedKey = "waypoint",
+                 vertex_observation_key: NestedKey = "observation", mask_key: NestedKey | None = None) -> None:
+        super().__init__()
+        if priority not in PRIORITIES:
+            raise ValueError(f"unknown planner priority {priority!r}; expected one of {PRIORITIES}")
+        if priority in _VALUE_PRIORITIES and value is None:
+            raise ValueError(f"planner priority {priority!r} needs a trained value network (value=None given); "
+                             f"use one of {tuple(p for p in PRIORITIES if p not in _VALUE_PRIORITIES)} without it")
+        self.graph = graph
+        self._embed: Callable = embed.embed if hasattr(embed, "embed") else embed
+        self.value = value
+        self.priority = priority
+        self.heuristic_weight = float(heuristic_weight)
+        self.vertex_observation_key = vertex_observation_key
+        self.mask_key = mask_key
+        self.in_keys = [observation_key, goal_key] + ([mask_key] if mask_key is not None else [])
+        self.out_keys = [waypoint_key, *PLAN_KEYS]
+        self._phi: torch.Tensor | None = None
+        self._phi_version = None
+
+    # ---------------------------------------------------------------------------------------------- helpers
+    def refresh(self) -> None:
+        """Forget cached value embeddings (call after the value network was trained)."""
+        self._phi, self._phi_version = None, None
+
+    def _vertex_data(self, key) -> torch.Tensor:
+        return self.graph._storage.get(key)
+
+    def value_embeddings(self) -> torch.Tensor:
+        """``phi`` of every vertex slot ``[capacity, D]`` (dead slots hold stale values and are never reached)."""
+        version = self.graph._mutation_revision  # bumped by every vertex write
+        if self._phi is None or self._phi_version != version:
+            obs = self._vertex_data(self.vertex_observation_key)
+            with torch.no_grad():
+                self._phi = torch.cat([self.value.embed(obs[i:i + 4096]) for i in range(0, obs.shape[0], 4096)])
+            self._phi_version = version
+        return self._phi
+
+    def localize(self, obs: torch.Tensor) -> torch.Tensor:
+        """Nearest vertex ``[Q]`` of each observation ``[Q, *obs]`` by the local metric."""
+        with torch.no_grad():
+            idx, _ = self.graph.nearest(self._embed(obs))
+        return idx[:, 0]
+
+    def heuristic(self, goal_index: torch.Tensor, goal_obs: torch.Tensor) -> torch.Tensor | None:
+        """Per-vertex heuristic toward each query's goal ``[Q, capacity]`` (None for bfs/dijkstra)."""
+        if self.priority in _VALUE_PRIORITIES:
+            phi = self.value_embeddings()
+            with torch.no_grad():
+                phi_g = self.value.embed(goal_obs)
+            return self.value.distance_from_embeddings(phi.unsqueeze(0), phi_g.unsqueeze(1)).float()
+        if self.priority in _METRIC_PRIORITIES:
+            psi = self._vertex_data(self.graph.embedding_key)
+            return torch.cdist(psi[goal_index].float(), psi.float())
+        return None
+
+    def plan_indices(self, start: torch.Tensor, goal: torch.Tensor, goal_obs: torch.Tensor | None = None,
+                     mask_id=None) -> TensorDictBase:
+        """Plan between vertex indices ``[Q]``; ``goal_obs`` defaults to the goal vertices' observations."""
+        if goal_obs is None:
+            goal_obs = self._vertex_data(self.vertex_observation_key)[goal]
+        h = self.heuristic(goal, goal_obs)
+        return self.graph.plan(start, goal, priority=self.priority, heuristic=h,
+                               heuristic_weight=self.heuristic_weight, mask_id=mask_id)
+
+    # ---------------------------------------------------------------------------------------------- forward
+    @torch.no_grad()
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        obs, goal = tensordict.get(self.in_keys[0]), tensordict.get(self.in_keys[1])
+        batch = tensordict.batch_size
+        flat_obs = obs.reshape(-1, *obs.shape[len(batch):])
+        flat_goal = goal.reshape(-1, *goal.shape[len(batch):])
+        mask = tensordict.get(self.mask_key).reshape(-1) if self.mask_key is not None else None
+        s, g = self.localize(flat_obs), self.localize(flat_goal)
+        res = self.plan_indices(s, g, flat_goal, mask_id=mask)
+        self._write(tensordict, batch, s, g, res)
+        return tensordict
+
+    def _write(self, tensordict, batch, s, g, res) -> None:
+        hops = res["path_hops"]
+        path = res["path"]
+        nxt = torch.where(hops >= 1, path[:, 1] if path.shape[1] > 1 else g, g)
+        nxt = torch.where(res["reachable"], nxt, g)
+        wp_obs = self._vertex_data(self.vertex_observation_key)[nxt]
+        tensordict.set(self.out_keys[0], wp_obs.reshape(*batch, *wp_obs.shape[1:]))
+        values = {"waypoint_index": nxt, "start_index": s, "goal_index": g, "plan_hops": hops,
+                  "plan_length": res["path_length"].float(), "reachable": res["reachable"],
+                  "nodes_expanded": res["nodes_expanded"], "nodes_generated": res["nodes_generated"]}
+        for k, v in values.items():
+            tensordict.set(k, v.reshape(batch))
+
+
+class PlanFollowingPolicy(TensorDictModuleBase):
+    """Re-plan every step, act toward the next waypoint, and repair the graph when an edge fails.
+
+    Per env row ``b`` (``num_envs`` rows, one visited-edge mask each):
+
+    1. localise on the graph and plan to the goal (a cached plan is reused when the agent is on it and none of
+       its remaining edges changed: this *repair* skips the search; a pruned edge on the path forces a re-plan);
+    2. if the agent was heading for waypoint ``w`` from vertex ``u`` for ``fail_steps`` steps without reaching it
+       (its nearest vertex is not ``w`` and its local-metric distance to ``w`` is above ``reach_radius``), the
+       edge ``u -> w`` is pruned in the shared graph at once (``soft_prune``: counted, disabled after the graph's
+       ``fail_threshold`` failures) and the row re-plans;
+    3. an edge reached in time is marked visited in the row's mask (so plans do not cycle) and, in soft mode,
+       recorded as a success;
+    4. the action comes from ``low_level(observation, waypoint)`` (an inverse model or an advantage head: the
+       argmax of its scores); with no path, toward the goal itself.
+
+    Cached plans are dropped when vertices are written; after ``rebuild_metric_edges`` call :meth:`reset_state`.
+    The mask of a row is reset when its goal changes. In keys: the planner's. Out keys: the planner's plus
+    ``action_key`` (int64 ``[B]``), ``"edges_pruned"`` (int64 ``[B]``: pruned at this step) and
+    ``"plan_reused"`` (bool ``[B]``). Counters: :attr:`total_pruned`, :attr:`total_expanded`,
+    :attr:`total_generated`, :attr:`plans_reused`, :attr:`plans_made`.
+    """
+
+    def __init__(self, planner: GraphPlanner, low_level: TensorDictModuleBase, *, num_envs: int,
+                 fail_steps: int = 4, reach_radius: float = 0.5, prune: bool = True, soft_prune: bool = False,
+                 cache_plans: bool = True, mark_visited: bool = True, action_key: NestedKey = "action") -> None:
+        super().__init__()
+        if planner.graph.num_masks < num_envs:
+            raise ValueError(f"the graph has {planner.graph.num_masks} visited-edge masks, fewer than "
+                             f"num_envs={num_envs}: build it with num_masks >= num_envs")
+        if fail_steps < 1:
+            raise ValueError(f"fail_steps must be >= 1, got {fail_steps!r}")
+        self.planner, self.low_level = planner, low_level
+        self.num_envs = int(num_envs)
+        self.fail_steps, self.reach_radius = int(fail_steps), float(reach_radius)
+        self.prune, self.soft_prune = bool(prune), bool(soft_prune)
+        self.cache_plans, self.mark_visited = bool(cache_plans), bool(mark_visited)
+        self.in_keys = list(planner.in_keys)
+        self.out_keys = list(planner.out_keys) + [action_key, "edges_pruned", "plan_reused"]
+        self.action_key = action_key
+        self.reset_state()
+
+    def reset_state(self) -> None:
+        """Forget every row's goal, target edge and cached plan (and the counters)."""
+        n = self.num_envs
+        self._goal: torch.Tensor | None = None
+        self._src = np.full(n, -1, np.int64)
+        self._wp = np.full(n, -1, np.int64)
+        self._since = np.zeros(n, np.int64)
+        self._paths: list[np.ndarray | None] = [None] * n
+        self._cache_version = None
+        self.total_pruned = self.total_expanded = self.total_generated = 0
+        self.plans_made = self.plans_reused = 0
+
+    # ------------------------------------------------------------------------------------------- internals
+    def _edge_ok(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        a = self.planner.graph._arrays
+        rows = a["nbr"][u] == v[:, None]
+        usable = rows & ~a["dis"][u] & np.isfinite(a["wgt"][u])
+        return usable.any(-1)
+
+    def _reusable(self, b: int, s: int) -> np.ndarray | None:
+        path = self._paths[b]
+        if path is None:
+            return None
+        hit = np.nonzero(path == s)[0]
+        if len(hit) == 0:
+            return None
+        rest = path[hit[0]:]
+        if len(rest) > 1 and not self._edge_ok(rest[:-1], rest[1:]).all():
+            return None
+        return rest
+
+    @torch.no_grad()
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        planner, graph = self.planner, self.planner.graph
+        obs, goal = tensordict.get(planner.in_keys[0]), tensordict.get(planner.in_keys[1])
+        n = obs.shape[0]
+        if n != self.num_envs or tensordict.batch_dims != 1:
+            raise ValueError(f"PlanFollowingPolicy expects a batch [{self.num_envs}], got {list(tensordict.batch_size)}")
+        # 0. goal changed -> reset the row (visited mask, target edge, plan)
+        if self._goal is None:
+            new_goal = np.ones(n, bool)
+        else:
+            new_goal = ~(goal.reshape(n, -1) == self._goal.reshape(n, -1)).all(-1).numpy()
+        self._goal = goal.clone()
+        if new_goal.any():
+            rows = np.nonzero(new_goal)[0]
+            graph.reset_visited(rows)
+            self._src[rows], self._wp[rows], self._since[rows] = -1, -1, 0
+            for b in rows:
+                self._paths[b] = None
+        version = graph._mutation_revision
+        if self._cache_version != version:  # vertices written or evicted: cached plans are stale
+            self._paths = [None] * n
+            self._cache_version = version
+        s = planner.localize(obs).numpy()
+        g = planner.localize(goal).numpy()
+        psi = planner._embed(obs)
+        emb = graph._storage.get(graph.embedding_key)
+        pruned = np.zeros(n, np.int64)
+        # 1-3. progress on the current target edge
+        has = self._wp >= 0
+        if has.any():
+            rows = np.nonzero(has)[0]
+            d_wp = (psi[rows] - emb[self._wp[rows]]).norm(dim=-1).numpy()
+            reached = (s[rows] == self._wp[rows]) | (d_wp <= self.reach_radius)
+            for b, ok in zip(rows, reached):
+                u, w = int(self._src[b]), int(self._wp[b])
+                if ok:
+                    if self.mark_visited and u >= 0 and u != w and self._edge_ok(np.array([u]), np.array([w]))[0]:
+                        graph.mark_visited(u, w, mask_id=int(b))
+                        if self.soft_prune:
+                            graph.record_success(u, w)
+                    self._wp[b], self._since[b] = -1, 0
+                else:
+                    self._since[b] += 1
+                    if self._since[b] >= self.fail_steps:
+                        if self.prune and u >= 0 and u != w and self._edge_ok(np.array([u]), np.array([w]))[0]:
+                            graph.prune(u, w, soft=self.soft_prune)
+                            pruned[b] += 1
+                        self._wp[b], self._since[b], self._paths[b] = -1, 0, None
+        # 1. plans: reuse where possible, search the rest in one batched call
+        paths: list[np.ndarray | None] = [None] * n
+        need = []
+        for b in range(n):
+            rest = self._reusable(b, int(s[b])) if self.cache_plans else None
+            if rest is not None and rest[-1] == g[b]:
+                paths[b] = rest
+            else:
+                need.append(b)
+        reused = np.array([paths[b] is not None for b in range(n)])
+        expanded = np.zeros(n, np.int64)
+        generated = np.zeros(n, np.int64)
+        reachable = np.ones(n, bool)
+        length = np.zeros(n, np.float32)
+        if need:
+            idx = torch.as_tensor(need)
+            res = planner.plan_indices(torch.as_tensor(s[need]), torch.as_tensor(g[need]),
+                                       goal.reshape(n, *goal.shape[1:])[idx], mask_id=idx)
+            self.plans_made += len(need)
+            for k, b in enumerate(need):
+                expanded[b] = int(res["nodes_expanded"][k])
+                generated[b] = int(res["nodes_generated"][k])
+                reachable[b] = bool(res["reachable"][k])
+                if reachable[b]:
+                    hops = int(res["path_hops"][k])
+                    paths[b] = res["path"][k, :hops + 1].numpy()
+        self.plans_reused += int(reused.sum())
+        wp = np.empty(n, np.int64)
+        hops_out = np.zeros(n, np.int64)
+        for b in range(n):
+            p = paths[b]
+            self._paths[b] = p
+            if p is None:
+                wp[b] = g[b]
+                length[b] = np.inf
+                continue
+            hops_out[b] = len(p) - 1
+            wp[b] = p[1] if len(p) > 1 else p[0]
+            if len(p) > 1:
+                a = graph._arrays
+                w = a["wgt"][p[:-1]][a["nbr"][p[:-1]] == p[1:, None]]
+                length[b] = float(w.sum()) if len(w) else 0.0
+            # a new target edge starts its clock
+            if wp[b] != self._wp[b]:
+                self._src[b], self._wp[b], self._since[b] = int(s[b]), int(wp[b]), 0
+        self.total_pruned += int(pruned.sum())
+        self.total_expanded += int(expanded.sum())
+        self.total_generated += int(generated.sum())
+        # 4. low-level action toward the waypoint (toward the goal when no path)
+        verts = graph._storage.get(planner.vertex_observation_key)
+        wp_t = torch.as_tensor(wp)
+        wp_obs = verts[wp_t].to(obs.dtype)
+        target = torch.where(torch.as_tensor(reachable).reshape(n, *[1] * (obs.ndim - 1)), wp_obs, goal)
+        ll_in = tensordict.empty().set(self.low_level.in_keys[0], obs).set(self.low_level.in_keys[1], target)
+        scores = self.low_level(ll_in).get(self.low_level.out_keys[0])
+        tensordict.set(planner.out_keys[0], wp_obs)
+        out = {"waypoint_index": wp_t, "start_index": torch.as_tensor(s), "goal_index": torch.as_tensor(g),
+               "plan_hops": torch.as_tensor(hops_out), "plan_length": torch.as_tensor(length),
+               "reachable": torch.as_tensor(reachable), "nodes_expanded": torch.as_tensor(expanded),
+               "nodes_generated": torch.as_tensor(generated), "edges_pruned": torch.as_tensor(pruned),
+               "plan_reused": torch.as_tensor(reused)}
+        for k, v in out.items():
+            tensordict.set(k, v)
+        tensordict.set(self.action_key, scores.argmax(-1))
+        return tensordict

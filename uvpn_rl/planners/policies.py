@@ -1,0 +1,65 @@
+"""Policies that act without the planner, for comparison: UVPN's softmax(beta * A), the GRED goal policy, the
+inverse model pointed at the goal (SPTM-style), and random."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
+
+__all__ = ["GoalReachingPolicy", "make_baseline_policy", "BASELINES"]
+
+BASELINES = ("uvpn", "gred", "inverse", "random")
+
+
+class GoalReachingPolicy(TensorDictModuleBase):
+    """``pi(a | o, g) = softmax(beta * head(o, g))`` from any pair-scoring head (advantage, GRED policy, inverse).
+
+    In keys: ``[observation_key, goal_key]``; out keys: ``[action_key]`` (int64 ``[*B]``). ``sample=False`` takes
+    the argmax (evaluation); ``sample=True`` draws from the softmax, and with probability ``epsilon`` a uniform
+    action (exploration in collectors). ``head=None`` is the uniform random policy over ``num_actions``.
+    The head stays a sub-module, so collectors sync its weights to their workers.
+    """
+
+    def __init__(self, head: TensorDictModuleBase | None, num_actions: int, *, beta: float = 1.0,
+                 sample: bool = False, epsilon: float = 0.0, observation_key: NestedKey = "observation",
+                 goal_key: NestedKey = "goal", action_key: NestedKey = "action") -> None:
+        super().__init__()
+        if not 0.0 <= epsilon <= 1.0:
+            raise ValueError(f"epsilon must be in [0, 1], got {epsilon!r}")
+        if beta <= 0:
+            raise ValueError(f"beta must be > 0, got {beta!r}")
+        self.head, self.num_actions = head, int(num_actions)
+        self.beta, self.sample, self.epsilon = float(beta), bool(sample), float(epsilon)
+        self.in_keys = [observation_key, goal_key]
+        self.out_keys = [action_key]
+
+    @torch.no_grad()
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        obs, goal = tensordict.get(self.in_keys[0]), tensordict.get(self.in_keys[1])
+        shape = tensordict.batch_size
+        if self.head is None:
+            action = torch.randint(self.num_actions, shape, device=obs.device)
+        else:
+            scores = self.head.scores(obs, goal) * self.beta
+            if self.sample:
+                action = torch.distributions.Categorical(logits=scores).sample()
+            else:
+                action = scores.argmax(-1)
+            if self.epsilon > 0:
+                rand = torch.rand(shape, device=obs.device) < self.epsilon
+                action = torch.where(rand, torch.randint(self.num_actions, shape, device=obs.device), action)
+        tensordict.set(self.out_keys[0], action)
+        return tensordict
+
+
+def make_baseline_policy(name: str, *, advantage=None, goal_policy=None, inverse=None, num_actions: int,
+                         **kwargs) -> GoalReachingPolicy:
+    """``uvpn`` (advantage head), ``gred`` (goal policy), ``inverse`` (inverse model toward the goal), ``random``."""
+    heads = {"uvpn": advantage, "gred": goal_policy, "inverse": inverse, "random": None}
+    if name not in heads:
+        raise ValueError(f"unknown policy {name!r}; expected one of {BASELINES}")
+    if name != "random" and heads[name] is None:
+        raise ValueError(f"policy {name!r} needs its network, which was not given")
+    return GoalReachingPolicy(heads[name], num_actions, **kwargs)

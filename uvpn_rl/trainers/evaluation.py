@@ -1,0 +1,207 @@
+"""Evaluation of a trainer on fixed, seeded start/goal pairs.
+
+* success rate (and steps) of: the planner + low-level policy, UVPN's policy alone, GRED's policy alone, and the
+  inverse model pointed at the goal (SPTM-style);
+* value accuracy: Pearson r and mean relative error of ``V`` against the Maze's exact geodesic oracle on
+  held-out pairs (dm-control: against hop distance on the graph). ``V`` is in local-metric steps, the geodesic
+  in arena units, so the relative error uses the least-squares scale ``s = <V, d> / <V, V>``:
+  ``mean |s V - d| / d`` over pairs with ``d`` above one step;
+* planning cost per priority on the evaluation pairs: nodes expanded / generated per step of the returned path,
+  and the path length relative to Dijkstra's.
+
+Evaluation does not change the trainer's graph: edges pruned by the planner during evaluation are restored.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from ..envs.factory import make_env
+from ..planners import GoalReachingPolicy, PlanFollowingPolicy
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .trainer import UVPNTrainer
+
+__all__ = ["evaluate", "maze_eval_pairs", "run_episodes", "pearson"]
+
+
+def pearson(a: np.ndarray, b: np.ndarray) -> float:
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    if a.size < 2 or a.std() == 0 or b.std() == 0:
+        return float("nan")
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+def maze_eval_pairs(env, n: int, kind: str, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """``n`` seeded (start, goal) position pairs; ``kind="hard"`` keeps pairs whose geodesic is >= 1.3x the
+    straight line and >= 0.5 (for ``c_maze``: across the wall), topped up with random pairs if too few."""
+    g = torch.Generator().manual_seed(seed)
+    oracle = env.geodesic_oracle()
+    cand_s, cand_g = env.sample_free(20 * n, generator=g, clearance=0.02), env.sample_free(20 * n, generator=g,
+                                                                                        clearance=0.02)
+    geo = oracle.distance(cand_s.double().numpy(), cand_g.double().numpy())
+    euclid = (cand_s - cand_g).norm(dim=-1).double().numpy()
+    ok = np.isfinite(geo) & (geo >= 0.5)
+    if kind == "hard":
+        hard = ok & (geo >= 1.3 * euclid)
+        order = np.concatenate([np.nonzero(hard)[0], np.nonzero(ok & ~hard)[0]])
+    else:
+        order = np.nonzero(ok)[0]
+    idx = torch.as_tensor(order[:n])
+    return cand_s[idx], cand_g[idx]
+
+
+def run_episodes(env, policy, reset_td: TensorDict | None, max_steps: int) -> dict:
+    """Run one episode per batch row with ``policy``; success = reached the goal within ``max_steps``."""
+    td = env.reset(reset_td)
+    n = td.batch_size.numel()
+    success = torch.zeros(n, dtype=torch.bool)
+    steps = torch.full((n,), float(max_steps))
+    for t in range(max_steps):
+        td = policy(td)
+        td = env.step(td)
+        nxt = td.get("next")
+        s = nxt.get("success").reshape(n)
+        new = s & ~success
+        steps[new] = t + 1
+        success |= s
+        if success.all():
+            break
+        td = nxt.clone(False)
+    return {"success": float(success.float().mean()),
+            "steps": float(steps[success].mean()) if success.any() else float("nan"),
+            "success_mask": success}
+
+
+def _eval_env(trainer: "UVPNTrainer", n: int):
+    c = trainer.cfg
+    env_cfg = dataclasses.replace(c.env, num_envs=n, max_steps=max(c.env.max_steps, c.eval.max_steps))
+    if c.env.kind == "maze":
+        return make_env(env_cfg, seed=c.eval.seed)
+    from torchrl.envs import SerialEnv
+
+    from ..envs.factory import EnvFactory
+
+    env = SerialEnv(n, EnvFactory(env_cfg))
+    env.set_seed(c.eval.seed)
+    return env
+
+
+def evaluate(trainer: "UVPNTrainer", plots: bool = False) -> dict:
+    c = trainer.cfg
+    n = c.eval.num_pairs
+    out: dict = {}
+    if trainer.graph.num_vertices < 2:
+        return out
+    snapshot = trainer.graph.state_dict()
+    try:
+        env = _eval_env(trainer, n)
+        is_maze = c.env.kind == "maze"
+        reset_td = None
+        if is_maze:
+            starts, goals = maze_eval_pairs(env, n, c.eval.pairs, c.eval.seed)
+            reset_td = TensorDict(position=starts, goal_position=goals, batch_size=[n])
+        low = trainer.inverse if c.planner.low_level == "inverse" else trainer.advantage
+        p = c.planner
+        planner_policy = PlanFollowingPolicy(trainer.planner(), low, num_envs=n, fail_steps=p.fail_steps,
+                                             reach_radius=p.reach_radius, prune=p.prune, soft_prune=p.soft_prune,
+                                             cache_plans=p.cache_plans, mark_visited=p.mark_visited)
+        keys = dict(observation_key=trainer.obs_key, goal_key=trainer.goal_key)
+        policies = {
+            "planner": planner_policy,
+            "uvpn_policy": GoalReachingPolicy(trainer.advantage, trainer.num_actions, **keys),
+            "gred_policy": GoalReachingPolicy(trainer.goal_policy, trainer.num_actions, **keys),
+            "inverse_only": GoalReachingPolicy(trainer.inverse, trainer.num_actions, **keys),
+            "random": GoalReachingPolicy(None, trainer.num_actions, **keys),
+        }
+        episodes = {}
+        for name, pol in policies.items():
+            if not is_maze:
+                env.set_seed(c.eval.seed)  # same start/goal draws for every policy
+            res = run_episodes(env, pol, reset_td.clone() if reset_td is not None else None, c.eval.max_steps)
+            episodes[name] = res
+            out[f"success_{name}"] = res["success"]
+            out[f"steps_{name}"] = res["steps"]
+            if name == "planner":
+                out["planner_edges_pruned"] = planner_policy.total_pruned
+                out["planner_plans_reused"] = planner_policy.plans_reused
+                out["planner_plans_made"] = planner_policy.plans_made
+                made = max(planner_policy.plans_made + planner_policy.plans_reused, 1)
+                out["planner_expanded_per_call"] = planner_policy.total_expanded / made
+        trainer.graph.load_state_dict(snapshot)  # undo the evaluation's pruning before measuring the rest
+        # value accuracy
+        value = _value_accuracy(trainer, env if is_maze else None)
+        out.update({k: v for k, v in value.items() if not k.startswith("_")})
+        # planning cost per priority on the evaluation pairs
+        if is_maze:
+            s_obs, g_obs = _obs_at(trainer, env, starts), _obs_at(trainer, env, goals)
+        else:
+            idx, info = trainer.path_sampler.sample(trainer.graph, n)
+            verts = trainer.graph._storage.get(trainer.obs_key)
+            s_obs, g_obs = verts[idx], verts[info["goal_index"]]
+        cost = planning_cost(trainer, s_obs, g_obs, c.eval.priorities)
+        out.update(cost)
+        if plots:
+            from . import plots as P
+
+            P.write_all(trainer, env if is_maze else None, value, cost, s_obs, g_obs)
+        env.close()
+    finally:
+        trainer.graph.load_state_dict(snapshot)
+    return out
+
+
+def _obs_at(trainer, env, positions: torch.Tensor) -> torch.Tensor:
+    return env.render_points(positions) if trainer.pixels else positions
+
+
+@torch.no_grad()
+def _value_accuracy(trainer, maze_env) -> dict:
+    c = trainer.cfg
+    if maze_env is not None:
+        gen = torch.Generator().manual_seed(c.eval.seed + 1)
+        m = c.eval.value_pairs
+        p, q = maze_env.sample_free(m, generator=gen), maze_env.sample_free(m, generator=gen)
+        truth = maze_env.geodesic_oracle().distance(p.double().numpy(), q.double().numpy())
+        v = trainer.value.distance(_obs_at(trainer, maze_env, p), _obs_at(trainer, maze_env, q)).double().numpy()
+        unit = trainer.step_size
+    else:  # dm-control: against hop distance on the graph
+        idx, info = trainer.path_sampler.sample(trainer.graph, c.eval.value_pairs)
+        verts = trainer.graph._storage.get(trainer.obs_key)
+        v = trainer.value.distance(verts[idx], verts[info["goal_index"]]).double().numpy()
+        truth = info["target_hops"].double().numpy()
+        unit = 1.0
+    ok = np.isfinite(truth)
+    v, truth = v[ok], truth[ok]
+    scale = float((v * truth).sum() / max((v * v).sum(), 1e-12))
+    far = truth > unit
+    rel = float(np.mean(np.abs(scale * v[far] - truth[far]) / truth[far])) if far.any() else float("nan")
+    return {"value_pearson_r": pearson(v, truth), "value_rel_error": rel, "value_scale": scale,
+            "_v": v, "_truth": truth}
+
+
+@torch.no_grad()
+def planning_cost(trainer, start_obs: torch.Tensor, goal_obs: torch.Tensor, priorities) -> dict:
+    """Nodes expanded / generated per path step and length relative to Dijkstra, per priority."""
+    base = trainer.planner("dijkstra")
+    s, g = base.localize(start_obs), base.localize(goal_obs)
+    ref = base.plan_indices(s, g, goal_obs)
+    out = {}
+    for prio in priorities:
+        res = trainer.planner(prio).plan_indices(s, g, goal_obs)
+        ok = res["reachable"] & ref["reachable"] & (ref["path_hops"] > 0)
+        hops = res["path_hops"].clamp_min(1).double()
+        if ok.any():
+            out[f"expanded_per_step_{prio}"] = float((res["nodes_expanded"][ok] / hops[ok]).mean())
+            out[f"generated_per_step_{prio}"] = float((res["nodes_generated"][ok] / hops[ok]).mean())
+            out[f"plan_length_ratio_{prio}"] = float((res["path_length"][ok] / ref["path_length"][ok]).mean())
+        else:
+            out[f"expanded_per_step_{prio}"] = out[f"generated_per_step_{prio}"] = float("nan")
+            out[f"plan_length_ratio_{prio}"] = float("nan")
+        out[f"reachable_{prio}"] = float(res["reachable"].double().mean())
+    return out

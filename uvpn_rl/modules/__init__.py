@@ -1,1 +1,23 @@
-"""uvpn_rl.modules"""
+"""uvpn_rl.modules: encoders and TensorDict networks (local metric, distance value, advantage, inverse, GRED).
+
+Sign convention: values are distances (``V(o, g) = ||phi(o) - phi(g)||_p >= 0``); the paper's value is the negative.
+"""
+
+from uvpn_rl.modules.encoders import ENCODER_KINDS, AddCoords, ConvEncoder, MLPEncoder, ResNet18Encoder, make_encoder
+from uvpn_rl.modules.networks import (
+    AdvantageHead,
+    DistanceValue,
+    GoalPolicy,
+    InverseModel,
+    LocalMetric,
+    PairHead,
+    UVPNPolicy,
+    check_same_shape,
+    make_categorical_policy,
+)
+
+__all__ = [
+    "ENCODER_KINDS", "AddCoords", "ConvEncoder", "MLPEncoder", "ResNet18Encoder", "make_encoder",
+    "AdvantageHead", "DistanceValue", "GoalPolicy", "InverseModel", "LocalMetric", "PairHead", "UVPNPolicy",
+    "check_same_shape", "make_categorical_policy",
+]

@@ -1,0 +1,197 @@
+"""Observation encoders: an MLP for state vectors, a small conv net and a ResNet-18 trunk for pixels.
+
+Every encoder maps ``[*B, *obs_shape] -> [*B, out_dim]`` for any number of leading batch dimensions.
+Pixel encoders accept uint8 images (scaled to ``[0, 1]`` inside) or float images already in ``[0, 1]``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+__all__ = ["MLPEncoder", "ConvEncoder", "ResNet18Encoder", "AddCoords", "make_encoder", "ENCODER_KINDS"]
+
+
+def _check_trailing(x: torch.Tensor, shape: tuple[int, ...], name: str) -> None:
+    if x.dim() < len(shape) or tuple(x.shape[x.dim() - len(shape):]) != tuple(shape):
+        raise ValueError(f"{name} expects inputs of shape [*B, {', '.join(map(str, shape))}], got {tuple(x.shape)}")
+
+
+def _to_float_image(x: torch.Tensor) -> torch.Tensor:
+    if x.dtype == torch.uint8:
+        return x.float().div_(255.0)
+    if not torch.is_floating_point(x):
+        raise TypeError(f"pixel encoders take uint8 or floating images, got dtype {x.dtype}")
+    return x
+
+
+class MLPEncoder(nn.Module):
+    """Multi-layer perceptron for state observations: ``[*B, in_dim] -> [*B, out_dim]``.
+
+    Args:
+        in_dim: size of the observation vector.
+        out_dim: size of the output (embedding or features).
+        hidden: widths of the hidden layers, default ``(256, 256)``.
+        activation: activation class placed after every hidden layer (default ``nn.ReLU``).
+        layer_norm: add a LayerNorm after every hidden linear layer.
+    """
+
+    def __init__(self, in_dim: int, out_dim: int, hidden: Sequence[int] = (256, 256), *,
+                 activation: type[nn.Module] = nn.ReLU, layer_norm: bool = False):
+        super().__init__()
+        if int(in_dim) <= 0 or int(out_dim) <= 0:
+            raise ValueError(f"MLPEncoder needs positive in_dim and out_dim, got in_dim={in_dim}, out_dim={out_dim}")
+        self.in_dim, self.out_dim = int(in_dim), int(out_dim)
+        layers: list[nn.Module] = []
+        d = self.in_dim
+        for h in hidden:
+            layers.append(nn.Linear(d, int(h)))
+            if layer_norm:
+                layers.append(nn.LayerNorm(int(h)))
+            layers.append(activation())
+            d = int(h)
+        layers.append(nn.Linear(d, self.out_dim))
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        _check_trailing(x, (self.in_dim,), "MLPEncoder")
+        return self.net(x.float() if not torch.is_floating_point(x) else x)
+
+
+class _ImageEncoder(nn.Module):
+    """Flattens leading batch dims, runs ``self.trunk`` on ``[N, C, H, W]`` and restores them."""
+
+    in_channels: int
+
+    def _trunk(self, x: torch.Tensor) -> torch.Tensor:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.dim() < 3 or x.shape[-3] != self.in_channels:
+            raise ValueError(f"{type(self).__name__} expects images [*B, {self.in_channels}, H, W], got {tuple(x.shape)}")
+        lead = x.shape[:-3]
+        y = self._trunk(_to_float_image(x).reshape(-1, *x.shape[-3:]))
+        return y.reshape(*lead, y.shape[-1])
+
+
+class ConvEncoder(_ImageEncoder):
+    """Small conv encoder for fast CPU runs: four 3x3 stride-2 convs, then a linear layer.
+
+    ``[*B, C, image_size, image_size]`` (uint8 or float in [0, 1]) ``-> [*B, out_dim]``.
+
+    Args:
+        out_dim: output size.
+        in_channels: image channels (default 3).
+        image_size: input height and width (default 64); used to size the final linear layer.
+        channels: conv widths (default ``(16, 32, 32, 32)``; a 64x64 image ends as 32 x 4 x 4).
+    """
+
+    def __init__(self, out_dim: int, in_channels: int = 3, image_size: int = 64,
+                 channels: Sequence[int] = (16, 32, 32, 32)):
+        super().__init__()
+        self.in_channels, self.out_dim, self.image_size = int(in_channels), int(out_dim), int(image_size)
+        layers: list[nn.Module] = []
+        c, s = self.in_channels, self.image_size
+        for ch in channels:
+            layers += [nn.Conv2d(c, int(ch), 3, stride=2, padding=1), nn.ReLU()]
+            c, s = int(ch), (s + 1) // 2
+        self.convs = nn.Sequential(*layers)
+        self.head = nn.Linear(c * s * s, self.out_dim)
+
+    def _trunk(self, x: torch.Tensor) -> torch.Tensor:
+        if x.shape[-1] != self.image_size or x.shape[-2] != self.image_size:
+            raise ValueError(f"ConvEncoder was built for {self.image_size}x{self.image_size} images, got {tuple(x.shape[-2:])}")
+        return self.head(self.convs(x).flatten(1))
+
+
+class AddCoords(nn.Module):
+    """CoordConv input layer (Liu et al. 2018): appends x and y coordinate channels in ``[-1, 1]``."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        n, _, h, w = x.shape
+        ys = torch.linspace(-1.0, 1.0, h, device=x.device, dtype=x.dtype).view(1, 1, h, 1).expand(n, 1, h, w)
+        xs = torch.linspace(-1.0, 1.0, w, device=x.device, dtype=x.dtype).view(1, 1, 1, w).expand(n, 1, h, w)
+        return torch.cat([x, xs, ys], dim=1)
+
+
+class _BasicBlock(nn.Module):
+    def __init__(self, cin: int, cout: int, stride: int):
+        super().__init__()
+        self.conv1 = nn.Conv2d(cin, cout, 3, stride, 1, bias=False)
+        self.bn1 = nn.BatchNorm2d(cout)
+        self.conv2 = nn.Conv2d(cout, cout, 3, 1, 1, bias=False)
+        self.bn2 = nn.BatchNorm2d(cout)
+        self.down = None
+        if stride != 1 or cin != cout:
+            self.down = nn.Sequential(nn.Conv2d(cin, cout, 1, stride, bias=False), nn.BatchNorm2d(cout))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = torch.relu(self.bn1(self.conv1(x)))
+        y = self.bn2(self.conv2(y))
+        return torch.relu(y + (x if self.down is None else self.down(x)))
+
+
+class ResNet18Encoder(_ImageEncoder):
+    """ResNet-18 trunk (4 stages x 2 basic blocks, widths 64-128-256-512) with a CoordConv input (paper 6.8).
+
+    ``[*B, C, H, W] -> [*B, out_dim]`` through global average pooling and a linear layer. Written here because
+    torchvision does not import beside the torch used on these machines. ``base_width`` scales all stages
+    (64 gives the standard layout). Uses BatchNorm: call ``.eval()`` for deterministic embeddings.
+
+    Args:
+        out_dim: output size.
+        in_channels: image channels (default 3); CoordConv adds 2 more internally.
+        coord_conv: append coordinate channels before the stem (default True).
+        base_width: width of the first stage (default 64).
+    """
+
+    def __init__(self, out_dim: int, in_channels: int = 3, coord_conv: bool = True, base_width: int = 64):
+        super().__init__()
+        self.in_channels, self.out_dim = int(in_channels), int(out_dim)
+        self.coords = AddCoords() if coord_conv else None
+        c0 = self.in_channels + (2 if coord_conv else 0)
+        w = int(base_width)
+        self.stem = nn.Sequential(nn.Conv2d(c0, w, 7, 2, 3, bias=False), nn.BatchNorm2d(w), nn.ReLU(),
+                                  nn.MaxPool2d(3, 2, 1))
+        blocks, cin = [], w
+        for i, cout in enumerate((w, 2 * w, 4 * w, 8 * w)):
+            blocks += [_BasicBlock(cin, cout, 1 if i == 0 else 2), _BasicBlock(cout, cout, 1)]
+            cin = cout
+        self.blocks = nn.Sequential(*blocks)
+        self.head = nn.Linear(cin, self.out_dim)
+
+    def _trunk(self, x: torch.Tensor) -> torch.Tensor:
+        if self.coords is not None:
+            x = self.coords(x)
+        y = self.blocks(self.stem(x))
+        return self.head(y.mean(dim=(-2, -1)))
+
+
+ENCODER_KINDS = ("mlp", "conv", "resnet18")
+
+
+def make_encoder(kind: str, obs_shape: Sequence[int], out_dim: int, **kwargs) -> nn.Module:
+    """Builds an encoder by name.
+
+    Args:
+        kind: ``"mlp"`` (``obs_shape=(obs_dim,)``), ``"conv"`` or ``"resnet18"`` (``obs_shape=(C, H, W)``).
+        obs_shape: observation shape without batch dimensions.
+        out_dim: output size.
+        **kwargs: forwarded to the encoder class (e.g. ``hidden=(128, 128)``, ``coord_conv=False``).
+    """
+    obs_shape = tuple(int(s) for s in obs_shape)
+    if kind == "mlp":
+        if len(obs_shape) != 1:
+            raise ValueError(f"make_encoder('mlp') needs a flat obs_shape (obs_dim,), got {obs_shape}")
+        return MLPEncoder(obs_shape[0], out_dim, **kwargs)
+    if kind in ("conv", "resnet18"):
+        if len(obs_shape) != 3:
+            raise ValueError(f"make_encoder({kind!r}) needs obs_shape (C, H, W), got {obs_shape}")
+        if kind == "conv":
+            if obs_shape[1] != obs_shape[2]:
+                raise ValueError(f"ConvEncoder needs square images, got obs_shape {obs_shape}")
+            return ConvEncoder(out_dim, in_channels=obs_shape[0], image_size=obs_shape[1], **kwargs)
+        return ResNet18Encoder(out_dim, in_channels=obs_shape[0], **kwargs)
+    raise ValueError(f"unknown encoder kind {kind!r}; expected one of {ENCODER_KINDS}")

@@ -1,0 +1,282 @@
+"""TensorDict networks of UVPN: local metric, distance value, advantage head, inverse model, goal policy.
+
+Conventions (shared with :mod:`uvpn_rl.objectives`):
+
+* Distances and values are **non-negative distances** of shape ``[*B]`` (no trailing singleton). The paper
+  writes ``V*(o, g) = -d(o, g)``; here ``V(o, g) = d(o, g) >= 0``, so "higher value" in the paper is "smaller
+  distance" here.
+* Action heads return ``[*B, num_actions]`` scores. Actions are int64 indices into ``range(num_actions)``.
+* Every two-input network also offers tensor-level methods (``embed``, ``distance``, ``scores``) so losses and
+  the graph can call them without building a TensorDict. All in/out keys are constructor arguments.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import (
+    ProbabilisticTensorDictModule,
+    ProbabilisticTensorDictSequential,
+    TensorDictModule,
+    TensorDictModuleBase,
+)
+from tensordict.utils import NestedKey
+from torch import nn
+
+from uvpn_rl.modules.encoders import MLPEncoder
+
+__all__ = [
+    "LocalMetric",
+    "DistanceValue",
+    "PairHead",
+    "AdvantageHead",
+    "InverseModel",
+    "GoalPolicy",
+    "make_categorical_policy",
+    "UVPNPolicy",
+    "check_same_shape",
+]
+
+
+def check_same_shape(a: torch.Tensor, b: torch.Tensor, name_a: str, name_b: str) -> None:
+    """Raises ValueError unless ``a`` and ``b`` have the same shape (same batch and observation shape)."""
+    if a.shape != b.shape:
+        raise ValueError(f"{name_a} has shape {tuple(a.shape)} but {name_b} has shape {tuple(b.shape)}; "
+                         "they must match exactly (same batch and observation shape)")
+
+
+def _embed_pair(encoder: nn.Module, a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Siamese encoding of two same-shaped batches in one encoder call."""
+    z = encoder(torch.stack([a, b]))
+    return z[0], z[1]
+
+
+def _pdist(za: torch.Tensor, zb: torch.Tensor, p: float) -> torch.Tensor:
+    return torch.linalg.vector_norm(za - zb, ord=p, dim=-1)
+
+
+class LocalMetric(TensorDictModuleBase):
+    """Siamese local metric ``d_local(o, o') = ||psi(o) - psi(o')||_p`` (paper 2, SPTM/plan2vec style).
+
+    In keys: ``[observation_key, other_key]`` (same shape ``[*B, *obs]``).
+    Out keys: ``[out_key]``, float ``[*B]`` (default ``"local_distance"``).
+    ``embed(obs) -> psi`` ``[*B, D]`` is what the graph caches per vertex (``"embedding"``) to scan neighbours;
+    ``distance_from_embeddings(psi_a, psi_b)`` gives the same distance from cached embeddings.
+
+    Args:
+        encoder: network mapping observations to ``psi``.
+        p: norm order (default 2).
+        observation_key, other_key, out_key: keys (defaults ``"observation"``, ``("next", "observation")``,
+            ``"local_distance"``).
+    """
+
+    def __init__(self, encoder: nn.Module, *, p: float = 2.0, observation_key: NestedKey = "observation",
+                 other_key: NestedKey = ("next", "observation"), out_key: NestedKey = "local_distance"):
+        super().__init__()
+        self.encoder = encoder
+        self.p = float(p)
+        self.in_keys = [observation_key, other_key]
+        self.out_keys = [out_key]
+
+    def embed(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.encoder(obs)
+
+    def distance_from_embeddings(self, psi_a: torch.Tensor, psi_b: torch.Tensor) -> torch.Tensor:
+        return _pdist(psi_a, psi_b, self.p)
+
+    def distance(self, obs: torch.Tensor, other: torch.Tensor) -> torch.Tensor:
+        check_same_shape(obs, other, "observation", "other observation")
+        za, zb = _embed_pair(self.encoder, obs, other)
+        return _pdist(za, zb, self.p)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        obs, other = (tensordict.get(k) for k in self.in_keys)
+        tensordict.set(self.out_keys[0], self.distance(obs, other))
+        return tensordict
+
+
+class DistanceValue(TensorDictModuleBase):
+    """Factored goal-conditioned value as a distance: ``V(o, g) = ||phi(o) - phi(g)||_p`` (paper Eq. 1).
+
+    In keys: ``[observation_key, goal_key]`` (defaults ``"observation"``, ``"goal"``), same shape.
+    Out keys: ``[out_key]`` float ``[*B]``, >= 0 (default ``"value"``). Sign: the paper's value is the negative
+    of this distance.
+    ``embed(obs) -> phi`` ``[*B, latent_dim]`` can be cached per graph vertex for heuristic search;
+    ``distance_from_embeddings(phi_a, phi_b)`` evaluates V from cached embeddings (broadcasting allowed, e.g.
+    ``[1, D]`` against ``[N, D]``).
+
+    Args:
+        encoder: network mapping observations to ``phi`` (its output size is the latent dimension, e.g. 2 or 3
+            for the paper's embedding plots).
+        p: norm order (default 2).
+    """
+
+    def __init__(self, encoder: nn.Module, p: float = 2.0, *, observation_key: NestedKey = "observation",
+                 goal_key: NestedKey = "goal", out_key: NestedKey = "value"):
+        super().__init__()
+        if not p > 0:
+            raise ValueError(f"DistanceValue needs p > 0, got p={p}")
+        self.encoder = encoder
+        self.p = float(p)
+        self.in_keys = [observation_key, goal_key]
+        self.out_keys = [out_key]
+
+    def embed(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.encoder(obs)
+
+    def distance_from_embeddings(self, phi_a: torch.Tensor, phi_b: torch.Tensor) -> torch.Tensor:
+        return _pdist(phi_a, phi_b, self.p)
+
+    def distance(self, obs: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        check_same_shape(obs, goal, "observation", "goal")
+        za, zb = _embed_pair(self.encoder, obs, goal)
+        return _pdist(za, zb, self.p)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        obs, goal = (tensordict.get(k) for k in self.in_keys)
+        tensordict.set(self.out_keys[0], self.distance(obs, goal))
+        return tensordict
+
+
+class PairHead(TensorDictModuleBase):
+    """Scores over a discrete action set from a pair of observations: ``f(x, y) -> [*B, num_actions]``.
+
+    Architecture: a shared (Siamese) encoder ``e`` and an MLP on ``[e(x), e(y), e(y) - e(x)]``.
+
+    Args:
+        encoder: an ``nn.Module`` with attribute ``out_dim`` (or pass ``feature_dim``), or an int ``in_dim``
+            for state observations, in which case an :class:`MLPEncoder` ``(in_dim -> feature_dim)`` is built.
+        num_actions: size of the discrete action set.
+        feature_dim: encoder output size (default 128; read from ``encoder.out_dim`` when present).
+        hidden: widths of the MLP head (default ``(256, 256)``).
+        first_key, second_key, out_key: TensorDict keys.
+    """
+
+    def __init__(self, encoder: nn.Module | int, num_actions: int, *, feature_dim: int | None = None,
+                 hidden: Sequence[int] = (256, 256), first_key: NestedKey, second_key: NestedKey,
+                 out_key: NestedKey):
+        super().__init__()
+        if int(num_actions) < 1:
+            raise ValueError(f"num_actions must be >= 1, got {num_actions}")
+        self.num_actions = int(num_actions)
+        if isinstance(encoder, int):
+            feature_dim = 128 if feature_dim is None else int(feature_dim)
+            encoder = MLPEncoder(encoder, feature_dim, hidden=(256,))
+        elif feature_dim is None:
+            feature_dim = getattr(encoder, "out_dim", None)
+            if feature_dim is None:
+                raise ValueError("pass feature_dim: the encoder has no out_dim attribute")
+        self.encoder = encoder
+        self.feature_dim = int(feature_dim)
+        self.head = MLPEncoder(3 * self.feature_dim, self.num_actions, hidden=hidden)
+        self.in_keys = [first_key, second_key]
+        self.out_keys = [out_key]
+
+    def scores(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """Action scores ``[*B, num_actions]`` for observation batches ``x`` and ``y`` of the same shape."""
+        check_same_shape(x, y, f"{self.in_keys[0]}", f"{self.in_keys[1]}")
+        zx, zy = _embed_pair(self.encoder, x, y)
+        return self.scores_from_features(zx, zy)
+
+    def encode(self, obs: torch.Tensor) -> torch.Tensor:
+        """Encoder features ``[*B, feature_dim]`` (reuse them across several pairs)."""
+        return self.encoder(obs)
+
+    def scores_from_features(self, zx: torch.Tensor, zy: torch.Tensor) -> torch.Tensor:
+        """Action scores from precomputed encoder features."""
+        return self.head(torch.cat([zx, zy, zy - zx], dim=-1))
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        x, y = (tensordict.get(k) for k in self.in_keys)
+        tensordict.set(self.out_keys[0], self.scores(x, y))
+        return tensordict
+
+
+class AdvantageHead(PairHead):
+    """Goal-conditioned advantage ``A(s, ., g)`` over the discrete action set (paper Eq. 2-4).
+
+    In keys: ``[observation_key, goal_key]`` (defaults ``"observation"``, ``"goal"``).
+    Out keys: ``[out_key]`` float ``[*B, num_actions]`` (default ``"advantage"``). Trained by
+    :class:`uvpn_rl.objectives.UVPNLoss`, whose targets are ``<= 0`` (0 on a geodesic); the policy is
+    ``softmax(beta * A)`` (:func:`UVPNPolicy`). See :class:`PairHead` for the constructor.
+    """
+
+    def __init__(self, encoder: nn.Module | int, num_actions: int, *, feature_dim: int | None = None,
+                 hidden: Sequence[int] = (256, 256), observation_key: NestedKey = "observation",
+                 goal_key: NestedKey = "goal", out_key: NestedKey = "advantage"):
+        super().__init__(encoder, num_actions, feature_dim=feature_dim, hidden=hidden, first_key=observation_key,
+                         second_key=goal_key, out_key=out_key)
+
+
+class InverseModel(PairHead):
+    """Inverse dynamics model ``l_inv(o, o') -> action logits`` ``[*B, num_actions]``.
+
+    In keys: ``[observation_key, next_observation_key]`` (defaults ``"observation"``, ``("next", "observation")``).
+    Out keys: ``[out_key]`` (default ``"inverse_logits"``). Trained by
+    :class:`uvpn_rl.objectives.InverseModelLoss`; the action-proposal teacher of GRED.
+    """
+
+    def __init__(self, encoder: nn.Module | int, num_actions: int, *, feature_dim: int | None = None,
+                 hidden: Sequence[int] = (256, 256), observation_key: NestedKey = "observation",
+                 next_observation_key: NestedKey = ("next", "observation"), out_key: NestedKey = "inverse_logits"):
+        super().__init__(encoder, num_actions, feature_dim=feature_dim, hidden=hidden, first_key=observation_key,
+                         second_key=next_observation_key, out_key=out_key)
+
+
+class GoalPolicy(PairHead):
+    """GRED goal-conditioned policy ``l(o, g) -> action logits`` ``[*B, num_actions]`` (paper 2.5, 6.6).
+
+    In keys: ``[observation_key, goal_key]`` (defaults ``"observation"``, ``"goal"``).
+    Out keys: ``[out_key]`` (default ``"logits"``). Trained by :class:`uvpn_rl.objectives.GREDLoss`. Wrap with
+    :func:`make_categorical_policy` to act in an env.
+    """
+
+    def __init__(self, encoder: nn.Module | int, num_actions: int, *, feature_dim: int | None = None,
+                 hidden: Sequence[int] = (256, 256), observation_key: NestedKey = "observation",
+                 goal_key: NestedKey = "goal", out_key: NestedKey = "logits"):
+        super().__init__(encoder, num_actions, feature_dim=feature_dim, hidden=hidden, first_key=observation_key,
+                         second_key=goal_key, out_key=out_key)
+
+
+class _Scale(nn.Module):
+    def __init__(self, beta: float):
+        super().__init__()
+        self.beta = float(beta)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x * self.beta
+
+
+def make_categorical_policy(head: TensorDictModuleBase, *, beta: float = 1.0, logits_key: NestedKey = "logits",
+                            action_key: NestedKey = "action", return_log_prob: bool = False
+                            ) -> ProbabilisticTensorDictSequential:
+    """Wraps an action-score network into a TorchRL policy ``pi(a | .) = softmax(beta * scores)``.
+
+    Reads ``head.in_keys``; writes ``head.out_keys[0]`` (raw scores), ``logits_key`` (``beta * scores``) and
+    ``action_key`` (int64 ``[*B]``). Under ``InteractionType.DETERMINISTIC`` (TorchRL's default in losses and
+    ``set_exploration_type(ExplorationType.DETERMINISTIC)``) the action is the argmax; under ``RANDOM`` (collector
+    default) it is sampled. With ``return_log_prob=True`` the log-probability is written too.
+    """
+    if not beta > 0:
+        raise ValueError(f"beta must be > 0, got {beta}")
+    score_key = head.out_keys[0]
+    modules: list[TensorDictModuleBase] = [head]
+    if score_key != logits_key or beta != 1.0:
+        modules.append(TensorDictModule(_Scale(beta), in_keys=[score_key], out_keys=[logits_key]))
+    prob = ProbabilisticTensorDictModule(in_keys=[logits_key], out_keys=[action_key],
+                                         distribution_class=torch.distributions.Categorical,
+                                         return_log_prob=return_log_prob)
+    return ProbabilisticTensorDictSequential(*modules, prob)
+
+
+def UVPNPolicy(advantage_head: AdvantageHead, beta: float = 1.0, *, logits_key: NestedKey = "logits",
+               action_key: NestedKey = "action", return_log_prob: bool = False) -> ProbabilisticTensorDictSequential:
+    """The UVPN policy ``pi(a | s, g) = softmax(beta * A(s, a, g))`` (paper Eq. 2) as a TorchRL policy.
+
+    In keys: ``advantage_head.in_keys`` (``"observation"``, ``"goal"``). Out keys: ``"advantage"``,
+    ``logits_key`` and ``action_key`` (int64). See :func:`make_categorical_policy`.
+    """
+    return make_categorical_policy(advantage_head, beta=beta, logits_key=logits_key, action_key=action_key,
+                                   return_log_prob=return_log_prob)

@@ -1,0 +1,656 @@
+"""UVPN training objectives as TorchRL ``LossModule`` subclasses.
+
+Sign convention used throughout (and by :mod:`uvpn_rl.modules`): the value is a **distance**,
+``V(o, g) = ||phi(o) - phi(g)||_p >= 0``. The paper defines ``V*(o, g) = -d(o, g)``; negate our V to get the
+paper's. With V as a distance the advantage of a transition ``(o, a, o')`` for goal ``g`` (paper Eq. 3) is
+
+    A*(a | o, g) = V(o, g) - V(o, o') - V(o', g)  <= 0   (triangle inequality; 0 on a geodesic),
+
+which equals the paper's ``Q - V`` with a unit step reward: the detour the action costs. The policy prefers
+the action with the largest (least negative) advantage.
+
+Every loss reads tensors by the keys of its ``_AcceptedKeys`` dataclass (remap them with ``set_keys``), returns a
+TensorDict whose ``loss_*`` entries are to be summed and whose other entries are detached diagnostics, and
+validates its input: batch shapes must match exactly, actions must lie in ``[0, num_actions)``, targets must be
+finite; anything else raises ``ValueError`` naming the value.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict.nn import TensorDictModuleBase, dispatch
+from tensordict.utils import NestedKey
+from torchrl.objectives import LossModule
+
+from uvpn_rl.modules.networks import DistanceValue, LocalMetric, PairHead, check_same_shape
+from uvpn_rl.objectives._checks import (
+    check_actions,
+    check_batch,
+    check_finite,
+    check_reduction,
+    get_key,
+    pearson,
+    reduce,
+)
+
+__all__ = [
+    "LocalMetricLoss",
+    "ValueDistillationLoss",
+    "UVPNLoss",
+    "InverseModelLoss",
+    "GREDLoss",
+    "relabel_goals",
+]
+
+
+def relabel_goals(td: TensorDictBase, generator: torch.Generator | None = None, *, goal_key: NestedKey = "goal",
+                  source_key: NestedKey = "observation", fraction: float = 1.0) -> TensorDictBase:
+    """Goal relabelling (paper 2.2): each row gets as goal the ``source_key`` entry of another row of the batch.
+
+    Returns a shallow copy of ``td`` (1-D batch) with ``goal_key`` set; the input is not modified. Row ``i``
+    draws its goal from a uniformly chosen row ``j != i``. With ``fraction < 1`` only that share of rows is
+    relabelled and the others keep their existing ``goal_key`` entry (which must then exist).
+    """
+    if td.batch_dims != 1:
+        raise ValueError(f"relabel_goals needs a 1-D batch, got batch_size {tuple(td.batch_size)}; reshape(-1) first")
+    if not 0.0 <= fraction <= 1.0:
+        raise ValueError(f"fraction must be in [0, 1], got {fraction}")
+    src = get_key(td, source_key, "relabel_goals")
+    n = td.batch_size[0]
+    if n < 2:
+        raise ValueError(f"relabel_goals needs at least 2 rows to draw goals from other states, got {n}")
+    offset = torch.randint(1, n, (n,), generator=generator, device=src.device)
+    j = (torch.arange(n, device=src.device) + offset) % n
+    goal = src[j]
+    out = td.copy()
+    if fraction < 1.0:
+        old = get_key(td, goal_key, "relabel_goals(fraction < 1)")
+        check_same_shape(old, goal, str(goal_key), str(source_key))
+        keep = torch.rand(n, generator=generator, device=src.device) >= fraction
+        goal = torch.where(keep.view(-1, *([1] * (goal.dim() - 1))), old, goal)
+    out.set(goal_key, goal)
+    return out
+
+
+class _UVPNLossBase(LossModule):
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        pass  # no value estimator: targets come from the graph or from V directly
+
+
+# --------------------------------------------------------------------------------------------------------------
+class LocalMetricLoss(_UVPNLossBase):
+    """Trains the Siamese local metric ``d_local(o, o') = ||psi(o) - psi(o')||`` on consecutive observations.
+
+    Objectives (``objective=``):
+
+    * ``"regression"`` (the reference code's objective, plan2vec): ``loss_local = |d(o_t, o_t+1) - step_length|``
+      (L1) plus ``loss_hinge = hinge_coef * relu(margin - d(o_i, o'_j))`` on shuffled pairs (a random
+      derangement of the batch's next observations), pushing random pairs beyond ``margin``.
+    * ``"contrastive"`` (noise-contrastive / InfoNCE): logits ``-d(psi(o_i), psi(o'_j)) / temperature`` over the
+      batch, cross-entropy with the true successor as positive: ``loss_contrastive``.
+
+    Updates: the local metric's encoder only. Reads ``observation`` and ``next_observation``.
+    Diagnostics: ``distance_pos`` (mean d of true pairs), ``distance_neg`` (mean d of shuffled pairs) and, for the
+    contrastive objective, ``accuracy`` (positive ranked first).
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Keys read by :class:`LocalMetricLoss`.
+
+        Attributes:
+            observation (NestedKey): o_t. Defaults to ``"observation"``.
+            next_observation (NestedKey): o_t+1. Defaults to ``("next", "observation")``.
+        """
+
+        observation: NestedKey = "observation"
+        next_observation: NestedKey = ("next", "observation")
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+    local_metric: LocalMetric
+    local_metric_params: TensorDictParams
+    target_local_metric_params: TensorDictParams
+
+    OBJECTIVES = ("regression", "contrastive")
+
+    def __init__(self, local_metric: LocalMetric, *, objective: str = "regression", step_length: float = 1.0,
+                 margin: float = 2.0, hinge_coef: float = 1.0, temperature: float = 1.0, reduction: str = "mean"):
+        super().__init__()
+        if objective not in self.OBJECTIVES:
+            raise ValueError(f"unknown local-metric objective {objective!r}; expected one of {self.OBJECTIVES}")
+        if not temperature > 0:
+            raise ValueError(f"temperature must be > 0, got {temperature}")
+        self.objective = objective
+        self.step_length, self.margin, self.hinge_coef = float(step_length), float(margin), float(hinge_coef)
+        self.temperature = float(temperature)
+        self.reduction = check_reduction(reduction)
+        self.convert_to_functional(local_metric, "local_metric")
+
+    @property
+    def in_keys(self):
+        return [self.tensor_keys.observation, self.tensor_keys.next_observation]
+
+    @property
+    def out_keys(self):
+        if self.objective == "regression":
+            return ["loss_local", "loss_hinge", "distance_pos", "distance_neg"]
+        return ["loss_contrastive", "distance_pos", "distance_neg", "accuracy"]
+
+    @dispatch
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        k = self.tensor_keys
+        obs = get_key(tensordict, k.observation, "LocalMetricLoss")
+        nxt = get_key(tensordict, k.next_observation, "LocalMetricLoss")
+        check_same_shape(obs, nxt, str(k.observation), str(k.next_observation))
+        obs, nxt = obs.reshape(-1, *obs.shape[tensordict.batch_dims:]), nxt.reshape(-1, *nxt.shape[tensordict.batch_dims:])
+        n = obs.shape[0]
+        if n < 2:
+            raise ValueError(f"LocalMetricLoss needs a batch of at least 2 transitions for negatives, got {n}")
+        with self.local_metric_params.to_module(self.local_metric):
+            z = self.local_metric.embed(torch.stack([obs, nxt]))
+            za, zb = z[0], z[1]
+            d_pos = self.local_metric.distance_from_embeddings(za, zb)
+            if self.objective == "regression":
+                perm = torch.randperm(n, device=obs.device)
+                neg = torch.empty_like(perm)
+                neg[perm] = perm.roll(-1)  # derangement: row i is paired with another row's successor
+                d_neg = self.local_metric.distance_from_embeddings(za, zb[neg])
+                out = TensorDict(
+                    loss_local=reduce((d_pos - self.step_length).abs(), self.reduction),
+                    loss_hinge=self.hinge_coef * reduce(F.relu(self.margin - d_neg), self.reduction),
+                )
+            else:
+                d_all = self.local_metric.distance_from_embeddings(za.unsqueeze(1), zb.unsqueeze(0))  # [n, n]
+                logits = -d_all / self.temperature
+                labels = torch.arange(n, device=obs.device)
+                ce = F.cross_entropy(logits, labels, reduction="none")
+                off = ~torch.eye(n, dtype=torch.bool, device=obs.device)
+                d_neg = d_all[off]
+                out = TensorDict(loss_contrastive=reduce(ce, self.reduction),
+                                 accuracy=(logits.argmax(-1) == labels).float().mean().detach())
+        out.set("distance_pos", d_pos.detach().mean())
+        out.set("distance_neg", d_neg.detach().mean())
+        return out
+
+
+# --------------------------------------------------------------------------------------------------------------
+class ValueDistillationLoss(_UVPNLossBase):
+    """Value distillation (paper Eq. 1): regress ``V(o, g)`` to the shortest-path length found on the graph.
+
+    ``target="length"`` (default) regresses ``V(o, g)`` to ``target_length`` (sum of edge lengths of the shortest
+    path). ``target="discounted"`` regresses to the discounted cost ``sum_{t < n} gamma^t = (1 - gamma^n) / (1 - gamma)``
+    of a path of ``n = target_hops`` unit-cost steps (``target_length`` is used as ``n`` when ``target_hops`` is
+    absent); this is the negated discounted return ``-sum gamma^t r_t`` with ``r_t = -1``, i.e. Eq. 1 in our
+    distance sign convention. ``loss_function``: ``"l1"`` (default, Eq. 1), ``"l2"`` or ``"smooth_l1"``.
+
+    Masking of local pairs (the reference masks pairs the local metric already covers, so that the graph
+    supervises long range): rows with ``target_length <= min_target_length`` are dropped, and when the ``mask``
+    key is set (``set_keys(mask="...")``) rows where that bool ``[B]`` entry is False are dropped too.
+
+    Updates: the value network's encoder ``phi`` only. Reads ``observation``, ``goal``, ``target_length``
+    (float ``[*B]``, exactly the batch shape), optionally ``target_hops`` and ``mask``.
+    Diagnostics: ``pearson_r`` (V vs target, kept rows), ``mae``, ``value_mean``, ``target_mean``, ``num_pairs``.
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Keys read by :class:`ValueDistillationLoss`.
+
+        Attributes:
+            observation (NestedKey): start observation o. Defaults to ``"observation"``.
+            goal (NestedKey): goal observation g. Defaults to ``"goal"``.
+            target_length (NestedKey): shortest-path length on the graph, float ``[*B]``. Defaults to
+                ``"target_length"``.
+            target_hops (NestedKey): number of edges of that path (only for ``target="discounted"``; optional).
+                Defaults to ``"target_hops"``.
+            mask (NestedKey): optional bool ``[*B]`` row mask (True = keep). Defaults to ``None`` (not read).
+        """
+
+        observation: NestedKey = "observation"
+        goal: NestedKey = "goal"
+        target_length: NestedKey = "target_length"
+        target_hops: NestedKey = "target_hops"
+        mask: NestedKey | None = None
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+    out_keys = ["loss_value", "pearson_r", "mae", "value_mean", "target_mean", "num_pairs"]
+    value_network: DistanceValue
+    value_network_params: TensorDictParams
+    target_value_network_params: TensorDictParams
+
+    LOSS_FUNCTIONS = ("l1", "l2", "smooth_l1")
+    TARGETS = ("length", "discounted")
+
+    def __init__(self, value_network: DistanceValue, *, loss_function: str = "l1", target: str = "length",
+                 gamma: float = 0.99, min_target_length: float | None = None, reduction: str = "mean"):
+        super().__init__()
+        if loss_function not in self.LOSS_FUNCTIONS:
+            raise ValueError(f"unknown loss_function {loss_function!r}; expected one of {self.LOSS_FUNCTIONS}")
+        if target not in self.TARGETS:
+            raise ValueError(f"unknown target {target!r}; expected one of {self.TARGETS}")
+        if target == "discounted" and not 0.0 < gamma < 1.0:
+            raise ValueError(f"gamma must be in (0, 1) for the discounted target, got {gamma}")
+        self.loss_function, self.target, self.gamma = loss_function, target, float(gamma)
+        self.min_target_length = None if min_target_length is None else float(min_target_length)
+        self.reduction = check_reduction(reduction)
+        self.convert_to_functional(value_network, "value_network")
+
+    @property
+    def in_keys(self):
+        k = self.tensor_keys
+        keys = [k.observation, k.goal, k.target_length]
+        if self.target == "discounted":
+            keys.append(k.target_hops)
+        if k.mask is not None:
+            keys.append(k.mask)
+        return keys
+
+    def regression_target(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """The (validated) regression target ``[*B]`` for ``tensordict``."""
+        k = self.tensor_keys
+        length = get_key(tensordict, k.target_length, "ValueDistillationLoss")
+        check_batch(length, tensordict.batch_size, str(k.target_length), "the tensordict batch")
+        check_finite(length, str(k.target_length))
+        if (length < 0).any():
+            raise ValueError(f"{k.target_length} holds negative path lengths (min {length.min().item()})")
+        if self.target == "length":
+            return length
+        hops = tensordict.get(k.target_hops, None)
+        if hops is None:
+            hops = length
+        else:
+            check_batch(hops, tensordict.batch_size, str(k.target_hops), "the tensordict batch")
+            hops = hops.to(length.dtype)
+            check_finite(hops, str(k.target_hops))
+        return (1.0 - self.gamma ** hops) / (1.0 - self.gamma)
+
+    @dispatch
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        k = self.tensor_keys
+        obs = get_key(tensordict, k.observation, "ValueDistillationLoss")
+        goal = get_key(tensordict, k.goal, "ValueDistillationLoss")
+        check_same_shape(obs, goal, str(k.observation), str(k.goal))
+        target = self.regression_target(tensordict)
+        keep = torch.ones_like(target, dtype=torch.bool)
+        if self.min_target_length is not None:
+            keep &= get_key(tensordict, k.target_length, "ValueDistillationLoss") > self.min_target_length
+        if k.mask is not None:
+            m = get_key(tensordict, k.mask, "ValueDistillationLoss")
+            check_batch(m, tensordict.batch_size, str(k.mask), "the tensordict batch")
+            if m.dtype != torch.bool:
+                raise ValueError(f"{k.mask} must be a bool mask, got dtype {m.dtype}")
+            keep &= m
+        with self.value_network_params.to_module(self.value_network):
+            value = self.value_network.distance(obs, goal)
+        check_batch(value, target.shape, "value prediction", str(k.target_length))
+        if self.loss_function == "l1":
+            err = (value - target).abs()
+        elif self.loss_function == "l2":
+            err = (value - target).pow(2)
+        else:
+            err = F.smooth_l1_loss(value, target, reduction="none")
+        v, t = value.detach()[keep], target[keep]
+        return TensorDict(
+            loss_value=reduce(err, self.reduction, keep),
+            pearson_r=pearson(v, t),
+            mae=(v - t).abs().mean() if v.numel() else torch.tensor(float("nan")),
+            value_mean=v.mean() if v.numel() else torch.tensor(float("nan")),
+            target_mean=t.mean() if t.numel() else torch.tensor(float("nan")),
+            num_pairs=torch.tensor(int(keep.sum())),
+        )
+
+
+# --------------------------------------------------------------------------------------------------------------
+class UVPNLoss(_UVPNLossBase):
+    """UVPN advantage loss (paper Eq. 3-4) with goal relabelling and an inverse-model term.
+
+    For transitions ``(o, a, o')`` with a (relabelled) goal ``g``, the advantage target uses V as a distance:
+
+        A*(a | o, g) = V(o, g) - max(V(o, o'), min_step_cost) - V(o', g)   (<= 0, 0 on a geodesic)
+
+    This is Eq. 3 written with distances (paper: ``V = -d``, so the paper's ``V(s,g) - [V(s,s') + V(s',g)]``
+    with V negated is exactly this detour, up to the sign flip of V). ``min_step_cost=0`` (default) is the paper's
+    form; a positive value (e.g. the step length) stops blocked moves (``o' == o``, ``V(o, o') = 0``) from scoring
+    as geodesic, which they otherwise do. ``advantage_clip`` clips the target to ``[-advantage_clip, 0]``.
+    V is detached; with ``target_value_network=True`` it is evaluated with target parameters that
+    ``torchrl.objectives.SoftUpdate(loss, tau=...)`` (or ``HardUpdate``) keep up to date.
+
+    Terms (all update the advantage head only; the value network never receives gradients from this loss):
+
+    * ``loss_advantage = advantage_coef * |A(a | o, g) - A*(a | o, g)|`` (L1, Eq. 4 first term);
+    * ``loss_inverse = inverse_coef * -log softmax(beta * A(. | o, o'))[a]`` (Eq. 4 second term);
+    * ``loss_awr`` (only when ``awr_coef > 0``): advantage-weighted regression of ``softmax(beta * A(. | o, g))``
+      onto ``a`` with weights ``exp(awr_beta * (A* - max_batch A*))``, i.e. clipped and normalised so that the
+      largest weight is 1 (paper 6.8).
+
+    With ``relabel_goals=True`` the goal is drawn inside the loss from other rows' ``observation``
+    (:func:`relabel_goals`); otherwise the ``goal`` entry of the input is used.
+    Diagnostics: ``advantage_target_mean``, ``advantage_mae``, ``inverse_accuracy`` (argmax of
+    ``A(. | o, o')`` equals ``a``), ``geodesic_fraction`` (share of targets within 1e-3 of 0).
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Keys read by :class:`UVPNLoss`.
+
+        Attributes:
+            observation (NestedKey): o. Defaults to ``"observation"``.
+            action (NestedKey): action taken, int64 ``[*B]``. Defaults to ``"action"``.
+            next_observation (NestedKey): o'. Defaults to ``("next", "observation")``.
+            goal (NestedKey): relabelled goal g (same shape as o). Defaults to ``"goal"``.
+        """
+
+        observation: NestedKey = "observation"
+        action: NestedKey = "action"
+        next_observation: NestedKey = ("next", "observation")
+        goal: NestedKey = "goal"
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+    advantage_network: PairHead
+    advantage_network_params: TensorDictParams
+    target_advantage_network_params: TensorDictParams
+    value_network: DistanceValue
+    value_network_params: TensorDictParams
+    target_value_network_params: TensorDictParams
+
+    def __init__(self, advantage_network: PairHead, value_network: DistanceValue, *, beta: float = 1.0,
+                 advantage_coef: float = 1.0, inverse_coef: float = 1.0, awr_coef: float = 0.0,
+                 awr_beta: float = 1.0, min_step_cost: float = 0.0, advantage_clip: float | None = None,
+                 target_value_network: bool = False, relabel_goals: bool = False, reduction: str = "mean"):
+        super().__init__()
+        if not beta > 0:
+            raise ValueError(f"beta must be > 0, got {beta}")
+        if advantage_clip is not None and not advantage_clip > 0:
+            raise ValueError(f"advantage_clip must be > 0 or None, got {advantage_clip}")
+        if min_step_cost < 0:
+            raise ValueError(f"min_step_cost must be >= 0, got {min_step_cost}")
+        self.beta, self.awr_beta = float(beta), float(awr_beta)
+        self.advantage_coef, self.inverse_coef, self.awr_coef = float(advantage_coef), float(inverse_coef), float(awr_coef)
+        self.min_step_cost = float(min_step_cost)
+        self.advantage_clip = None if advantage_clip is None else float(advantage_clip)
+        self.use_target_value_network = bool(target_value_network)
+        self.relabel = bool(relabel_goals)
+        self.reduction = check_reduction(reduction)
+        self.num_actions = advantage_network.num_actions
+        self.convert_to_functional(advantage_network, "advantage_network")
+        self.convert_to_functional(value_network, "value_network", create_target_params=self.use_target_value_network)
+
+    @property
+    def in_keys(self):
+        k = self.tensor_keys
+        keys = [k.observation, k.action, k.next_observation]
+        return keys if self.relabel else keys + [k.goal]
+
+    @property
+    def out_keys(self):
+        keys = ["loss_advantage", "loss_inverse"] + (["loss_awr"] if self.awr_coef > 0 else [])
+        return keys + ["advantage_target_mean", "advantage_mae", "inverse_accuracy", "geodesic_fraction"]
+
+    def _inputs(self, tensordict: TensorDictBase):
+        k = self.tensor_keys
+        if self.relabel:
+            tensordict = relabel_goals(tensordict.reshape(-1), goal_key=k.goal, source_key=k.observation)
+        obs = get_key(tensordict, k.observation, "UVPNLoss")
+        nxt = get_key(tensordict, k.next_observation, "UVPNLoss")
+        goal = get_key(tensordict, k.goal, "UVPNLoss")
+        check_same_shape(obs, nxt, str(k.observation), str(k.next_observation))
+        check_same_shape(obs, goal, str(k.observation), str(k.goal))
+        action = get_key(tensordict, k.action, "UVPNLoss")
+        check_actions(action, self.num_actions, tensordict.batch_size, str(k.action))
+        return obs, action, nxt, goal
+
+    @torch.no_grad()
+    def advantage_target(self, obs: torch.Tensor, next_obs: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """``A*(a | o, g)`` ``[*B]`` for transitions ``o -> o'`` (V detached; target params if enabled)."""
+        params = self.target_value_network_params if self.use_target_value_network else self.value_network_params
+        with params.to_module(self.value_network):
+            phi = self.value_network.embed(torch.stack([obs, next_obs, goal]))
+            d = self.value_network.distance_from_embeddings
+            v_og, v_on, v_ng = d(phi[0], phi[2]), d(phi[0], phi[1]), d(phi[1], phi[2])
+        target = v_og - v_on.clamp_min(self.min_step_cost) - v_ng
+        check_finite(target, "advantage target A*(a|o,g) (value network output)")
+        if self.advantage_clip is not None:
+            target = target.clamp(min=-self.advantage_clip)
+        return target
+
+    @dispatch
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        obs, action, nxt, goal = self._inputs(tensordict)
+        target = self.advantage_target(obs, nxt, goal)
+        with self.advantage_network_params.to_module(self.advantage_network):
+            head = self.advantage_network
+            z = head.encode(torch.stack([obs, goal, nxt]))
+            adv_goal = head.scores_from_features(z[0], z[1])  # A(. | o, g)   [*B, A]
+            adv_next = head.scores_from_features(z[0], z[2])  # A(. | o, o')  [*B, A]
+        a = action.unsqueeze(-1)
+        adv_taken = adv_goal.gather(-1, a).squeeze(-1)
+        check_batch(adv_taken, target.shape, "A(a|o,g)", "the advantage target")
+        logp_inv = torch.log_softmax(self.beta * adv_next, dim=-1).gather(-1, a).squeeze(-1)
+        out = TensorDict(
+            loss_advantage=self.advantage_coef * reduce((adv_taken - target).abs(), self.reduction),
+            loss_inverse=self.inverse_coef * reduce(-logp_inv, self.reduction),
+        )
+        if self.awr_coef > 0:
+            w = torch.exp(self.awr_beta * (target - target.max())).clamp(max=1.0)
+            logp = torch.log_softmax(self.beta * adv_goal, dim=-1).gather(-1, a).squeeze(-1)
+            out.set("loss_awr", self.awr_coef * reduce(-w * logp, self.reduction))
+        scale = goal.new_tensor(1e-3)
+        out.update(dict(
+            advantage_target_mean=target.mean(),
+            advantage_mae=(adv_taken.detach() - target).abs().mean(),
+            inverse_accuracy=(adv_next.detach().argmax(-1) == action).float().mean(),
+            geodesic_fraction=(target > -scale).float().mean(),
+        ))
+        return out
+
+
+# --------------------------------------------------------------------------------------------------------------
+class InverseModelLoss(_UVPNLossBase):
+    """Cross-entropy of the inverse model ``l_inv(o, o')`` against the action taken.
+
+    Updates: the inverse model only. Reads ``observation``, ``action`` (int64 ``[*B]``) and ``next_observation``.
+    Out: ``loss_inverse`` and the diagnostic ``accuracy``.
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Keys read by :class:`InverseModelLoss`.
+
+        Attributes:
+            observation (NestedKey): o. Defaults to ``"observation"``.
+            action (NestedKey): action taken. Defaults to ``"action"``.
+            next_observation (NestedKey): o'. Defaults to ``("next", "observation")``.
+        """
+
+        observation: NestedKey = "observation"
+        action: NestedKey = "action"
+        next_observation: NestedKey = ("next", "observation")
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+    out_keys = ["loss_inverse", "accuracy"]
+    inverse_model: PairHead
+    inverse_model_params: TensorDictParams
+    target_inverse_model_params: TensorDictParams
+
+    def __init__(self, inverse_model: PairHead, *, reduction: str = "mean"):
+        super().__init__()
+        self.num_actions = inverse_model.num_actions
+        self.reduction = check_reduction(reduction)
+        self.convert_to_functional(inverse_model, "inverse_model")
+
+    @property
+    def in_keys(self):
+        k = self.tensor_keys
+        return [k.observation, k.action, k.next_observation]
+
+    @dispatch
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        k = self.tensor_keys
+        obs = get_key(tensordict, k.observation, "InverseModelLoss")
+        nxt = get_key(tensordict, k.next_observation, "InverseModelLoss")
+        check_same_shape(obs, nxt, str(k.observation), str(k.next_observation))
+        action = get_key(tensordict, k.action, "InverseModelLoss")
+        check_actions(action, self.num_actions, tensordict.batch_size, str(k.action))
+        with self.inverse_model_params.to_module(self.inverse_model):
+            logits = self.inverse_model.scores(obs, nxt)
+        ce = F.cross_entropy(logits.reshape(-1, self.num_actions), action.reshape(-1), reduction="none")
+        return TensorDict(loss_inverse=reduce(ce, self.reduction),
+                          accuracy=(logits.detach().argmax(-1) == action).float().mean())
+
+
+# --------------------------------------------------------------------------------------------------------------
+class GREDLoss(_UVPNLossBase):
+    """Goal-relabelled expert distillation (paper 2.5, 6.6, Algorithm 1).
+
+    Input: a batch of planned paths ``tau = (o_s, o_1, ..., o_g)``: ``path_observations`` ``[B, L, *obs]`` and
+    ``path_mask`` bool ``[B, L]`` (True on the valid prefix; each path needs >= 2 valid vertices; the last valid
+    vertex is the goal ``o_g``). The inverse model ``l_inv`` proposes actions; the goal policy ``l(o, g)`` is
+    distilled from them with a KL term, ``loss_gred = KL(softmax(l_inv / teacher_temperature) || softmax(l))``
+    (``kl_direction="forward"``: teacher first, i.e. cross-entropy with soft labels; ``"reverse"`` swaps them).
+
+    * ``relabel="forward"``: one proposal ``l_inv(o_s, o_1)`` per path, student ``l(o_s, o_j)`` for goals ``o_j``
+      taken every ``goal_stride`` (k) steps along tau, plus the final goal.
+    * ``relabel="backward"``: every ``(o_t, o_t+1)`` on tau with the far goal kept: student ``l(o_t, o_g)`` against
+      ``l_inv(o_t, o_t+1)``.
+
+    The teacher is detached: ``loss_gred`` updates the goal policy only. With ``train_inverse=True`` the loss adds
+    ``loss_inverse`` (Algorithm 1's ``L_Inv``: cross-entropy of ``l_inv`` on action-labelled transitions read from
+    ``observation``/``action``/``next_observation`` of the same tensordict), which updates the inverse model only.
+    Diagnostics: ``agreement`` (student argmax == teacher argmax), ``num_pairs``, and ``inverse_accuracy``.
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Keys read by :class:`GREDLoss`.
+
+        Attributes:
+            path_observations (NestedKey): planned paths ``[B, L, *obs]``. Defaults to ``"path_observations"``.
+            path_mask (NestedKey): bool ``[B, L]`` valid-prefix mask. Defaults to ``"path_mask"``.
+            observation (NestedKey): transitions for ``train_inverse``. Defaults to ``"observation"``.
+            action (NestedKey): actions for ``train_inverse``. Defaults to ``"action"``.
+            next_observation (NestedKey): successors for ``train_inverse``. Defaults to ``("next", "observation")``.
+        """
+
+        path_observations: NestedKey = "path_observations"
+        path_mask: NestedKey = "path_mask"
+        observation: NestedKey = "observation"
+        action: NestedKey = "action"
+        next_observation: NestedKey = ("next", "observation")
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+    goal_policy: PairHead
+    goal_policy_params: TensorDictParams
+    target_goal_policy_params: TensorDictParams
+    inverse_model: PairHead
+    inverse_model_params: TensorDictParams
+    target_inverse_model_params: TensorDictParams
+
+    RELABEL = ("forward", "backward")
+
+    def __init__(self, goal_policy: PairHead, inverse_model: PairHead, *, relabel: str = "backward",
+                 goal_stride: int = 1, kl_direction: str = "forward", teacher_temperature: float = 1.0,
+                 train_inverse: bool = False, inverse_coef: float = 1.0, reduction: str = "mean"):
+        super().__init__()
+        if relabel not in self.RELABEL:
+            raise ValueError(f"unknown relabel {relabel!r}; expected one of {self.RELABEL}")
+        if int(goal_stride) < 1:
+            raise ValueError(f"goal_stride must be >= 1, got {goal_stride}")
+        if kl_direction not in ("forward", "reverse"):
+            raise ValueError(f"kl_direction must be 'forward' or 'reverse', got {kl_direction!r}")
+        if not teacher_temperature > 0:
+            raise ValueError(f"teacher_temperature must be > 0, got {teacher_temperature}")
+        if goal_policy.num_actions != inverse_model.num_actions:
+            raise ValueError(f"goal_policy has {goal_policy.num_actions} actions but inverse_model has "
+                             f"{inverse_model.num_actions}")
+        self.relabel, self.goal_stride, self.kl_direction = relabel, int(goal_stride), kl_direction
+        self.teacher_temperature = float(teacher_temperature)
+        self.train_inverse, self.inverse_coef = bool(train_inverse), float(inverse_coef)
+        self.num_actions = goal_policy.num_actions
+        self.reduction = check_reduction(reduction)
+        self.convert_to_functional(goal_policy, "goal_policy")
+        self.convert_to_functional(inverse_model, "inverse_model")
+
+    @property
+    def in_keys(self):
+        k = self.tensor_keys
+        keys = [k.path_observations, k.path_mask]
+        return keys + ([k.observation, k.action, k.next_observation] if self.train_inverse else [])
+
+    @property
+    def out_keys(self):
+        return ["loss_gred"] + (["loss_inverse", "inverse_accuracy"] if self.train_inverse else []) + [
+            "agreement", "num_pairs"]
+
+    def _paths(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        k = self.tensor_keys
+        path = get_key(tensordict, k.path_observations, "GREDLoss")
+        mask = get_key(tensordict, k.path_mask, "GREDLoss")
+        if mask.dtype != torch.bool or mask.dim() != 2:
+            raise ValueError(f"{k.path_mask} must be a bool [B, L] tensor, got dtype {mask.dtype}, shape {tuple(mask.shape)}")
+        if path.dim() < 3 or path.shape[:2] != mask.shape:
+            raise ValueError(f"{k.path_observations} has shape {tuple(path.shape)}; expected [B, L, *obs] with "
+                             f"[B, L] = {tuple(mask.shape)} from {k.path_mask}")
+        lengths = mask.sum(1)
+        if (lengths < 2).any():
+            raise ValueError(f"every path needs >= 2 valid vertices; {k.path_mask} gives lengths {lengths.tolist()}")
+        prefix = torch.arange(mask.shape[1], device=mask.device).unsqueeze(0) < lengths.unsqueeze(1)
+        if not torch.equal(prefix, mask):
+            raise ValueError(f"{k.path_mask} must be True on a prefix of each path (then False)")
+        return path, mask, lengths
+
+    def _pairs(self, path, mask, lengths):
+        """(student_obs, student_goal, teacher_obs, teacher_next) for the chosen relabelling scheme."""
+        B, L = mask.shape
+        rows = torch.arange(B, device=mask.device)
+        goal = path[rows, lengths - 1]  # [B, *obs]
+        if self.relabel == "forward":
+            j = torch.arange(1, L, device=mask.device)
+            sel = mask[:, 1:] & ((j % self.goal_stride == 0).unsqueeze(0) | (j.unsqueeze(0) == (lengths - 1).unsqueeze(1)))
+            b, jj = sel.nonzero(as_tuple=True)
+            jj = jj + 1
+            return path[b, 0], path[b, jj], path[b, 0], path[b, 1]
+        sel = mask[:, 1:]  # t = 0 .. n-2
+        b, t = sel.nonzero(as_tuple=True)
+        return path[b, t], goal[b], path[b, t], path[b, t + 1]
+
+    @dispatch
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        path, mask, lengths = self._paths(tensordict)
+        s_obs, s_goal, t_obs, t_next = self._pairs(path, mask, lengths)
+        with torch.no_grad(), self.inverse_model_params.to_module(self.inverse_model):
+            t_logits = self.inverse_model.scores(t_obs, t_next) / self.teacher_temperature
+        with self.goal_policy_params.to_module(self.goal_policy):
+            s_logits = self.goal_policy.scores(s_obs, s_goal)
+        log_t, log_s = torch.log_softmax(t_logits, -1), torch.log_softmax(s_logits, -1)
+        if self.kl_direction == "forward":
+            kl = (log_t.exp() * (log_t - log_s)).sum(-1)
+        else:
+            kl = (log_s.exp() * (log_s - log_t)).sum(-1)
+        out = TensorDict(loss_gred=reduce(kl, self.reduction))
+        if self.train_inverse:
+            k = self.tensor_keys
+            obs = get_key(tensordict, k.observation, "GREDLoss(train_inverse=True)")
+            nxt = get_key(tensordict, k.next_observation, "GREDLoss(train_inverse=True)")
+            check_same_shape(obs, nxt, str(k.observation), str(k.next_observation))
+            action = get_key(tensordict, k.action, "GREDLoss(train_inverse=True)")
+            if action.dim() == 0 or obs.shape[: action.dim()] != action.shape:
+                raise ValueError(f"{k.action} has shape {tuple(action.shape)}, which is not the batch shape of "
+                                 f"{k.observation} {tuple(obs.shape)}")
+            check_actions(action, self.num_actions, action.shape, str(k.action))
+            with self.inverse_model_params.to_module(self.inverse_model):
+                inv_logits = self.inverse_model.scores(obs, nxt)
+            ce = F.cross_entropy(inv_logits.reshape(-1, self.num_actions), action.reshape(-1), reduction="none")
+            out.set("loss_inverse", self.inverse_coef * reduce(ce, self.reduction))
+            out.set("inverse_accuracy", (inv_logits.detach().argmax(-1) == action).float().mean())
+        out.set("agreement", (s_logits.detach().argmax(-1) == t_logits.argmax(-1)).float().mean())
+        out.set("num_pairs", torch.tensor(s_logits.shape[0]))
+        return out

@@ -1,0 +1,416 @@
+"""uvpn_rl.objectives: each loss learns its target on a grid world with a wall; keys, gradients, bad input.
+
+Run with ``-s`` to see the figures reached (Pearson r, accuracies, success rates).
+"""
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torch import nn
+from torchrl.objectives import SoftUpdate
+
+from tests.gridworld import GridWorld
+from uvpn_rl.modules import AdvantageHead, DistanceValue, GoalPolicy, InverseModel, LocalMetric, MLPEncoder
+from uvpn_rl.objectives import (
+    GREDLoss,
+    InverseModelLoss,
+    LocalMetricLoss,
+    UVPNLoss,
+    ValueDistillationLoss,
+    relabel_goals,
+)
+
+
+@pytest.fixture(autouse=True)
+def _seed():
+    torch.manual_seed(0)
+    torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def gw():
+    return GridWorld()  # 9x9, wall in column 4 over rows 0-6: 74 free cells, path lengths up to 22
+
+
+def transitions(gw, n, g, drop_blocked=False):
+    s, a, s2 = gw.random_transitions(n, g)
+    if drop_blocked:
+        keep = s2 != s
+        s, a, s2 = s[keep], a[keep], s2[keep]
+    return TensorDict({"observation": gw.obs(s), "action": a, "next": {"observation": gw.obs(s2)}}, [len(s)])
+
+
+def all_pairs(gw, min_dist=1):
+    S, G = torch.meshgrid(torch.arange(gw.N), torch.arange(gw.N), indexing="ij")
+    S, G = S.reshape(-1), G.reshape(-1)
+    keep = gw.dist_t[S, G] >= min_dist
+    return S[keep], G[keep]
+
+
+class CellIndex(nn.Module):
+    """Recovers the cell index from a one-hot (row, col) observation."""
+
+    def __init__(self, gw):
+        super().__init__()
+        self.register_buffer("table", torch.as_tensor(gw.index))
+        self.H = gw.H
+
+    def forward(self, x):
+        return self.table[x[..., : self.H].argmax(-1), x[..., self.H:].argmax(-1)].unsqueeze(-1).float()
+
+
+class OracleValue(DistanceValue):
+    """V fixed to the true (BFS) path length."""
+
+    def __init__(self, gw):
+        super().__init__(CellIndex(gw))
+        self.register_buffer("D", gw.dist_t)
+
+    def distance_from_embeddings(self, a, b):
+        return self.D[a[..., 0].long(), b[..., 0].long()]
+
+
+def path_batch(gw, n, g, max_len=24):
+    s, t = torch.randint(gw.N, (n,), generator=g), torch.randint(gw.N, (n,), generator=g)
+    keep = s != t
+    s, t = s[keep], t[keep]
+    P = torch.zeros(len(s), max_len, dtype=torch.long)
+    M = torch.zeros(len(s), max_len, dtype=torch.bool)
+    for i, (a, b) in enumerate(zip(s.tolist(), t.tolist())):
+        p = gw.shortest_path(a, b)
+        P[i, : len(p)] = torch.tensor(p)
+        M[i, : len(p)] = True
+    return TensorDict(path_observations=gw.obs(P), path_mask=M, batch_size=[len(s)])
+
+
+# ------------------------------------------------------------------------------------------------ learning
+def test_value_distillation_reaches_r099_on_held_out_pairs(gw):
+    g = torch.Generator().manual_seed(0)
+    S, G = all_pairs(gw, min_dist=0)
+    perm = torch.randperm(len(S), generator=g)
+    n_train = int(0.7 * len(S))
+    tr, te = perm[:n_train], perm[n_train:]  # held-out (o, g) pairs never seen in training
+    v = DistanceValue(MLPEncoder(gw.obs_dim, 16, hidden=(128, 128)))
+    loss = ValueDistillationLoss(v)
+    opt = torch.optim.Adam(loss.parameters(), 3e-3)
+    for _ in range(400):
+        i = tr[torch.randint(n_train, (256,), generator=g)]
+        td = TensorDict(observation=gw.obs(S[i]), goal=gw.obs(G[i]), target_length=gw.dist_t[S[i], G[i]],
+                        batch_size=[256])
+        out = loss(td)
+        opt.zero_grad()
+        out["loss_value"].backward()
+        opt.step()
+    with torch.no_grad():
+        res = loss(TensorDict(observation=gw.obs(S[te]), goal=gw.obs(G[te]), target_length=gw.dist_t[S[te], G[te]],
+                              batch_size=[len(te)]))
+    print(f"\n[distillation] held-out pairs {len(te)}: pearson r = {res['pearson_r']:.4f}, MAE = {res['mae']:.3f} steps")
+    assert res["pearson_r"] >= 0.99
+
+
+def test_value_distillation_discounted_target_and_local_mask(gw):
+    v = DistanceValue(MLPEncoder(gw.obs_dim, 8, hidden=(32,)))
+    loss = ValueDistillationLoss(v, target="discounted", gamma=0.9, min_target_length=2.0)
+    length = torch.tensor([1.0, 3.0, 5.0])
+    td = TensorDict(observation=gw.obs(torch.tensor([0, 1, 2])), goal=gw.obs(torch.tensor([3, 4, 5])),
+                    target_length=length, target_hops=torch.tensor([1, 3, 5]), batch_size=[3])
+    torch.testing.assert_close(loss.regression_target(td), (1 - 0.9 ** length) / 0.1)
+    out = loss(td)
+    assert out["num_pairs"].item() == 2  # the local pair (length 1 <= 2) is masked out
+    v_pred = v.distance(td["observation"], td["goal"]).detach()
+    torch.testing.assert_close(out["loss_value"], ((v_pred - (1 - 0.9 ** length) / 0.1).abs())[1:].mean())
+    loss.set_keys(mask="keep")
+    td["keep"] = torch.tensor([True, True, False])
+    assert loss(td)["num_pairs"].item() == 1
+
+
+def test_advantage_argmax_with_true_distance(gw):
+    """V fixed to the true distance: argmax_a A*(a|s,g) is an optimal action (with the step-cost floor)."""
+    S, G = all_pairs(gw)
+    figures = {}
+    for min_step_cost in (0.0, 1.0):
+        loss = UVPNLoss(AdvantageHead(gw.obs_dim, 4, feature_dim=8, hidden=(8,)), OracleValue(gw),
+                        min_step_cost=min_step_cost)
+        A = torch.stack([loss.advantage_target(gw.obs(S), gw.obs(gw.next_t[S, a]), gw.obs(G)) for a in range(4)], -1)
+        assert (A <= 1e-6).all()  # distance sign convention: A* <= 0, 0 on a geodesic
+        figures[min_step_cost] = gw.optimal[S, G, A.argmax(-1)].float().mean().item()
+    print(f"\n[advantage, true V] argmax optimal: {figures[1.0]:.3f} (min_step_cost=1), "
+          f"{figures[0.0]:.3f} (paper form: blocked moves tie with optimal ones)")
+    assert figures[1.0] >= 0.95
+
+
+def test_uvpn_loss_recovers_optimal_actions_from_data(gw):
+    g = torch.Generator().manual_seed(0)
+    head = AdvantageHead(gw.obs_dim, 4, feature_dim=64, hidden=(256, 256))
+    loss = UVPNLoss(head, OracleValue(gw), min_step_cost=1.0, relabel_goals=True)
+    opt = torch.optim.Adam(loss.parameters(), 1e-3)
+    for _ in range(500):
+        out = loss(transitions(gw, 256, g))
+        opt.zero_grad()
+        (out["loss_advantage"] + out["loss_inverse"]).backward()
+        opt.step()
+    S, G = all_pairs(gw)
+    with torch.no_grad():
+        best = head.scores(gw.obs(S), gw.obs(G)).argmax(-1)
+    frac = gw.optimal[S, G, best].float().mean().item()
+    print(f"\n[UVPNLoss] argmax A optimal on {frac:.3f} of {len(S)} (s, g) pairs; "
+          f"inverse-term accuracy {out['inverse_accuracy']:.3f}")
+    assert frac >= 0.95
+
+
+@pytest.fixture(scope="module")
+def trained_inverse(gw):
+    torch.manual_seed(0)
+    g = torch.Generator().manual_seed(1)
+    inv = InverseModel(gw.obs_dim, 4, feature_dim=64, hidden=(128,))
+    loss = InverseModelLoss(inv)
+    opt = torch.optim.Adam(loss.parameters(), 1e-3)
+    for _ in range(300):
+        out = loss(transitions(gw, 256, g))
+        opt.zero_grad()
+        out["loss_inverse"].backward()
+        opt.step()
+    return inv
+
+
+def test_inverse_model_accuracy(gw, trained_inverse):
+    S = torch.arange(gw.N).repeat_interleave(4)
+    A = torch.arange(4).repeat(gw.N)
+    S2 = gw.next_t[S, A]
+    with torch.no_grad():
+        pred = trained_inverse.scores(gw.obs(S), gw.obs(S2)).argmax(-1)
+    moved = S2 != S
+    exact = (pred == A)[moved].float().mean().item()  # identifiable transitions
+    consistent = (gw.next_t[S, pred] == S2).float().mean().item()  # all transitions, blocked moves included
+    print(f"\n[inverse] accuracy {exact:.3f} on moving transitions; predicted action reproduces o' on {consistent:.3f}")
+    assert exact >= 0.95 and consistent >= 0.95
+
+
+@pytest.mark.parametrize("relabel", ["forward", "backward"])
+def test_gred_goal_policy_beats_random(gw, trained_inverse, relabel):
+    g = torch.Generator().manual_seed(2)
+    paths = [path_batch(gw, 64, g) for _ in range(20)]
+    pol = GoalPolicy(gw.obs_dim, 4, feature_dim=64, hidden=(128, 128))
+    loss = GREDLoss(pol, trained_inverse, relabel=relabel, goal_stride=1)
+    opt = torch.optim.Adam(pol.parameters(), 1e-3)
+    for it in range(1000):
+        out = loss(paths[it % len(paths)])
+        opt.zero_grad()
+        out["loss_gred"].backward()
+        opt.step()
+    S, G = all_pairs(gw, min_dist=5)
+    with torch.no_grad():
+        succ = gw.rollout_success(lambda o, goal: pol.scores(o, goal).argmax(-1), S, G, max_steps=40)
+    rand = gw.rollout_success(lambda o, goal: torch.randint(4, (o.shape[0],), generator=g), S, G, max_steps=40)
+    print(f"\n[GRED {relabel}] success {succ:.3f} vs random {rand:.3f} on {len(S)} goals >= 5 steps away (40 steps)")
+    assert succ >= rand + 0.3
+
+
+def test_local_metric_regression_and_contrastive_learn(gw):
+    g = torch.Generator().manual_seed(3)
+    S, G = all_pairs(gw, min_dist=0)
+    d = gw.dist_t[S, G]
+    near, far = d == 1, d >= 3
+    for objective in ("regression", "contrastive"):
+        m = LocalMetric(MLPEncoder(gw.obs_dim, 16, hidden=(64,)))
+        loss = LocalMetricLoss(m, objective=objective, margin=2.0)
+        opt = torch.optim.Adam(loss.parameters(), 3e-3)
+        for _ in range(300):
+            out = loss(transitions(gw, 256, g, drop_blocked=True))
+            opt.zero_grad()
+            sum(v for k, v in out.items() if k.startswith("loss_")).backward()
+            opt.step()
+        with torch.no_grad():
+            dist = m.distance(gw.obs(S), gw.obs(G))
+        thr = dist[near].max()
+        sep = (dist[far] > thr).float().mean().item()  # far pairs beyond every 1-step neighbour
+        print(f"\n[local metric {objective}] d(1-step) mean {dist[near].mean():.3f} max {thr:.3f}; "
+              f"far pairs (>=3 steps) beyond max 1-step distance: {sep:.3f}")
+        assert sep >= 0.95
+        if objective == "regression":
+            assert (dist[near] - 1.0).abs().mean() < 0.15
+
+
+# ------------------------------------------------------------------------------------------------ target network
+def test_uvpn_target_value_network_soft_update(gw):
+    g = torch.Generator().manual_seed(4)
+    v = DistanceValue(MLPEncoder(gw.obs_dim, 8, hidden=(32,)))
+    uvpn = UVPNLoss(AdvantageHead(gw.obs_dim, 4, feature_dim=8, hidden=(16,)), v, target_value_network=True)
+    distill = ValueDistillationLoss(v)  # shares V's parameters with uvpn.value_network_params
+    updater = SoftUpdate(uvpn, tau=0.5)
+    td = transitions(gw, 64, g)
+    td["goal"] = td["observation"].flip(0)
+    before = uvpn.advantage_target(td["observation"], td["next", "observation"], td["goal"])
+    opt = torch.optim.SGD(distill.parameters(), lr=0.5)
+    S, G = all_pairs(gw)
+    dtd = TensorDict(observation=gw.obs(S[:256]), goal=gw.obs(G[:256]), target_length=gw.dist_t[S[:256], G[:256]],
+                     batch_size=[256])
+    distill(dtd)["loss_value"].backward()
+    opt.step()
+    w_online = uvpn.value_network_params.flatten_keys()
+    w_target = uvpn.target_value_network_params.flatten_keys()
+    key = next(iter(w_online.keys()))
+    old_target = w_target[key].clone()
+    assert not torch.equal(w_online[key], old_target)  # online moved, target did not
+    torch.testing.assert_close(uvpn.advantage_target(td["observation"], td["next", "observation"], td["goal"]), before)
+    updater.step()
+    torch.testing.assert_close(w_target[key], 0.5 * old_target + 0.5 * w_online[key])
+    assert uvpn.target_value_network_params.requires_grad is False or all(
+        not p.requires_grad for p in uvpn.target_value_network_params.values(True, True))
+
+
+# ------------------------------------------------------------------------------------------------ keys & gradients
+def _uvpn(gw):
+    return UVPNLoss(AdvantageHead(gw.obs_dim, 4, feature_dim=8, hidden=(16,)),
+                    DistanceValue(MLPEncoder(gw.obs_dim, 4, hidden=(16,))), awr_coef=1.0)
+
+
+def test_set_keys_remaps_every_loss(gw):
+    g = torch.Generator().manual_seed(5)
+    base = transitions(gw, 16, g)
+    td = TensorDict({"o": base["observation"], "act": base["action"], "succ": base["next", "observation"],
+                     "target": base["observation"].flip(0), "len": torch.rand(16) * 5,
+                     "paths": torch.stack([base["observation"], base["next", "observation"]], 1),
+                     "pm": torch.ones(16, 2, dtype=torch.bool)}, [16])
+    uvpn = _uvpn(gw)
+    uvpn.set_keys(observation="o", action="act", next_observation="succ", goal="target")
+    assert set(uvpn.in_keys) == {"o", "act", "succ", "target"}
+    assert {"loss_advantage", "loss_inverse", "loss_awr"} <= set(uvpn(td).keys())
+    inv = InverseModelLoss(InverseModel(gw.obs_dim, 4, feature_dim=8, hidden=(16,)))
+    inv.set_keys(observation="o", action="act", next_observation="succ")
+    assert "loss_inverse" in inv(td).keys()
+    vd = ValueDistillationLoss(DistanceValue(MLPEncoder(gw.obs_dim, 4, hidden=(16,))))
+    vd.set_keys(observation="o", goal="target", target_length="len")
+    assert vd.in_keys == ["o", "target", "len"] and "loss_value" in vd(td).keys()
+    lm = LocalMetricLoss(LocalMetric(MLPEncoder(gw.obs_dim, 4, hidden=(16,))))
+    lm.set_keys(observation="o", next_observation="succ")
+    assert {"loss_local", "loss_hinge"} <= set(lm(td).keys())
+    gred = GREDLoss(GoalPolicy(gw.obs_dim, 4, feature_dim=8, hidden=(16,)),
+                    InverseModel(gw.obs_dim, 4, feature_dim=8, hidden=(16,)), train_inverse=True)
+    gred.set_keys(path_observations="paths", path_mask="pm", observation="o", action="act", next_observation="succ")
+    assert {"loss_gred", "loss_inverse"} <= set(gred(td).keys())
+    with pytest.raises(ValueError, match="not an accepted tensordict key"):
+        uvpn.set_keys(obs="o")
+    uvpn.set_keys(observation=None)  # back to the default
+    assert uvpn.tensor_keys.observation == "observation"
+    with pytest.raises(ValueError, match="no entry 'observation'"):
+        uvpn(td)
+
+
+def test_gradients_reach_only_documented_parameters(gw):
+    g = torch.Generator().manual_seed(6)
+    td = transitions(gw, 32, g)
+    td["goal"] = td["observation"].flip(0)
+    # UVPN: every term updates the advantage head only, never V
+    uvpn = _uvpn(gw)
+    for term in ("loss_advantage", "loss_inverse", "loss_awr"):
+        uvpn.zero_grad(set_to_none=True)
+        out = uvpn(td)
+        out[term].backward()
+        assert all(p.grad is None for p in uvpn.value_network_params.values(True, True)), term
+        assert any(p.grad is not None for p in uvpn.advantage_network_params.values(True, True)), term
+    for k, v in out.items():
+        if not k.startswith("loss_"):
+            assert not v.requires_grad, k  # diagnostics are detached
+    # GRED: KL term -> goal policy only; L_inv -> inverse model only
+    gred = GREDLoss(GoalPolicy(gw.obs_dim, 4, feature_dim=8, hidden=(16,)),
+                    InverseModel(gw.obs_dim, 4, feature_dim=8, hidden=(16,)), train_inverse=True)
+    td["path_observations"] = torch.stack([td["observation"], td["next", "observation"], td["goal"]], 1)
+    td["path_mask"] = torch.ones(32, 3, dtype=torch.bool)
+    for term, yes, no in (("loss_gred", "goal_policy_params", "inverse_model_params"),
+                          ("loss_inverse", "inverse_model_params", "goal_policy_params")):
+        gred.zero_grad(set_to_none=True)
+        gred(td)[term].backward()
+        assert all(p.grad is not None for p in getattr(gred, yes).values(True, True)), term
+        assert all(p.grad is None for p in getattr(gred, no).values(True, True)), term
+    # single-network losses: every parameter of their network gets a gradient
+    for loss, term in ((ValueDistillationLoss(DistanceValue(MLPEncoder(gw.obs_dim, 4, hidden=(16,)))), "loss_value"),
+                       (InverseModelLoss(InverseModel(gw.obs_dim, 4, feature_dim=8, hidden=(16,))), "loss_inverse"),
+                       (LocalMetricLoss(LocalMetric(MLPEncoder(gw.obs_dim, 4, hidden=(16,)))), "loss_hinge")):
+        td["target_length"] = torch.rand(32) * 5 + 2
+        loss(td)[term].backward()
+        assert all(p.grad is not None for p in loss.parameters()), term
+
+
+def test_loss_does_not_mutate_input(gw):
+    g = torch.Generator().manual_seed(7)
+    td = transitions(gw, 16, g)
+    snapshot = td.clone()
+    loss = UVPNLoss(AdvantageHead(gw.obs_dim, 4, feature_dim=8, hidden=(16,)),
+                    DistanceValue(MLPEncoder(gw.obs_dim, 4, hidden=(16,))), relabel_goals=True)
+    loss(td)
+    assert set(td.keys(True, True)) == set(snapshot.keys(True, True))
+    assert (td == snapshot).all()
+
+
+def test_relabel_goals_draws_other_rows():
+    td = TensorDict(observation=torch.arange(50.0).unsqueeze(-1), batch_size=[50])
+    out = relabel_goals(td, torch.Generator().manual_seed(0))
+    assert "goal" not in td.keys() and out["goal"].shape == (50, 1)
+    assert (out["goal"] != td["observation"]).all()  # never the row's own state
+    assert set(out["goal"].squeeze(-1).tolist()) <= set(range(50))
+    with pytest.raises(ValueError, match="1-D batch"):
+        relabel_goals(td.reshape(5, 10))
+
+
+# ------------------------------------------------------------------------------------------------ bad input
+def test_bad_input_raises_clear_errors(gw):
+    g = torch.Generator().manual_seed(8)
+    td = transitions(gw, 8, g)
+    td["goal"] = td["observation"].flip(0)
+    uvpn = _uvpn(gw)
+    bad = td.clone()
+    bad["action"][0] = 4
+    with pytest.raises(ValueError, match=r"action holds values outside \[0, 4\)"):
+        uvpn(bad)
+    bad["action"][0] = -1
+    with pytest.raises(ValueError, match="outside"):
+        InverseModelLoss(InverseModel(gw.obs_dim, 4, feature_dim=8, hidden=(16,)))(bad)
+    bad = td.clone()
+    bad["action"] = bad["action"].float()
+    with pytest.raises(ValueError, match="integer index"):
+        uvpn(bad)
+    bad = td.clone()
+    bad["action"] = bad["action"].unsqueeze(-1)
+    with pytest.raises(ValueError, match=r"action has shape \(8, 1\)"):
+        uvpn(bad)
+    bad = td.clone(recurse=False).exclude("goal").set("goal", torch.zeros(8, gw.obs_dim + 1))
+    with pytest.raises(ValueError, match="observation has shape .* but goal has shape"):
+        uvpn(bad)
+
+    vd = ValueDistillationLoss(DistanceValue(MLPEncoder(gw.obs_dim, 4, hidden=(16,))))
+    td["target_length"] = torch.rand(8, 1)  # [B, 1] against a [B] prediction: never broadcast
+    with pytest.raises(ValueError, match=r"target_length has shape \(8, 1\) but must have shape \(8,\)"):
+        vd(td)
+    td["target_length"] = torch.tensor([1.0, 2.0, float("inf"), 1.0, 1.0, 1.0, 1.0, 1.0])
+    with pytest.raises(ValueError, match="target_length holds non-finite values"):
+        vd(td)
+    td["target_length"] = torch.full((8,), -1.0)
+    with pytest.raises(ValueError, match="negative path lengths"):
+        vd(td)
+
+    gred = GREDLoss(GoalPolicy(gw.obs_dim, 4, feature_dim=8, hidden=(16,)),
+                    InverseModel(gw.obs_dim, 4, feature_dim=8, hidden=(16,)))
+    paths = TensorDict(path_observations=torch.zeros(2, 3, gw.obs_dim),
+                       path_mask=torch.tensor([[True, False, True], [True, True, True]]), batch_size=[2])
+    with pytest.raises(ValueError, match="prefix"):
+        gred(paths)
+    paths["path_mask"] = torch.tensor([[True, False, False], [True, True, True]])
+    with pytest.raises(ValueError, match=">= 2 valid vertices"):
+        gred(paths)
+    with pytest.raises(ValueError, match="unknown relabel 'sideways'"):
+        GREDLoss(GoalPolicy(gw.obs_dim, 4, feature_dim=8), InverseModel(gw.obs_dim, 4, feature_dim=8), relabel="sideways")
+    with pytest.raises(ValueError, match="unknown local-metric objective 'triplet'"):
+        LocalMetricLoss(LocalMetric(MLPEncoder(4, 4)), objective="triplet")
+
+
+def test_oracle_value_nonfinite_advantage_target_rejected(gw):
+    class InfValue(OracleValue):
+        def distance_from_embeddings(self, a, b):
+            return torch.full(a.shape[:-1], float("inf"))
+
+    loss = UVPNLoss(AdvantageHead(gw.obs_dim, 4, feature_dim=8, hidden=(8,)), InfValue(gw))
+    td = transitions(gw, 8, torch.Generator().manual_seed(9))
+    td["goal"] = td["observation"]
+    with pytest.raises(ValueError, match="advantage target .* non-finite"):
+        loss(td)

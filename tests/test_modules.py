@@ -1,0 +1,145 @@
+"""uvpn_rl.modules: encoders, Siamese metric/value networks, pair heads and the categorical policies."""
+
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import InteractionType, set_interaction_type
+
+from uvpn_rl.modules import (
+    AdvantageHead,
+    ConvEncoder,
+    DistanceValue,
+    GoalPolicy,
+    InverseModel,
+    LocalMetric,
+    MLPEncoder,
+    ResNet18Encoder,
+    UVPNPolicy,
+    make_categorical_policy,
+    make_encoder,
+)
+
+
+@pytest.fixture(autouse=True)
+def _seed():
+    torch.manual_seed(0)
+    torch.set_num_threads(1)
+
+
+def test_mlp_encoder_leading_dims_and_bad_shape():
+    enc = MLPEncoder(5, 3, hidden=(8,))
+    assert enc(torch.randn(2, 7, 5)).shape == (2, 7, 3)
+    assert enc(torch.randn(5)).shape == (3,)
+    with pytest.raises(ValueError, match="MLPEncoder expects"):
+        enc(torch.randn(4, 6))
+
+
+def test_conv_encoder_uint8_scaled_and_float_equal():
+    enc = ConvEncoder(8, image_size=64)
+    img = torch.randint(0, 256, (2, 3, 3, 64, 64), dtype=torch.uint8)
+    out = enc(img)
+    assert out.shape == (2, 3, 8)
+    torch.testing.assert_close(out, enc(img.float() / 255.0))
+    with pytest.raises(ValueError, match="64x64"):
+        enc(torch.zeros(1, 3, 32, 32))
+    with pytest.raises(ValueError, match="images"):
+        enc(torch.zeros(1, 4, 64, 64))
+
+
+def test_resnet18_layout_and_coordconv():
+    enc = ResNet18Encoder(16, in_channels=3, coord_conv=True).eval()
+    n_blocks = sum(1 for m in enc.modules() if type(m).__name__ == "_BasicBlock")
+    n_convs = sum(1 for m in enc.modules() if isinstance(m, torch.nn.Conv2d) and m.kernel_size != (1, 1))
+    assert n_blocks == 8 and n_convs == 17  # 17 conv layers + the final linear = 18 layers
+    assert enc.stem[0].in_channels == 5  # 3 image channels + x, y coordinates
+    assert enc(torch.zeros(2, 3, 64, 64, dtype=torch.uint8)).shape == (2, 16)
+    # coordinates make the embedding position dependent even for a constant image
+    assert ResNet18Encoder(4, coord_conv=False).stem[0].in_channels == 3
+
+
+def test_make_encoder_kinds_and_errors():
+    assert isinstance(make_encoder("mlp", (4,), 2, hidden=(8,)), MLPEncoder)
+    assert isinstance(make_encoder("conv", (3, 64, 64), 2), ConvEncoder)
+    assert isinstance(make_encoder("resnet18", (3, 32, 32), 2, base_width=8), ResNet18Encoder)
+    with pytest.raises(ValueError, match="unknown encoder kind 'vit'"):
+        make_encoder("vit", (3, 64, 64), 2)
+    with pytest.raises(ValueError, match="flat obs_shape"):
+        make_encoder("mlp", (3, 64, 64), 2)
+    with pytest.raises(ValueError, match=r"obs_shape \(C, H, W\)"):
+        make_encoder("conv", (4,), 2)
+
+
+def test_distance_value_keys_embed_and_cached_distance():
+    v = DistanceValue(MLPEncoder(4, 3, hidden=(16,)), p=2, observation_key="o", goal_key=("x", "g"), out_key="V")
+    assert v.in_keys == ["o", ("x", "g")] and v.out_keys == ["V"]
+    o, g = torch.randn(6, 4), torch.randn(6, 4)
+    td = v(TensorDict({"o": o, "x": {"g": g}}, [6]))
+    assert td["V"].shape == (6,) and (td["V"] >= 0).all()
+    phi_o, phi_g = v.embed(o), v.embed(g)
+    torch.testing.assert_close(td["V"], (phi_o - phi_g).norm(dim=-1))
+    # one query against all cached vertex embeddings (what the graph's heuristic search does)
+    torch.testing.assert_close(v.distance_from_embeddings(phi_o[:1], phi_g), (phi_o[:1] - phi_g).norm(dim=-1))
+    assert v.distance(o[0], o[0]).item() == 0.0  # unbatched inputs work too
+    v1 = DistanceValue(MLPEncoder(4, 3, hidden=(16,)), p=1)
+    torch.testing.assert_close(v1.distance(o, g), (v1.embed(o) - v1.embed(g)).abs().sum(-1))
+    with pytest.raises(ValueError, match=r"observation has shape \(6, 4\) but goal has shape \(5, 4\)"):
+        v.distance(o, g[:5])
+    with pytest.raises(ValueError, match="p > 0"):
+        DistanceValue(MLPEncoder(4, 3), p=0)
+
+
+def test_local_metric_symmetric_and_keys():
+    m = LocalMetric(MLPEncoder(4, 8, hidden=(16,)))
+    assert m.in_keys == ["observation", ("next", "observation")] and m.out_keys == ["local_distance"]
+    o, o2 = torch.randn(5, 4), torch.randn(5, 4)
+    td = m(TensorDict({"observation": o, "next": {"observation": o2}}, [5]))
+    torch.testing.assert_close(td["local_distance"], m.distance(o2, o))
+    torch.testing.assert_close(td["local_distance"], m.distance_from_embeddings(m.embed(o), m.embed(o2)))
+
+
+@pytest.mark.parametrize("cls,keys,out", [
+    (AdvantageHead, ["observation", "goal"], "advantage"),
+    (InverseModel, ["observation", ("next", "observation")], "inverse_logits"),
+    (GoalPolicy, ["observation", "goal"], "logits"),
+])
+def test_pair_heads_shapes_and_default_keys(cls, keys, out):
+    head = cls(4, 5, feature_dim=8, hidden=(16,))
+    assert head.in_keys == keys and head.out_keys == [out]
+    td = TensorDict({"observation": torch.randn(3, 2, 4), "goal": torch.randn(3, 2, 4),
+                     "next": {"observation": torch.randn(3, 2, 4)}}, [3, 2])
+    assert head(td)[out].shape == (3, 2, 5)
+    with pytest.raises(ValueError, match="has shape"):
+        head.scores(torch.randn(3, 4), torch.randn(2, 4))
+
+
+def test_pair_head_with_pixel_encoder():
+    head = InverseModel(ConvEncoder(16), 4, hidden=(32,))
+    x = torch.randint(0, 256, (2, 3, 64, 64), dtype=torch.uint8)
+    assert head.scores(x, x).shape == (2, 4)
+
+
+def test_uvpn_policy_argmax_and_sampling():
+    head = AdvantageHead(4, 6, feature_dim=8, hidden=(16,))
+    policy = UVPNPolicy(head, beta=3.0)
+    td = TensorDict(observation=torch.randn(500, 4), goal=torch.randn(500, 4), batch_size=[500])
+    with set_interaction_type(InteractionType.DETERMINISTIC):
+        out = policy(td.clone())
+    assert out["action"].dtype == torch.int64 and out["action"].shape == (500,)
+    torch.testing.assert_close(out["logits"], 3.0 * out["advantage"])
+    assert torch.equal(out["action"], out["advantage"].argmax(-1))
+    # sampling follows softmax(beta * A): compare empirical frequencies on a single state
+    one = TensorDict(observation=torch.randn(1, 4).expand(4000, 4), goal=torch.randn(1, 4).expand(4000, 4),
+                     batch_size=[4000])
+    with set_interaction_type(InteractionType.RANDOM):
+        s = policy(one.clone())
+    freq = torch.bincount(s["action"], minlength=6).float() / 4000
+    torch.testing.assert_close(freq, torch.softmax(s["logits"][0], -1), atol=0.03, rtol=0)
+
+
+def test_goal_policy_custom_keys_policy():
+    head = GoalPolicy(4, 3, feature_dim=8, hidden=(16,), observation_key="obs", goal_key="target", out_key="scores")
+    pol = make_categorical_policy(head, action_key=("agent", "action"), return_log_prob=True)
+    out = pol(TensorDict(obs=torch.randn(7, 4), target=torch.randn(7, 4), batch_size=[7]))
+    assert out["agent", "action"].shape == (7,) and "logits" in out.keys()
+    with pytest.raises(ValueError, match="beta"):
+        make_categorical_policy(head, beta=0.0)

@@ -414,3 +414,18 @@ def test_oracle_value_nonfinite_advantage_target_rejected(gw):
     td["goal"] = td["observation"]
     with pytest.raises(ValueError, match="advantage target .* non-finite"):
         loss(td)
+
+
+def test_reset_parameters_recursive_changes_weights(gw):
+    losses = [
+        _uvpn(gw),
+        InverseModelLoss(InverseModel(gw.obs_dim, 4, feature_dim=8, hidden=(16,))),
+        ValueDistillationLoss(DistanceValue(MLPEncoder(gw.obs_dim, 4, hidden=(16,)))),
+        LocalMetricLoss(LocalMetric(MLPEncoder(gw.obs_dim, 4, hidden=(16,)))),
+        GREDLoss(GoalPolicy(gw.obs_dim, 4, feature_dim=8, hidden=(16,)), InverseModel(gw.obs_dim, 4, feature_dim=8)),
+    ]
+    for loss in losses:
+        before = [p.detach().clone() for p in loss.parameters()]
+        loss.reset_parameters_recursive()
+        after = list(loss.parameters())
+        assert any(not torch.equal(b, a) for b, a in zip(before, after)), type(loss).__name__

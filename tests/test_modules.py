@@ -1,5 +1,7 @@
 """uvpn_rl.modules: encoders, Siamese metric/value networks, pair heads and the categorical policies."""
 
+import functools
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -112,10 +114,14 @@ def test_pair_heads_shapes_and_default_keys(cls, keys, out):
         head.scores(torch.randn(3, 4), torch.randn(2, 4))
 
 
-def test_pair_head_with_pixel_encoder():
+def test_pair_head_with_pixel_encoder_and_factory():
     head = InverseModel(ConvEncoder(16), 4, hidden=(32,))
     x = torch.randint(0, 256, (2, 3, 64, 64), dtype=torch.uint8)
     assert head.scores(x, x).shape == (2, 4)
+    head = AdvantageHead(functools.partial(make_encoder, "conv", (3, 64, 64), 8), 4, hidden=(16,))
+    assert isinstance(head.encoder, ConvEncoder) and head.feature_dim == 8
+    with pytest.raises(TypeError, match="encoder must be"):
+        AdvantageHead("conv", 4)
 
 
 def test_uvpn_policy_argmax_and_sampling():

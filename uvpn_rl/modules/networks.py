@@ -146,8 +146,9 @@ class PairHead(TensorDictModuleBase):
     Architecture: a shared (Siamese) encoder ``e`` and an MLP on ``[e(x), e(y), e(y) - e(x)]``.
 
     Args:
-        encoder: an ``nn.Module`` with attribute ``out_dim`` (or pass ``feature_dim``), or an int ``in_dim``
-            for state observations, in which case an :class:`MLPEncoder` ``(in_dim -> feature_dim)`` is built.
+        encoder: an ``nn.Module`` with attribute ``out_dim`` (or pass ``feature_dim``), a zero-argument factory
+            returning one, or an int ``in_dim`` for state observations, in which case an :class:`MLPEncoder`
+            ``(in_dim -> 256 -> feature_dim)`` is built.
         num_actions: size of the discrete action set.
         feature_dim: encoder output size (default 128; read from ``encoder.out_dim`` when present).
         hidden: widths of the MLP head (default ``(256, 256)``).
@@ -161,10 +162,14 @@ class PairHead(TensorDictModuleBase):
         if int(num_actions) < 1:
             raise ValueError(f"num_actions must be >= 1, got {num_actions}")
         self.num_actions = int(num_actions)
+        if isinstance(encoder, bool) or not (isinstance(encoder, (int, nn.Module)) or callable(encoder)):
+            raise TypeError(f"encoder must be an nn.Module, an int in_dim or a zero-argument factory, got {encoder!r}")
         if isinstance(encoder, int):
             feature_dim = 128 if feature_dim is None else int(feature_dim)
             encoder = MLPEncoder(encoder, feature_dim, hidden=(256,))
-        elif feature_dim is None:
+        elif not isinstance(encoder, nn.Module):
+            encoder = encoder()  # a factory, e.g. functools.partial(make_encoder, "conv", (3, 64, 64), 64)
+        if feature_dim is None:
             feature_dim = getattr(encoder, "out_dim", None)
             if feature_dim is None:
                 raise ValueError("pass feature_dim: the encoder has no out_dim attribute")

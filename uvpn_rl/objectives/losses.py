@@ -331,6 +331,8 @@ class UVPNLoss(_UVPNLossBase):
 
     With ``relabel_goals=True`` the goal is drawn inside the loss from other rows' ``observation``
     (:func:`relabel_goals`); otherwise the ``goal`` entry of the input is used.
+    ``loss.parameters()`` includes V's (online) parameters, shared with the value network passed in (train V
+    with :class:`ValueDistillationLoss`); they never get a gradient here, so optimizers skip them.
     Diagnostics: ``advantage_target_mean``, ``advantage_mae``, ``inverse_accuracy`` (argmax of
     ``A(. | o, o')`` equals ``a``), ``geodesic_fraction`` (share of targets within 1e-3 of 0).
     """

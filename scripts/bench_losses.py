@@ -4,7 +4,8 @@ Encoders: ``mlp`` on 4-dim state observations (hidden 256-256, embedding 32) and
 3x64x64 uint8 pixels. One step = loss forward + backward + Adam step. Batch 256 means 256 transitions / pairs;
 for GRED it is 32 planned paths of 9 vertices (256 student pairs, backward relabelling, inverse teacher frozen).
 
-Writes a flat JSON object with keys ``<loss>_<encoder>_steps_per_s``.
+Writes a flat JSON object with keys ``<loss>_<encoder>_steps_per_s`` (plus ``batch_size`` and ``torch_threads``).
+On a shared 2-core machine ``--threads 1`` gives steadier figures (2 threads oversubscribe under load).
 
     python scripts/bench_losses.py [--out results/bench_losses.json] [--quick] [--threads N]
 """
@@ -93,7 +94,7 @@ def main() -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
     plan = {"mlp": (10, 1) if args.quick else (100, 5), "conv": (2, 1) if args.quick else (10, 2)}
-    results: dict[str, float] = {}
+    results: dict[str, float] = {"batch_size": BATCH, "torch_threads": torch.get_num_threads()}
     print(f"batch {BATCH}, torch threads {torch.get_num_threads()}, {'quick' if args.quick else 'full'} run")
     print(f"{'loss':<20}{'encoder':<8}{'steps/s':>10}")
     for encoder, (steps, warmup) in plan.items():

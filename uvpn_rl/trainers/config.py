@@ -64,6 +64,7 @@ class AlgoConfig:
     gred_relabel: str = "backward"  # GRED relabelling: forward | backward
     beta: float = 1.0  # inverse temperature of softmax(beta A)
     advantage_clip: Optional[float] = 5.0  # clip |A target| (paper 6.8 normalises weights to max 1)
+    min_step_cost: float = 1.0  # A* uses max(V(o, o'), this): a move blocked by a wall is not free
     explore_epsilon: float = 0.3  # uniform-action probability of the collection policy after the first batch
     target_value: bool = False  # use a soft-updated target value network in the UVPN loss
     target_tau: float = 0.01  # soft-update rate of the target network

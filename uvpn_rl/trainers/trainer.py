@@ -86,7 +86,7 @@ class UVPNTrainer:
             "metric": LocalMetricLoss(self.metric, objective=a.metric_objective),
             "value": ValueDistillationLoss(self.value),
             "uvpn": UVPNLoss(self.advantage, self.value, beta=a.beta, advantage_clip=a.advantage_clip,
-                             target_value_network=a.target_value, relabel_goals=True),
+                             min_step_cost=a.min_step_cost, target_value_network=a.target_value, relabel_goals=True),
             "inverse": InverseModelLoss(self.inverse),
             "gred": GREDLoss(self.goal_policy, self.inverse, relabel=a.gred_relabel),
         }

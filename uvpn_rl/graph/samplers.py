@@ -1,0 +1,139 @@
+"""Goal-pair sampler: (start, goal) vertex pairs with their shortest-path length on the graph."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+from torchrl.data.replay_buffers.samplers import Sampler
+
+from . import _kernels as K
+from .storage import EpisodicMemoryGraph
+
+
+class GoalPairSampler(Sampler):
+    """Samples reachable (start, goal) vertex pairs with graph shortest-path targets (value distillation).
+
+    The cheap route (paper 2.4): per batch, ``sources_per_batch`` random live sources with one full Dijkstra
+    each; or, when the graph has at most ``all_pairs_max_vertices`` live vertices, an all-pairs table that is
+    cached and refreshed when the storage's ``edge_version`` changes. Pairs are drawn uniformly among the valid
+    pairs: reachable, ``goal != start`` (unless ``include_self``) and ``length >= min_distance`` (set it to the
+    local radius to let the graph, not the metric, supervise long range).
+
+    ``sample(storage, batch_size)`` returns ``(start_index [B], info)`` with ``info`` keys ``"goal_index"``
+    (int64), ``"target_length"`` (float32, sum of weights), ``"target_hops"`` (int64) and, with
+    ``return_path``, ``"path"`` (int64 ``[B, Lmax]`` vertex slots start..goal, -1 padded). In a
+    ``TensorDictReplayBuffer`` these keys land in the sampled TensorDict (whose rows are the start vertices).
+    """
+
+    requires_shared_state = False
+
+    def __init__(self, min_distance: float = 0.0, sources_per_batch: int = 8, all_pairs_max_vertices: int = 2000,
+                 return_path: bool = False, include_self: bool = False):
+        super().__init__()
+        if not math.isfinite(float(min_distance)) or float(min_distance) < 0:
+            raise ValueError(f"min_distance must be finite and >= 0, got {min_distance!r}")
+        if int(sources_per_batch) < 1:
+            raise ValueError(f"sources_per_batch must be >= 1, got {sources_per_batch!r}")
+        self.min_distance = float(min_distance)
+        self.sources_per_batch = int(sources_per_batch)
+        self.all_pairs_max_vertices = int(all_pairs_max_vertices)
+        self.return_path = bool(return_path)
+        self.include_self = bool(include_self)
+        self._cache = None
+        self._rng = None
+
+    # ------------------------------------------------------------------------------------------ tables
+    @staticmethod
+    def _tables(storage, sources, live):
+        N = storage.capacity
+        col_of = np.full(N + 1, -1, np.int64)  # index N maps parent -1 to -1
+        col_of[live] = np.arange(live.size)
+        dist = np.empty((sources.size, live.size))
+        hops = np.empty((sources.size, live.size), np.int64)
+        par = np.empty((sources.size, live.size), np.int64)
+        chunk = max(1, (1 << 24) // max(N, 1))
+        for c in range(0, sources.size, chunk):
+            d, h, p = storage.shortest_lengths_from(sources[c:c + chunk])
+            dist[c:c + chunk] = d[:, live]
+            hops[c:c + chunk] = h[:, live]
+            pp = p[:, live]
+            par[c:c + chunk] = col_of[np.where(pp < 0, N, pp)]
+        return dist, hops, par
+
+    def _valid(self, dist, sources_col):
+        v = np.isfinite(dist) & (dist >= self.min_distance)
+        if not self.include_self:
+            v[np.arange(dist.shape[0]), sources_col] = False
+        return np.flatnonzero(v)
+
+    def _randint(self, high, n):
+        return torch.randint(high, (n,), generator=self._rng).numpy()
+
+    def sample(self, storage, batch_size: int):
+        if not isinstance(storage, EpisodicMemoryGraph):
+            raise TypeError(f"GoalPairSampler needs an EpisodicMemoryGraph storage, got {type(storage).__name__}")
+        live = np.nonzero(storage._arrays["live"])[0]
+        if live.size == 0:
+            raise RuntimeError("GoalPairSampler: the graph has no vertex")
+        if live.size <= self.all_pairs_max_vertices:
+            key = (storage.edge_version, id(storage))
+            if self._cache is None or self._cache[0] != key:
+                dist, hops, par = self._tables(storage, live, live)
+                flat = self._valid(dist, np.arange(live.size))
+                self._cache = (key, live, live, dist, hops, par, flat)
+            _, src_slots, cols, dist, hops, par, flat = self._cache
+        else:
+            pick = self._randint(live.size, self.sources_per_batch)
+            src_slots = live[pick]
+            dist, hops, par = self._tables(storage, src_slots, live)
+            flat = self._valid(dist, pick)
+            cols = live
+        if flat.size == 0:
+            raise RuntimeError("GoalPairSampler: no reachable (start, goal) pair with length >= "
+                               f"{self.min_distance} in the graph")
+        C = dist.shape[1]
+        pair = flat[self._randint(flat.size, int(batch_size))]
+        rows, gcol = pair // C, pair % C
+        info = {
+            "goal_index": torch.from_numpy(cols[gcol]),
+            "target_length": torch.from_numpy(dist[rows, gcol].astype(np.float32)),
+            "target_hops": torch.from_numpy(hops[rows, gcol]),
+        }
+        if self.return_path:
+            lmax = int(hops[rows, gcol].max()) + 1
+            out = np.full((rows.size, lmax), -1, np.int64)
+            K.paths_from_parents(par, rows.astype(np.int64), gcol.astype(np.int64), lmax, out)
+            info["path"] = torch.from_numpy(np.where(out >= 0, cols[np.maximum(out, 0)], -1))
+        return torch.from_numpy(src_slots[rows]), info
+
+    # ------------------------------------------------------------------------------------------ protocol
+    def _empty(self):
+        self._cache = None
+
+    def state_dict(self):
+        return {"min_distance": self.min_distance, "sources_per_batch": self.sources_per_batch,
+                "all_pairs_max_vertices": self.all_pairs_max_vertices, "return_path": self.return_path,
+                "include_self": self.include_self}
+
+    def load_state_dict(self, state_dict):
+        for k, v in state_dict.items():
+            setattr(self, k, type(getattr(self, k))(v))
+        self._cache = None
+
+    def dumps(self, path):
+        path = Path(path)
+        path.mkdir(parents=True, exist_ok=True)
+        with open(path / "sampler.json", "w") as f:
+            json.dump(self.state_dict(), f)
+
+    def loads(self, path):
+        with open(Path(path) / "sampler.json") as f:
+            self.load_state_dict(json.load(f))
+
+    def __repr__(self):
+        return (f"{type(self).__name__}(min_distance={self.min_distance}, sources_per_batch="
+                f"{self.sources_per_batch}, all_pairs_max_vertices={self.all_pairs_max_vertices})")

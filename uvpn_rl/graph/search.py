@@ -1,0 +1,152 @@
+"""Compiled priority search on the episodic memory graph (paper figure 5).
+
+One best-first search kernel, the priority picked by name:
+
+============ ===================== ==========================================
+name         priority              exact?
+============ ===================== ==========================================
+``bfs``      hops S                yes (fewest hops)
+``dijkstra`` length D              yes (shortest length)
+``greedy``   heuristic H           no (valid path)
+``astar``    D + w * H             yes for an admissible H and w = 1
+``uvpn``     learned value V       no (same kernel as greedy)
+``uvpn_star`` D + w * V            as astar
+============ ===================== ==========================================
+
+Counters: ``nodes_expanded`` = nodes popped from the frontier and expanded (the goal's pop is not counted),
+``nodes_generated`` = distinct nodes pushed on the frontier (the start included).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from . import _kernels as K
+
+PRIORITIES = ("bfs", "dijkstra", "greedy", "astar", "uvpn", "uvpn_star")
+_CODE = {"bfs": K.P_BFS, "dijkstra": K.P_DIJKSTRA, "greedy": K.P_GREEDY, "astar": K.P_ASTAR,
+         "uvpn": K.P_GREEDY, "uvpn_star": K.P_ASTAR}
+_NEEDS_HEURISTIC = ("greedy", "astar", "uvpn", "uvpn_star")
+
+
+def _as_index(x, name):
+    if isinstance(x, torch.Tensor):
+        if x.dtype.is_floating_point or x.dtype == torch.bool:
+            raise TypeError(f"{name} must be integer vertex indices, got dtype {x.dtype}")
+        a = x.detach().cpu().numpy()
+    else:
+        a = np.asarray(x)
+        if a.dtype.kind not in "iu":
+            raise TypeError(f"{name} must be integer vertex indices, got {x!r}")
+    return np.ascontiguousarray(a.reshape(-1).astype(np.int64))
+
+
+def plan(graph, start, goal, priority: str = "dijkstra", heuristic=None, heuristic_weight: float = 1.0,
+         mask_id=None, max_expansions: int | None = None, path_capacity: int = 256) -> TensorDict:
+    """Batched planning on ``graph`` (an :class:`~uvpn_rl.graph.EpisodicMemoryGraph`).
+
+    Args:
+        start, goal: int64 vertex indices ``[Q]`` (or scalars).
+        priority: one of :data:`PRIORITIES`.
+        heuristic: float ``[N]`` or ``[Q, N]`` (``N`` = capacity): per-vertex estimate toward each query's goal.
+            Required by greedy/astar/uvpn/uvpn_star.
+        heuristic_weight: ``w`` in ``D + w * H`` (weighted A*).
+        mask_id: ``None`` (no visited-edge mask), an int, or ``[Q]`` ints: visited edges of that mask are skipped.
+        max_expansions: stop a query (unreachable) after this many expansions.
+
+    Returns:
+        TensorDict with batch ``[Q]``: ``"path"`` int64 ``[Q, Lmax]`` (-1 padded), ``"path_hops"`` int64,
+        ``"path_length"`` float64 (sum of weights; inf when unreachable), ``"reachable"`` bool,
+        ``"nodes_expanded"`` and ``"nodes_generated"`` int64.
+    """
+    if priority not in _CODE:
+        raise ValueError(f"unknown priority {priority!r}; expected one of {PRIORITIES}")
+    N = graph.capacity
+    s = _as_index(start, "start")
+    g = _as_index(goal, "goal")
+    if s.shape != g.shape:
+        raise ValueError(f"start and goal must have the same number of queries, got {s.shape[0]} and {g.shape[0]}")
+    graph._check_live(s, "start")
+    graph._check_live(g, "goal")
+    Q = s.shape[0]
+    hw = float(heuristic_weight)
+    if not np.isfinite(hw) or hw < 0:
+        raise ValueError(f"heuristic_weight must be finite and >= 0, got {heuristic_weight!r}")
+    if priority in _NEEDS_HEURISTIC:
+        if heuristic is None:
+            raise ValueError(f"priority {priority!r} needs a heuristic of shape [N] or [Q, N]")
+        h = heuristic.detach().cpu().numpy() if isinstance(heuristic, torch.Tensor) else np.asarray(heuristic)
+        if h.dtype.kind != "f":
+            raise TypeError(f"heuristic must be a float array, got dtype {h.dtype}")
+        if h.ndim == 1:
+            h = h[None]
+        if h.ndim != 2 or h.shape[1] != N or h.shape[0] not in (1, Q):
+            raise ValueError(f"heuristic must have shape [{N}] or [{Q}, {N}], got {tuple(h.shape)}")
+        if np.isnan(h).any():
+            raise ValueError("heuristic contains NaN")
+        h = np.ascontiguousarray(h, dtype=np.float64)
+    else:
+        h = np.zeros((1, 1), np.float64)
+    if mask_id is None:
+        m = np.full(Q, -1, np.int64)
+    else:
+        m = _as_index(mask_id, "mask_id")
+        if m.shape[0] == 1:
+            m = np.repeat(m, Q)
+        if m.shape[0] != Q:
+            raise ValueError(f"mask_id must be an int or have {Q} entries, got {m.shape[0]}")
+        if ((m < 0) | (m >= graph.num_masks)).any():
+            raise ValueError(f"mask_id {m[(m < 0) | (m >= graph.num_masks)][0]} out of range [0, {graph.num_masks})")
+    me = -1 if max_expansions is None else int(max_expansions)
+    if max_expansions is not None and me < 0:
+        raise ValueError(f"max_expansions must be >= 0, got {max_expansions!r}")
+    lcap = max(2, min(int(path_capacity), N))
+    paths, lengths, res = _run(graph, s, g, _CODE[priority], h, hw, me, m, lcap)
+    over = np.nonzero(res[:, 4])[0]
+    if over.size:  # rerun the queries whose path did not fit
+        p2, l2, r2 = _run(graph, s[over], g[over], _CODE[priority], h[over] if h.shape[0] == Q and Q > 1 else h,
+                          hw, me, m[over], N)
+        paths = np.concatenate([paths, np.full((Q, N - lcap), -1, np.int64)], 1)
+        paths[over] = p2
+        lengths[over] = l2
+        res[over] = r2
+    hops = res[:, 1]
+    lmax = int(max(hops.max(initial=-1) + 1, 1))
+    return TensorDict(
+        path=torch.from_numpy(np.ascontiguousarray(paths[:, :lmax])),
+        path_hops=torch.from_numpy(hops.copy()),
+        path_length=torch.from_numpy(lengths),
+        reachable=torch.from_numpy(res[:, 0] == 1),
+        nodes_expanded=torch.from_numpy(res[:, 2].copy()),
+        nodes_generated=torch.from_numpy(res[:, 3].copy()),
+        batch_size=[Q],
+    )
+
+
+def _run(graph, s, g, code, h, hw, me, m, lcap):
+    Q = s.shape[0]
+    paths = np.full((Q, lcap), -1, np.int64)
+    lengths = np.empty(Q, np.float64)
+    res = np.zeros((Q, 5), np.int64)
+    a = graph._arrays
+    K.search_batch(a["nbr"], a["wgt"], a["dis"], a["visited"], m, a["live"], s, g, code, h, hw, me,
+                   paths, lengths, res)
+    return paths, lengths, res
+
+
+def shortest_lengths_from(graph, sources):
+    """Full single-source Dijkstra from each source (batched, parallel).
+
+    Returns ``(dist, hops, parent)`` numpy arrays ``[S, N]`` (float64 inf / -1 where unreachable); ties in
+    length are broken toward fewer hops."""
+    src = _as_index(sources, "sources")
+    graph._check_live(src, "sources")
+    N = graph.capacity
+    dist = np.empty((src.shape[0], N), np.float64)
+    hops = np.empty((src.shape[0], N), np.int64)
+    par = np.empty((src.shape[0], N), np.int64)
+    a = graph._arrays
+    K.sssp_batch(a["nbr"], a["wgt"], a["dis"], a["live"], src, dist, hops, par)
+    return dist, hops, par

@@ -1,0 +1,625 @@
+"""The episodic memory graph: a TorchRL tensor storage of vertices plus fixed-degree edge arrays."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import LazyTensorStorage
+
+from . import _kernels as K
+from . import search as _search
+
+_ARRAY_NAMES = ("nbr", "wgt", "act", "kind", "fail", "dis", "visited", "in_head", "in_next", "in_prev", "live",
+                "density", "free_stack", "free_top", "in_stack", "vert_action", "episode", "step")
+KIND_METRIC, KIND_TRAJECTORY, KIND_USER = 0, 1, 2
+
+
+class EpisodicMemoryGraph(LazyTensorStorage):
+    """Episodic memory graph as a TorchRL storage (paper sections 2.3, 2.4).
+
+    Vertices are rows of a lazily allocated TensorDict (any per-vertex keys: ``"observation"``,
+    ``"embedding"`` (float32 ``[D]``, the cached local-metric embedding), optional ``"position"``, ``"episode"``,
+    ``"step"``, ``"action"``). Edges are directed, kept in fixed-degree numpy arrays (see
+    :mod:`uvpn_rl.graph._kernels`): ``max_degree`` metric slots plus ``trajectory_degree`` slots reserved for
+    trajectory / user edges (so a trajectory edge is never dropped for a metric one), with reverse links so that
+    removing a vertex costs O(its degree).
+
+    Insertion (through :class:`DensityEvictionWriter` / :class:`NoveltyWriter`, or ``set``) links a new vertex
+    ``s`` to at most ``max_degree`` nearest live vertices ``t`` with ``r_min < d(s, t) < r_max`` (edge ``s->t``,
+    and ``t->s`` when ``t`` has a free metric slot or ``s`` is nearer than its farthest metric neighbour), and,
+    with ``trajectory_edges``, adds ``prev->s`` where ``prev`` is the vertex of the same episode at step - 1 (if
+    still in the graph), carrying ``prev``'s action.
+
+    Density: ``density[i] = sum over metric out-edges i->j of 1 / max(e_ij, density_eps) ** density_p``
+    (soft-disabled edges included), kept exact (recomputed from the row whenever it changes).
+
+    Args:
+        capacity: number of vertex slots (> 0).
+        max_degree: metric out-edges per vertex.
+        trajectory_degree: reserved trajectory / user out-edge slots per vertex.
+        r_max, r_min: metric edges only for ``r_min < d < r_max``.
+        metric: ``"l2"`` (exact L2 between embeddings; batched scans in matmul form) or a callable
+            ``metric(a [B, D], b [N, D]) -> [B, N]`` distances (torch tensors).
+        fail_threshold: soft pruning disables an edge after this many failures.
+        num_masks: number of visited-edge masks (one per planning query / env).
+        density_p, density_eps: density exponent (writers set ``density_p``) and the guard on ``e_ij = 0``.
+    """
+
+    def __init__(self, capacity: int, *, max_degree: int = 16, trajectory_degree: int = 2, r_max: float = math.inf,
+                 r_min: float = 0.0, metric: str | Callable = "l2", embedding_key="embedding", episode_key="episode",
+                 step_key="step", action_key="action", trajectory_edges: bool = True, fail_threshold: int = 1,
+                 num_masks: int = 1, density_p: float = 2.0, density_eps: float = 1e-6, device="cpu"):
+        if isinstance(capacity, bool) or not isinstance(capacity, (int, np.integer)) or capacity <= 0:
+            raise ValueError(f"capacity must be a positive int, got {capacity!r}")
+        for name, v in (("max_degree", max_degree), ("num_masks", num_masks), ("fail_threshold", fail_threshold)):
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"{name} must be an int >= 1, got {v!r}")
+        if isinstance(trajectory_degree, bool) or not isinstance(trajectory_degree, (int, np.integer)) \
+                or trajectory_degree < 0:
+            raise ValueError(f"trajectory_degree must be an int >= 0, got {trajectory_degree!r}")
+        r_min, r_max = float(r_min), float(r_max)
+        if math.isnan(r_min) or math.isnan(r_max) or r_min < 0:
+            raise ValueError(f"r_min must be >= 0 and r_max a number, got r_min={r_min!r}, r_max={r_max!r}")
+        if r_min > r_max:
+            raise ValueError(f"r_min={r_min!r} > r_max={r_max!r}")
+        if not (metric == "l2" or callable(metric)):
+            raise ValueError(f"metric must be 'l2' or a callable, got {metric!r}")
+        if torch.device(device).type != "cpu":
+            raise ValueError(f"EpisodicMemoryGraph keeps its edges on the CPU; device must be 'cpu', got {device!r}")
+        super().__init__(int(capacity), device=device)
+        self.capacity = int(capacity)
+        self.max_degree = int(max_degree)
+        self.trajectory_degree = int(trajectory_degree)
+        self.r_min, self.r_max = r_min, r_max
+        self.metric = metric
+        self.embedding_key, self.episode_key, self.step_key, self.action_key = (
+            embedding_key, episode_key, step_key, action_key)
+        self.trajectory_edges = bool(trajectory_edges)
+        self.fail_threshold = int(fail_threshold)
+        self.num_masks = int(num_masks)
+        self._set_p(density_p)
+        self.density_eps = float(density_eps)
+        self.edge_version = 0
+        self._alloc()
+
+    # ------------------------------------------------------------------------------------------------ internals
+    def _set_p(self, p):
+        p = float(p)
+        if not math.isfinite(p) or p <= 0:
+            raise ValueError(f"density exponent p must be finite and > 0, got {p!r}")
+        self.density_p = p
+
+    def _alloc(self):
+        N, Kt = self.capacity, self.max_degree + self.trajectory_degree
+        a = {
+            "nbr": np.full((N, Kt), -1, np.int64), "wgt": np.full((N, Kt), np.inf), "act": np.full((N, Kt), -1, np.int64),
+            "kind": np.zeros((N, Kt), np.int8), "fail": np.zeros((N, Kt), np.int64), "dis": np.zeros((N, Kt), bool),
+            "visited": np.zeros((self.num_masks, N, Kt), bool), "in_head": np.full(N, -1, np.int64),
+            "in_next": np.full(N * Kt, -1, np.int64), "in_prev": np.full(N * Kt, -1, np.int64),
+            "live": np.zeros(N, bool), "density": np.zeros(N, np.float64),
+            "free_stack": np.arange(N - 1, -1, -1, dtype=np.int64), "free_top": np.array([N], np.int64),
+            "in_stack": np.ones(N, bool), "vert_action": np.full(N, -1, np.int64),
+            "episode": np.full(N, -1, np.int64), "step": np.full(N, -1, np.int64),
+        }
+        self._arrays = a
+        self._traj_index = {}
+
+    def _bump_edges(self):
+        self.edge_version += 1
+
+    def _kargs(self):
+        a = self._arrays
+        return (a["nbr"], a["wgt"], a["act"], a["kind"], a["fail"], a["dis"], a["visited"], a["in_head"],
+                a["in_next"], a["in_prev"])
+
+    def _emb_table(self):
+        return self._storage.get(self.embedding_key).numpy()
+
+    def _check_live(self, idx: np.ndarray, name="index"):
+        bad = (idx < 0) | (idx >= self.capacity)
+        if bad.any():
+            raise IndexError(f"{name} {int(idx[bad][0])} out of range [0, {self.capacity})")
+        dead = ~self._arrays["live"][idx]
+        if dead.any():
+            raise IndexError(f"{name} {int(idx[dead][0])} is not a live vertex (empty or evicted slot)")
+
+    def _distances(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        if self.metric == "l2":
+            xx = (x * x).sum(-1, keepdim=True)
+            yy = (y * y).sum(-1)
+            d2 = torch.addmm(xx + yy, x, y.T, alpha=-2.0)
+            return d2.clamp_min_(0).sqrt_()
+        d = self.metric(x, y)
+        if not isinstance(d, torch.Tensor) or d.shape != (x.shape[0], y.shape[0]):
+            raise ValueError(f"metric must return a [{x.shape[0]}, {y.shape[0]}] tensor")
+        if torch.isnan(d).any() or (d < 0).any():
+            raise ValueError("metric returned NaN or negative distances")
+        return d
+
+    def _prep_data(self, data):
+        if not isinstance(data, TensorDictBase):
+            raise TypeError(f"EpisodicMemoryGraph stores TensorDicts, got {type(data).__name__}")
+        if data.batch_dims == 0:
+            data = data.unsqueeze(0)
+        if data.batch_dims != 1:
+            raise ValueError(f"expected a TensorDict with one batch dimension, got batch_size {data.batch_size}")
+        ek = self.embedding_key
+        if ek not in data.keys(True):
+            raise KeyError(f"data has no embedding key {ek!r}")
+        emb = data.get(ek)
+        if not emb.dtype.is_floating_point:
+            raise TypeError(f"embedding {ek!r} must be floating point, got dtype {emb.dtype}")
+        if emb.ndim != 2:
+            raise ValueError(f"embedding {ek!r} must have shape [B, D], got {tuple(emb.shape)}")
+        if self.initialized:
+            ref = self._storage.get(ek)
+            if emb.shape[-1] != ref.shape[-1]:
+                raise ValueError(f"embedding width {emb.shape[-1]} != stored width {ref.shape[-1]}")
+            if emb.dtype != ref.dtype:
+                raise TypeError(f"embedding dtype {emb.dtype} != stored dtype {ref.dtype}")
+        elif emb.dtype != torch.float32:
+            raise TypeError(f"embedding {ek!r} must be float32, got {emb.dtype}")
+        if not torch.isfinite(emb).all():
+            raise ValueError(f"embedding {ek!r} contains NaN or inf")
+        return data
+
+    def _int_col(self, data, key, B):
+        if key is None or key not in data.keys(True):
+            return None
+        v = data.get(key)
+        if v.dtype.is_floating_point:
+            v = v.round()
+        return np.ascontiguousarray(v.reshape(B, -1)[:, 0].cpu().numpy().astype(np.int64))
+
+    def _insert(self, data, *, slots=None, evict: bool = True, novelty_r: float = 0.0) -> torch.Tensor:
+        """Insert the rows of ``data`` (sequential semantics); returns the slot of each row (-1 = not stored)."""
+        data = self._prep_data(data)
+        B = data.shape[0]
+        if B == 0:
+            return torch.empty(0, dtype=torch.long)
+        if slots is not None:
+            forced = _search._as_index(slots, "cursor")
+            if forced.shape[0] != B:
+                raise ValueError(f"cursor has {forced.shape[0]} entries for {B} rows")
+            if ((forced < 0) | (forced >= self.capacity)).any():
+                raise IndexError(f"cursor {forced[(forced < 0) | (forced >= self.capacity)][0]} out of range")
+        else:
+            forced = np.full(B, -1, np.int64)
+        emb = data.get(self.embedding_key)
+        ep = self._int_col(data, self.episode_key, B)
+        st = self._int_col(data, self.step_key, B)
+        ac = self._int_col(data, self.action_key, B)
+        if not self.initialized:
+            self._init(data[0])
+        a = self._arrays
+        # previous step of the same episode
+        prev = np.full(B, -1, np.int64)
+        link_traj = self.trajectory_edges and ep is not None and st is not None and self.trajectory_degree > 0
+        if link_traj:
+            batch_map = {}
+            ti = self._traj_index
+            for b in range(B):
+                key = (int(ep[b]), int(st[b]) - 1)
+                bb = batch_map.get(key)
+                if bb is not None:
+                    prev[b] = -2 - bb
+                else:
+                    sl = ti.get(key)
+                    if sl is not None and a["live"][sl] and a["episode"][sl] == key[0] and a["step"][sl] == key[1]:
+                        prev[b] = sl
+                batch_map[(int(ep[b]), int(st[b]))] = b
+        table = self._emb_table()
+        new = np.ascontiguousarray(emb.detach().cpu().numpy())
+        use_pre = self.metric != "l2" or B >= 16
+        if use_pre:
+            x = emb.detach().to(self._storage.get(self.embedding_key).dtype)
+            tab = self._storage.get(self.embedding_key)
+            dmat = np.ascontiguousarray(self._distances(x, tab).numpy(), dtype=np.float64) if B * self.capacity \
+                <= 2 ** 26 else None
+            if dmat is None:  # huge: in chunks of rows
+                return torch.cat([self._insert(data[i:i + 1024], slots=None if slots is None else slots[i:i + 1024],
+                                               evict=evict, novelty_r=novelty_r) for i in range(0, B, 1024)])
+            dbat = np.ascontiguousarray(self._distances(x, x).numpy(), dtype=np.float64)
+        else:
+            dmat = np.zeros((1, 1))
+            dbat = np.zeros((1, 1))
+        new_action = ac if ac is not None else np.full(B, -1, np.int64)
+        out = np.empty(B, np.int64)
+        evicted = np.empty(B, np.int64)
+        old_ep, old_st = a["episode"].copy() if link_traj else None, a["step"].copy() if link_traj else None
+        hi = K.insert_batch(*self._kargs(), a["live"], a["density"], self.max_degree, self.density_p,
+                            self.density_eps, a["free_stack"], a["free_top"], a["in_stack"], table, a["vert_action"],
+                            new, new_action, forced, prev, dmat, dbat, use_pre, self.metric == "l2",
+                            self.r_min, self.r_max, float(novelty_r), bool(evict), link_traj, out, evicted)
+        ok = out >= 0
+        rows = np.nonzero(ok)[0]
+        if rows.size:
+            slots_t = torch.from_numpy(out[rows])
+            super().set(slots_t, data[torch.from_numpy(rows)], set_cursor=False)
+            self._len = max(self._len, int(hi) + 1)
+        # bookkeeping of the (episode, step) index
+        for s in evicted[evicted >= 0]:
+            if old_ep is not None:
+                self._traj_index.pop((int(old_ep[s]), int(old_st[s])), None)
+            a["episode"][s] = -1
+            a["step"][s] = -1
+        if ep is not None and st is not None:
+            a["episode"][out[rows]] = ep[rows]
+            a["step"][out[rows]] = st[rows]
+            if link_traj:
+                for r in rows:
+                    self._traj_index[(int(ep[r]), int(st[r]))] = int(out[r])
+        self._bump_edges()
+        self._last_evicted = torch.from_numpy(evicted)
+        return torch.from_numpy(out)
+
+    # ------------------------------------------------------------------------------------------ storage protocol
+    def set(self, cursor, data, *, set_cursor: bool = True):
+        """Write ``data`` at ``cursor`` (replacing whatever vertex is there) and link it into the graph."""
+        if isinstance(cursor, slice):
+            cursor = torch.arange(self.capacity)[cursor]
+        cursor = torch.as_tensor(cursor).reshape(-1)
+        if set_cursor:
+            self._set_last_cursor(cursor)
+        self._insert(data, slots=cursor, evict=False)
+
+    def _empty(self):
+        super()._empty()
+        self._alloc()
+        self._bump_edges()
+
+    def state_dict(self):
+        sd = super().state_dict()
+        sd["graph"] = {k: torch.from_numpy(v.copy()) for k, v in self._arrays.items()}
+        sd["graph_meta"] = self._meta()
+        return sd
+
+    def _meta(self):
+        return {"capacity": self.capacity, "max_degree": self.max_degree, "trajectory_degree": self.trajectory_degree,
+                "num_masks": self.num_masks, "density_p": self.density_p, "density_eps": self.density_eps,
+                "edge_version": self.edge_version, "r_min": self.r_min, "r_max": self.r_max}
+
+    def _load_meta_arrays(self, meta, arrays):
+        for k in ("capacity", "max_degree", "trajectory_degree", "num_masks"):
+            if int(meta[k]) != getattr(self, k):
+                raise ValueError(f"cannot load a graph with {k}={meta[k]} into one with {k}={getattr(self, k)}")
+        new = {}
+        for k in _ARRAY_NAMES:
+            v = arrays[k]
+            v = v.numpy() if isinstance(v, torch.Tensor) else np.asarray(v)
+            if v.shape != self._arrays[k].shape:
+                raise ValueError(f"graph array {k!r} has shape {v.shape}, expected {self._arrays[k].shape}")
+            new[k] = np.ascontiguousarray(v.astype(self._arrays[k].dtype, copy=True))
+        self._arrays = new
+        self.density_p, self.density_eps = float(meta["density_p"]), float(meta["density_eps"])
+        self.edge_version = int(meta["edge_version"]) + 1
+        self._traj_index = {}
+        ep, st, live = new["episode"], new["step"], new["live"]
+        for s in np.nonzero(live & (ep >= 0))[0]:
+            self._traj_index[(int(ep[s]), int(st[s]))] = int(s)
+
+    def load_state_dict(self, state_dict):
+        super().load_state_dict(state_dict)
+        self._load_meta_arrays(state_dict["graph_meta"], state_dict["graph"])
+        self._ensure_contiguous_storage()
+
+    def _ensure_contiguous_storage(self):
+        if self.initialized and self._storage is not None:
+            e = self._storage.get(self.embedding_key)
+            if not e.is_contiguous():
+                self._storage.set(self.embedding_key, e.contiguous())
+
+    def dumps(self, path):
+        path = Path(path)
+        path.mkdir(parents=True, exist_ok=True)
+        super().dumps(path)
+        import json
+        np.savez(path / "graph_arrays.npz", **self._arrays)
+        with open(path / "graph_meta.json", "w") as f:
+            json.dump(self._meta(), f)
+
+    def loads(self, path):
+        import json
+        path = Path(path)
+        super().loads(path)
+        with open(path / "graph_meta.json") as f:
+            meta = json.load(f)
+        with np.load(path / "graph_arrays.npz") as z:
+            self._load_meta_arrays(meta, {k: z[k] for k in _ARRAY_NAMES})
+        if self.initialized and self._storage is not None:
+            # decouple from the memory-mapped checkpoint files, so in-place kernel writes stay in memory
+            self._storage = self._storage.clone()
+
+    # ----------------------------------------------------------------------------------------------- vertices
+    @property
+    def num_vertices(self) -> int:
+        """Number of live vertices (``len(storage)`` is TorchRL's high-water mark)."""
+        return int(self._arrays["live"].sum())
+
+    def valid_mask(self) -> torch.Tensor:
+        """bool ``[capacity]``: live vertex slots."""
+        return torch.from_numpy(self._arrays["live"].copy())
+
+    def live_indices(self) -> torch.Tensor:
+        return torch.from_numpy(np.nonzero(self._arrays["live"])[0])
+
+    @property
+    def density(self) -> np.ndarray:
+        """float64 ``[capacity]`` densities (0 for empty slots). Read-only view."""
+        v = self._arrays["density"].view()
+        v.flags.writeable = False
+        return v
+
+    def density_from_scratch(self) -> np.ndarray:
+        """Densities recomputed from the edge arrays (reference for the incremental ones)."""
+        a = self._arrays
+        d = np.zeros(self.capacity)
+        M = self.max_degree
+        nb, w = a["nbr"][:, :M], a["wgt"][:, :M]
+        e = np.maximum(np.where(nb >= 0, w, 1.0), self.density_eps)
+        terms = np.where(nb >= 0, 1.0 / e ** self.density_p, 0.0)
+        for k in range(M):  # same summation order as the kernel
+            d += terms[:, k]
+        return np.where(a["live"], d, 0.0)
+
+    def remove_vertex(self, index) -> None:
+        """Remove vertices (and every edge into / out of them) in O(degree); their slots become free."""
+        idx = _search._as_index(index, "index")
+        self._check_live(idx, "index")
+        a = self._arrays
+        for s in idx:
+            self._traj_index.pop((int(a["episode"][s]), int(a["step"][s])), None)
+        K.remove_vertices(*self._kargs(), a["live"], a["density"], self.max_degree, self.density_p, self.density_eps,
+                          a["free_stack"], a["free_top"], a["in_stack"], idx)
+        a["episode"][idx] = -1
+        a["step"][idx] = -1
+        self._bump_edges()
+
+    def update_embeddings(self, index, emb) -> None:
+        """Overwrite the cached embeddings of live vertices (edges are refreshed by ``rebuild_metric_edges``)."""
+        idx = _search._as_index(index, "index")
+        self._check_live(idx, "index")
+        emb = torch.as_tensor(emb)
+        ref = self._storage.get(self.embedding_key)
+        if emb.dtype != ref.dtype:
+            raise TypeError(f"embedding dtype {emb.dtype} != stored dtype {ref.dtype}")
+        if emb.shape != (idx.shape[0], ref.shape[-1]):
+            raise ValueError(f"embeddings must have shape {(idx.shape[0], ref.shape[-1])}, got {tuple(emb.shape)}")
+        if not torch.isfinite(emb).all():
+            raise ValueError("embeddings contain NaN or inf")
+        ref[torch.from_numpy(idx)] = emb
+
+    def nearest(self, query_emb, k: int = 1):
+        """``k`` nearest live vertices of each query embedding ``[Q, D]`` (or ``[D]``): ``(index, distance)``
+        ``[Q, k]`` (index -1 / distance inf where fewer than ``k`` live vertices)."""
+        q = torch.as_tensor(query_emb)
+        squeeze = q.ndim == 1
+        q = q.reshape(1, -1) if squeeze else q
+        ref = self._storage.get(self.embedding_key) if self.initialized else None
+        if ref is None or self.num_vertices == 0:
+            raise RuntimeError("nearest() on an empty graph")
+        if q.ndim != 2 or q.shape[-1] != ref.shape[-1]:
+            raise ValueError(f"query embeddings must have shape [Q, {ref.shape[-1]}], got {tuple(q.shape)}")
+        if not q.dtype.is_floating_point or not torch.isfinite(q).all():
+            raise ValueError("query embeddings must be finite floats")
+        live = self.live_indices()
+        d = self._distances(q.to(ref.dtype), ref[live])
+        kk = min(int(k), live.numel())
+        dv, di = torch.topk(d, kk, dim=-1, largest=False)
+        idx = live[di]
+        if kk < k:
+            idx = torch.cat([idx, idx.new_full((q.shape[0], k - kk), -1)], 1)
+            dv = torch.cat([dv, dv.new_full((q.shape[0], k - kk), math.inf)], 1)
+        return (idx[0], dv[0]) if squeeze else (idx, dv)
+
+    # ------------------------------------------------------------------------------------------------- edges
+    def add_edges(self, src, dst, weight, action=None, kind: str = "user") -> torch.Tensor:
+        """Add directed edges (``kind="user"`` / ``"trajectory"`` go to the reserved slots, ``"metric"`` to the
+        metric slots). An existing edge ``src->dst`` in the same slot range is updated. A full row keeps its
+        heaviest edge unless the new one is lighter. Returns bool ``[E]``: stored."""
+        s = _search._as_index(src, "src")
+        d = _search._as_index(dst, "dst")
+        w = np.asarray(weight.detach().cpu() if isinstance(weight, torch.Tensor) else weight, np.float64).reshape(-1)
+        if w.shape[0] == 1 and s.shape[0] > 1:
+            w = np.repeat(w, s.shape[0])
+        if not (s.shape == d.shape == w.shape):
+            raise ValueError(f"src, dst and weight must have the same length, got {s.shape[0]}, {d.shape[0]}, "
+                             f"{w.shape[0]}")
+        if not np.isfinite(w).all() or (w < 0).any():
+            bad = w[~np.isfinite(w) | (w < 0)][0]
+            raise ValueError(f"edge weights must be finite and >= 0, got {bad!r}")
+        self._check_live(s, "src")
+        self._check_live(d, "dst")
+        if (s == d).any():
+            raise ValueError(f"self-loop {int(s[s == d][0])} -> {int(s[s == d][0])} not allowed")
+        a_ = np.full(s.shape[0], -1, np.int64) if action is None else _search._as_index(action, "action")
+        if a_.shape[0] == 1 and s.shape[0] > 1:
+            a_ = np.repeat(a_, s.shape[0])
+        if a_.shape != s.shape:
+            raise ValueError(f"action must have {s.shape[0]} entries, got {a_.shape[0]}")
+        kinds = {"metric": KIND_METRIC, "trajectory": KIND_TRAJECTORY, "user": KIND_USER}
+        if kind not in kinds:
+            raise ValueError(f"unknown edge kind {kind!r}; expected one of {tuple(kinds)}")
+        M, Kt = self.max_degree, self.max_degree + self.trajectory_degree
+        lo, hi = (0, M) if kind == "metric" else (M, Kt)
+        if hi <= lo:
+            raise ValueError("trajectory_degree=0: no room for trajectory/user edges")
+        a = self._arrays
+        stored = K.add_edges_kernel(*self._kargs(), a["density"], M, self.density_p, self.density_eps,
+                                    s, d, w, a_, kinds[kind], lo, hi)
+        self._bump_edges()
+        return torch.from_numpy(stored)
+
+    def _slots(self, i, j):
+        i = _search._as_index(i, "i")
+        j = _search._as_index(j, "j")
+        if i.shape != j.shape:
+            raise ValueError(f"i and j must have the same length, got {i.shape[0]} and {j.shape[0]}")
+        self._check_live(i, "i")
+        self._check_live(j, "j")
+        return i, j
+
+    def prune(self, i, j, soft: bool | None = None) -> torch.Tensor:
+        """The agent failed to traverse ``i->j``. Hard (``soft=False``): the edge(s) ``i->j`` are removed.
+        Soft: the failure count grows and the edge is disabled once it reaches ``fail_threshold``;
+        :meth:`record_success` restores it. ``soft=None`` means soft iff ``fail_threshold > 1``.
+        Returns bool ``[E]``: an edge ``i->j`` existed."""
+        i, j = self._slots(i, j)
+        soft = self.fail_threshold > 1 if soft is None else bool(soft)
+        a = self._arrays
+        found = np.zeros(i.shape[0], bool)
+        touched = set()
+        for e in range(i.shape[0]):
+            ks = np.nonzero(a["nbr"][i[e]] == j[e])[0]
+            found[e] = ks.size > 0
+            for k in ks:
+                if soft:
+                    a["fail"][i[e], k] += 1
+                    if a["fail"][i[e], k] >= self.fail_threshold:
+                        a["dis"][i[e], k] = True
+                else:
+                    K._unlink(*self._kargs(), i[e], k)
+                    touched.add(int(i[e]))
+        for u in touched:
+            a["density"][u] = K._row_density(a["nbr"], a["wgt"], self.max_degree, u, self.density_p,
+                                             self.density_eps)
+        self._bump_edges()
+        return torch.from_numpy(found)
+
+    def record_success(self, i, j) -> None:
+        """A traversal of ``i->j`` succeeded: reset its failure count and re-enable it."""
+        i, j = self._slots(i, j)
+        a = self._arrays
+        for e in range(i.shape[0]):
+            ks = a["nbr"][i[e]] == j[e]
+            a["fail"][i[e], ks] = 0
+            a["dis"][i[e], ks] = False
+        self._bump_edges()
+
+    def rebuild_metric_edges(self, embeddings=None, batch_size: int = 1024) -> None:
+        """Recompute every metric edge from the (optionally new) embeddings: each live vertex gets its
+        ``max_degree`` nearest live vertices within ``(r_min, r_max)``. ``embeddings``: ``[num_vertices, D]``
+        aligned with :meth:`live_indices`, or ``[capacity, D]``. Trajectory edge weights are recomputed with the
+        metric; user edges are kept as they are. Metric-edge failure counts and visited flags are reset."""
+        live = self.live_indices()
+        if not self.initialized or live.numel() == 0:
+            return
+        ref = self._storage.get(self.embedding_key)
+        if embeddings is not None:
+            e = torch.as_tensor(embeddings)
+            if e.dtype != ref.dtype:
+                raise TypeError(f"embedding dtype {e.dtype} != stored dtype {ref.dtype}")
+            if e.ndim != 2 or e.shape[-1] != ref.shape[-1] or e.shape[0] not in (live.numel(), self.capacity):
+                raise ValueError(f"embeddings must have shape [{live.numel()} or {self.capacity}, {ref.shape[-1]}],"
+                                 f" got {tuple(e.shape)}")
+            if not torch.isfinite(e[live] if e.shape[0] == self.capacity else e).all():
+                raise ValueError("embeddings contain NaN or inf")
+            ref[live] = e[live] if e.shape[0] == self.capacity else e
+        a = self._arrays
+        M = self.max_degree
+        tab = ref[live]
+        idx_all = np.full((live.numel(), M), -1, np.int64)
+        d_all = np.full((live.numel(), M), np.inf)
+        kk = min(M + 1, live.numel())
+        for c in range(0, live.numel(), batch_size):
+            d = self._distances(tab[c:c + batch_size], tab).to(torch.float64)
+            r = torch.arange(c, min(c + batch_size, live.numel()))
+            d[r - c, r] = math.inf
+            d[(d <= self.r_min) | (d >= self.r_max)] = math.inf
+            dv, di = torch.topk(d, kk, dim=-1, largest=False)
+            dv, di = dv[:, :M], di[:, :M]
+            di = torch.where(torch.isfinite(dv), live[di], torch.full_like(di, -1))
+            idx_all[c:c + batch_size, :di.shape[1]] = di.numpy()
+            d_all[c:c + batch_size, :dv.shape[1]] = dv.numpy()
+        K.clear_region(*self._kargs(), 0, M)
+        K.link_knn(*self._kargs(), a["live"], a["density"], M, self.density_p, self.density_eps,
+                   live.numpy().astype(np.int64), idx_all, d_all, ref.numpy(), self.metric == "l2")
+        if self.trajectory_degree:
+            if self.metric == "l2":
+                K.reweigh_trajectory(a["nbr"], a["wgt"], a["kind"], ref.numpy(), M, M + self.trajectory_degree)
+            else:
+                nb, kd = a["nbr"][:, M:], a["kind"][:, M:]
+                u, k = np.nonzero((nb >= 0) & (kd == KIND_TRAJECTORY))
+                if u.size:
+                    x, y = ref[torch.from_numpy(u)], ref[torch.from_numpy(nb[u, k])]
+                    w = torch.stack([self._distances(x[q:q + 1], y[q:q + 1])[0, 0] for q in range(u.size)])
+                    a["wgt"][u, k + M] = w.double().numpy()
+        self._bump_edges()
+
+    def neighbors(self, i, include_disabled: bool = False):
+        """Out-edges of vertex ``i``: ``(dst, weight, action, kind)`` tensors."""
+        i = _search._as_index(i, "i")
+        if i.shape[0] != 1:
+            raise ValueError("neighbors() takes a single vertex")
+        self._check_live(i, "i")
+        a = self._arrays
+        u = int(i[0])
+        m = a["nbr"][u] >= 0
+        if not include_disabled:
+            m &= ~a["dis"][u]
+        return (torch.from_numpy(a["nbr"][u][m]), torch.from_numpy(a["wgt"][u][m]),
+                torch.from_numpy(a["act"][u][m]), torch.from_numpy(a["kind"][u][m]))
+
+    def edge_list(self, include_disabled: bool = False):
+        """All edges: ``(src, dst, weight, action)`` tensors (disabled edges left out unless asked)."""
+        a = self._arrays
+        m = a["nbr"] >= 0
+        if not include_disabled:
+            m &= ~a["dis"]
+        u, k = np.nonzero(m)
+        return (torch.from_numpy(u.astype(np.int64)), torch.from_numpy(a["nbr"][u, k]),
+                torch.from_numpy(a["wgt"][u, k]), torch.from_numpy(a["act"][u, k]))
+
+    def edge_kinds(self, include_disabled: bool = False) -> torch.Tensor:
+        """Kinds (0 metric, 1 trajectory, 2 user) aligned with :meth:`edge_list`."""
+        a = self._arrays
+        m = a["nbr"] >= 0
+        if not include_disabled:
+            m &= ~a["dis"]
+        return torch.from_numpy(a["kind"][m])
+
+    # ----------------------------------------------------------------------------------------- visited masks
+    def _mask_ids(self, mask_ids):
+        if mask_ids is None:
+            return np.arange(self.num_masks)
+        m = _search._as_index(mask_ids, "mask_id")
+        if ((m < 0) | (m >= self.num_masks)).any():
+            raise ValueError(f"mask_id {int(m[(m < 0) | (m >= self.num_masks)][0])} out of range "
+                             f"[0, {self.num_masks})")
+        return m
+
+    def reset_visited(self, mask_ids=None) -> None:
+        """Clear visited-edge masks (all, or the given ids): call when the goal is reset."""
+        self._arrays["visited"][self._mask_ids(mask_ids)] = False
+
+    def mark_visited(self, i, j, mask_id=0) -> None:
+        """Mark the edge(s) ``i->j`` visited in mask ``mask_id`` (int or one per pair)."""
+        i, j = self._slots(i, j)
+        m = self._mask_ids(mask_id)
+        if m.shape[0] == 1:
+            m = np.repeat(m, i.shape[0])
+        if m.shape[0] != i.shape[0]:
+            raise ValueError(f"mask_id must be an int or have {i.shape[0]} entries")
+        a = self._arrays
+        for e in range(i.shape[0]):
+            a["visited"][m[e], i[e], a["nbr"][i[e]] == j[e]] = True
+
+    # ------------------------------------------------------------------------------------------------ search
+    def plan(self, start, goal, priority: str = "dijkstra", heuristic=None, heuristic_weight: float = 1.0,
+             mask_id=None, max_expansions: int | None = None) -> TensorDict:
+        """Batched planning; see :func:`uvpn_rl.graph.search.plan`."""
+        return _search.plan(self, start, goal, priority=priority, heuristic=heuristic,
+                            heuristic_weight=heuristic_weight, mask_id=mask_id, max_expansions=max_expansions)
+
+    def shortest_lengths_from(self, sources):
+        """Full Dijkstra from each source: ``(dist, hops, parent)`` numpy ``[S, capacity]``."""
+        return _search.shortest_lengths_from(self, sources)
+
+    def __repr__(self):
+        return (f"{type(self).__name__}(capacity={self.capacity}, vertices={self.num_vertices}, "
+                f"edges={int((self._arrays['nbr'] >= 0).sum())}, max_degree={self.max_degree})")

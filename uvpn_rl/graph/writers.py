@@ -1,0 +1,106 @@
+"""Writers for the episodic memory graph: constant space by density eviction, and novelty filtering."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import torch
+from torchrl.data.replay_buffers.writers import Writer
+
+from .storage import EpisodicMemoryGraph
+
+
+class DensityEvictionWriter(Writer):
+    """Inserts vertices into an :class:`EpisodicMemoryGraph`; when the graph is full each insertion first evicts
+    the live vertex of highest density ``w_i = sum_j 1 / e_ij^p`` (paper section 2.4).
+
+    Args:
+        p: density exponent (set on the storage at registration; densities are recomputed).
+        r_min: optional novelty radius: a row closer than ``r_min`` to a live vertex is not inserted.
+
+    ``extend(data)`` returns an int64 index aligned with ``data`` (-1 for rows not stored, including rows
+    evicted again later in the same batch), per TorchRL's writer contract; ``add`` returns an int.
+    """
+
+    def __init__(self, p: float = 2.0, r_min: float | None = None):
+        super().__init__()
+        p = float(p)
+        if not math.isfinite(p) or p <= 0:
+            raise ValueError(f"p must be finite and > 0, got {p!r}")
+        if r_min is not None and (not math.isfinite(float(r_min)) or float(r_min) < 0):
+            raise ValueError(f"r_min must be finite and >= 0, got {r_min!r}")
+        self.p = p
+        self.r_min = None if r_min is None else float(r_min)
+        self._write_count = 0
+        self._cursor = 0
+
+    _evict = True
+
+    def register_storage(self, storage) -> None:
+        if not isinstance(storage, EpisodicMemoryGraph):
+            raise TypeError(f"{type(self).__name__} needs an EpisodicMemoryGraph storage, got {type(storage).__name__}")
+        super().register_storage(storage)
+        if storage.density_p != self.p:
+            from . import _kernels as K
+
+            storage._set_p(self.p)
+            a = storage._arrays
+            K.recompute_all_densities(a["nbr"], a["wgt"], storage.max_degree, a["live"], a["density"],
+                                      storage.density_p, storage.density_eps)
+
+    def extend(self, data) -> torch.Tensor:
+        idx = self._storage._insert(data, evict=self._evict, novelty_r=self.r_min or 0.0)
+        n = int((idx >= 0).sum())
+        self._write_count += n
+        if n:
+            self._cursor = int(idx[idx >= 0][-1]) + 1
+            for ent in self._storage._attached_entities_iter():
+                ent.mark_update(idx[idx >= 0])
+        return idx
+
+    def add(self, data) -> int:
+        if data.batch_dims != 0:
+            raise ValueError(f"add() takes a single vertex (batch_size []), got batch_size {data.batch_size}")
+        return int(self.extend(data.unsqueeze(0))[0])
+
+    def _empty(self, empty_write_count: bool = True) -> None:
+        self._cursor = 0
+        if empty_write_count:
+            self._write_count = 0
+
+    def state_dict(self):
+        return {"_cursor": self._cursor, "_write_count": self._write_count, "p": self.p, "r_min": self.r_min}
+
+    def load_state_dict(self, state_dict):
+        self._cursor = int(state_dict["_cursor"])
+        self._write_count = int(state_dict["_write_count"])
+
+    def dumps(self, path):
+        path = Path(path)
+        path.mkdir(parents=True, exist_ok=True)
+        with open(path / "writer.json", "w") as f:
+            json.dump(self.state_dict(), f)
+
+    def loads(self, path):
+        with open(Path(path) / "writer.json") as f:
+            self.load_state_dict(json.load(f))
+
+    def __repr__(self):
+        return f"{type(self).__name__}(p={self.p}, r_min={self.r_min})"
+
+
+class NoveltyWriter(DensityEvictionWriter):
+    """Inserts a vertex only if it is at least ``r_min`` away from every live vertex (returns -1 otherwise), so
+    the graph stays uniform before it fills. When full: ``when_full="evict"`` evicts the densest vertex (as
+    :class:`DensityEvictionWriter`), ``"skip"`` drops the row (-1)."""
+
+    def __init__(self, r_min: float, *, p: float = 2.0, when_full: str = "evict"):
+        if r_min is None:
+            raise ValueError("NoveltyWriter needs r_min")
+        if when_full not in ("evict", "skip"):
+            raise ValueError(f"when_full must be 'evict' or 'skip', got {when_full!r}")
+        super().__init__(p=p, r_min=r_min)
+        self.when_full = when_full
+        self._evict = when_full == "evict"

@@ -427,7 +427,7 @@ def _search_one(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, h
     state = np.zeros(N, np.int8)  # 0 unseen, 1 open, 2 closed
     cap = 64
     hk = np.empty(cap, np.float64)
-    hc = np.empty(cap, np.int64)
+    hc = np.empty(cap, np.float64)  # tie-break: FIFO order, or deeper first (-g) for A*
     hn = np.empty(cap, np.int64)
     size = 0
     cnt = 0
@@ -442,7 +442,7 @@ def _search_one(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, h
         k0 = hw * heur[hrow, s]
     else:
         k0 = 0.0
-    size = _heap_push(hk, hc, hn, size, k0, cnt, s)
+    size = _heap_push(hk, hc, hn, size, k0, 0.0, s)
     cnt += 1
     found = False
     while size > 0:
@@ -509,7 +509,7 @@ def _search_one(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, h
             if size >= cap:
                 cap *= 2
                 hk2 = np.empty(cap, np.float64)
-                hc2 = np.empty(cap, np.int64)
+                hc2 = np.empty(cap, np.float64)
                 hn2 = np.empty(cap, np.int64)
                 hk2[:size] = hk[:size]
                 hc2[:size] = hc[:size]
@@ -517,7 +517,8 @@ def _search_one(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, h
                 hk = hk2
                 hc = hc2
                 hn = hn2
-            size = _heap_push(hk, hc, hn, size, newkey, cnt, v)
+            tie = -ng if prio == P_ASTAR else float(cnt)
+            size = _heap_push(hk, hc, hn, size, newkey, tie, v)
             cnt += 1
     res[2] = expanded
     res[3] = generated
@@ -583,11 +584,11 @@ def _sssp_one(nbr, wgt, dis, live, s, dist, hops, par):
     done = np.zeros(N, np.bool_)
     cap = 64
     hk = np.empty(cap, np.float64)
-    hc = np.empty(cap, np.int64)
+    hc = np.empty(cap, np.float64)
     hn = np.empty(cap, np.int64)
     dist[s] = 0.0
     hops[s] = 0
-    size = _heap_push(hk, hc, hn, 0, 0.0, 0, s)
+    size = _heap_push(hk, hc, hn, 0, 0.0, 0.0, s)
     while size > 0:
         key = hk[0]
         u = hn[0]
@@ -612,7 +613,7 @@ def _sssp_one(nbr, wgt, dis, live, s, dist, hops, par):
                     if size >= cap:
                         cap *= 2
                         hk2 = np.empty(cap, np.float64)
-                        hc2 = np.empty(cap, np.int64)
+                        hc2 = np.empty(cap, np.float64)
                         hn2 = np.empty(cap, np.int64)
                         hk2[:size] = hk[:size]
                         hc2[:size] = hc[:size]
@@ -620,7 +621,7 @@ def _sssp_one(nbr, wgt, dis, live, s, dist, hops, par):
                         hk = hk2
                         hc = hc2
                         hn = hn2
-                    size = _heap_push(hk, hc, hn, size, ng, hops[v], v)
+                    size = _heap_push(hk, hc, hn, size, ng, float(hops[v]), v)
 
 
 @njit(cache=True, nogil=True, parallel=True)

@@ -241,6 +241,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         if rows.size:
             slots_t = torch.from_numpy(out[rows])
             super().set(slots_t, data[torch.from_numpy(rows)], set_cursor=False)
+            self._set_last_cursor(slots_t)
             self._len = max(self._len, int(hi) + 1)
         # bookkeeping of the (episode, step) index
         for s in evicted[evicted >= 0]:

@@ -1,0 +1,367 @@
+"""EpisodicMemoryGraph storage, writers and sampler: invariants, round trips, TorchRL composition, bad input."""
+
+import logging
+import math
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings, strategies as st
+from tensordict import TensorDict
+from torchrl.data import ReplayBuffer, TensorDictReplayBuffer
+
+from uvpn_rl.graph import DensityEvictionWriter, EpisodicMemoryGraph, GoalPairSampler, NoveltyWriter
+
+D = 4
+logging.getLogger("torchrl").setLevel(logging.WARNING)
+
+
+def make_td(rng, n, episode=0, step0=0, dim=D):
+    e = torch.from_numpy(rng.uniform(0, 1, (n, dim)).astype(np.float32))
+    return TensorDict(embedding=e, observation=e * 2, episode=torch.full((n,), episode, dtype=torch.long),
+                      step=torch.arange(step0, step0 + n), action=torch.from_numpy(rng.integers(0, 5, n)),
+                      batch_size=[n])
+
+
+def make_rb(cap=40, writer=None, sampler=None, **kw):
+    kw.setdefault("max_degree", 5)
+    kw.setdefault("r_max", 0.6)
+    return TensorDictReplayBuffer(storage=EpisodicMemoryGraph(cap, **kw), writer=writer or DensityEvictionWriter(),
+                                  sampler=sampler or GoalPairSampler(), batch_size=16)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def warm():
+    rb = make_rb()
+    rb.extend(make_td(np.random.default_rng(0), 60))
+    rb.add(make_td(np.random.default_rng(1), 1)[0])
+    rb.storage.prune([0], [1])
+    rb.sample()
+
+
+def check_invariants(g: EpisodicMemoryGraph):
+    a = g._arrays
+    live, nbr = a["live"], a["nbr"]
+    N, Kt = nbr.shape
+    assert g.num_vertices <= g.capacity
+    # no edge touches an empty / evicted slot
+    assert (nbr[~live] == -1).all()
+    assert live[nbr[nbr >= 0]].all()
+    assert (np.isfinite(a["wgt"][nbr >= 0])).all() and (a["wgt"][nbr >= 0] >= 0).all()
+    assert (nbr != np.arange(N)[:, None]).all(), "self loop"
+    # metric slots hold no duplicates
+    for u in np.nonzero(live)[0]:
+        row = nbr[u, : g.max_degree]
+        row = row[row >= 0]
+        assert row.size == np.unique(row).size
+    # reverse links list exactly the slots pointing into each vertex
+    for v in range(N):
+        got = []
+        e = a["in_head"][v]
+        while e >= 0:
+            got.append(e)
+            e = a["in_next"][e]
+        want = np.nonzero(nbr.reshape(-1) == v)[0]
+        assert sorted(got) == sorted(want.tolist())
+    # densities equal a from-scratch recomputation
+    np.testing.assert_allclose(g.density, g.density_from_scratch(), rtol=1e-12, atol=0)
+    # trajectory edges join consecutive steps of one episode and carry the earlier step's action
+    u, k = np.nonzero((nbr >= 0) & (a["kind"] == 1))
+    if u.size:
+        v = nbr[u, k]
+        assert (a["episode"][u] == a["episode"][v]).all() and (a["step"][v] == a["step"][u] + 1).all()
+        assert (a["act"][u, k] == a["vert_action"][u]).all()
+        assert (k >= g.max_degree).all()
+    # metric edges within (r_min, r_max)
+    m = (nbr[:, : g.max_degree] >= 0)
+    w = a["wgt"][:, : g.max_degree][m]
+    assert ((w > g.r_min) & (w < g.r_max)).all()
+    # the free stack never holds a live slot as free without the flag
+    top = a["free_top"][0]
+    assert a["in_stack"][a["free_stack"][:top]].all()
+
+
+def graph_state(g):
+    return {k: v.copy() for k, v in g._arrays.items()}, (g._storage.clone() if g._storage is not None else None)
+
+
+def assert_same_graph(g1, g2):
+    for k, v in g1._arrays.items():
+        np.testing.assert_array_equal(v, g2._arrays[k], err_msg=k)
+    assert (g1._storage == g2._storage).all()
+    assert len(g1) == len(g2)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from([2.0, 1.0, 3.0]), st.integers(1, 3))
+def test_random_operation_sequences_keep_invariants(seed, p, fail_threshold):
+    rng = np.random.default_rng(seed)
+    cap = int(rng.integers(5, 30))
+    rb = make_rb(cap, writer=DensityEvictionWriter(p=p), fail_threshold=fail_threshold, num_masks=2,
+                 r_min=float(rng.choice([0.0, 0.05])))
+    g = rb.storage
+    step = {0: 0, 1: 0}
+    for _ in range(40):
+        op = rng.choice(["extend", "add", "add", "remove", "prune", "restore", "rebuild", "edges", "visit"])
+        live = g.live_indices().numpy()
+        if op == "extend" or live.size < 2:
+            ep = int(rng.integers(0, 2))
+            n = int(rng.integers(1, 40))
+            rb.extend(make_td(rng, n, ep, step[ep]))
+            step[ep] += n + int(rng.integers(0, 2))  # sometimes a gap: no trajectory edge
+        elif op == "add":
+            full = g.num_vertices == g.capacity
+            before = g.density.copy()
+            ep = int(rng.integers(0, 2))
+            idx = rb.add(make_td(rng, 1, ep, step[ep])[0])
+            step[ep] += 1
+            ev = int(g._last_evicted[0])
+            if full:
+                assert ev >= 0 and before[ev] == before[live].max(), "evicted vertex had the max density"
+                assert ev == idx
+            else:
+                assert ev == -1
+        elif op == "remove":
+            g.remove_vertex(live[rng.integers(0, live.size, 1)])
+        elif op in ("prune", "restore", "visit"):
+            src, dst, _, _ = g.edge_list(include_disabled=True)
+            if src.numel():
+                e = rng.integers(0, src.numel(), 3)
+                if op == "prune":
+                    g.prune(src[e], dst[e], soft=bool(rng.integers(0, 2)))
+                elif op == "restore":
+                    g.record_success(src[e], dst[e])
+                else:
+                    g.mark_visited(src[e], dst[e], mask_id=int(rng.integers(0, 2)))
+        elif op == "rebuild":
+            new = None if rng.random() < 0.5 else torch.from_numpy(rng.uniform(0, 1, (live.size, D)).astype(np.float32))
+            g.rebuild_metric_edges(new)
+        elif op == "edges":
+            i, j = live[rng.integers(0, live.size, 4)], live[rng.integers(0, live.size, 4)]
+            keep = i != j
+            g.add_edges(i[keep], j[keep], rng.uniform(0.1, 1, 4)[keep], action=np.arange(4)[keep])
+        check_invariants(g)
+    if g.edge_list()[0].numel() > 0:
+        start, info = rb.sampler.sample(g, 32)
+        dist, _, _ = g.shortest_lengths_from(start)
+        np.testing.assert_allclose(info["target_length"].numpy(), dist[np.arange(32), info["goal_index"].numpy()]
+                                   .astype(np.float32))
+
+
+def test_batch_insertion_equals_one_at_a_time():
+    rng = np.random.default_rng(5)
+    td = make_td(rng, 300)
+    a, b = make_rb(64, r_max=math.inf), make_rb(64, r_max=math.inf)
+    out_a = a.extend(td)
+    out_b = torch.tensor([b.add(td[i]) for i in range(300)])
+    assert_same_graph(a.storage, b.storage)
+    # a row evicted later in the same batch is reported -1; the others match the one-at-a-time slots
+    final = {int(s): i for i, s in enumerate(out_b.tolist())}
+    expect = torch.tensor([s if final[s] == i else -1 for i, s in enumerate(out_b.tolist())])
+    assert torch.equal(out_a, expect)
+
+
+def test_trajectory_edges_and_metric_edges():
+    g = EpisodicMemoryGraph(10, max_degree=2, trajectory_degree=1, r_max=1.5)
+    rb = TensorDictReplayBuffer(storage=g, writer=DensityEvictionWriter(), batch_size=2)
+    x = torch.tensor([[0.0, 0], [1, 0], [2, 0], [10, 0]])
+    td = TensorDict(embedding=x, episode=torch.tensor([3, 3, 3, 3]), step=torch.tensor([0, 1, 2, 3]),
+                    action=torch.tensor([7, 8, 9, 1]), batch_size=[4])
+    rb.extend(td[:2])
+    rb.extend(td[2:])
+    dst, w, act, kind = g.neighbors(1)
+    assert sorted(zip(dst.tolist(), kind.tolist())) == [(0, 0), (2, 0), (2, 1)]
+    assert act[(dst == 2) & (kind == 1)].item() == 8
+    dst, w, act, kind = g.neighbors(2)  # trajectory edge to the far vertex 3 despite r_max
+    assert (3, 1) in list(zip(dst.tolist(), kind.tolist())) and w[dst == 3].item() == pytest.approx(8.0)
+    out = g.plan([0], [3], "bfs")
+    assert out["path"][0].tolist() == [0, 1, 2, 3]
+    # nearest
+    i, d = g.nearest(torch.tensor([[1.9, 0.0]]), k=2)
+    assert i.tolist() == [[2, 1]] and d[0, 0].item() == pytest.approx(0.1, abs=1e-5)
+
+
+def test_soft_prune_and_restore():
+    g = EpisodicMemoryGraph(5, max_degree=2, r_max=1.5, fail_threshold=2, trajectory_edges=False)
+    g.set(torch.arange(3), TensorDict(embedding=torch.tensor([[0.0], [1.0], [2.0]]), batch_size=[3]))
+    assert g.plan([0], [2], "dijkstra")["reachable"].item()
+    g.prune([1], [2])  # soft by default (threshold 2): one failure, still enabled
+    assert g.plan([0], [2], "dijkstra")["reachable"].item()
+    g.prune([1], [2])
+    assert not g.plan([0], [2], "dijkstra")["reachable"].item()
+    assert g._arrays["fail"][1][g._arrays["nbr"][1] == 2].item() == 2
+    g.record_success([1], [2])
+    assert g.plan([0], [2], "dijkstra")["reachable"].item()
+    g.prune([1], [2], soft=False)
+    assert 2 not in g.neighbors(1)[0].tolist()
+    with pytest.raises(IndexError):
+        g.record_success([1], [4])
+
+
+def test_visited_mask_reset():
+    g = EpisodicMemoryGraph(5, max_degree=2, r_max=1.5, num_masks=2, trajectory_edges=False)
+    g.set(torch.arange(3), TensorDict(embedding=torch.tensor([[0.0], [1.0], [2.0]]), batch_size=[3]))
+    g.mark_visited([0], [1], mask_id=1)
+    assert not g.plan([0], [2], "bfs", mask_id=1)["reachable"].item()
+    assert g.plan([0], [2], "bfs", mask_id=0)["reachable"].item()
+    g.reset_visited([1])
+    assert g.plan([0], [2], "bfs", mask_id=1)["reachable"].item()
+
+
+def test_novelty_writer():
+    rng = np.random.default_rng(2)
+    rb = make_rb(200, writer=NoveltyWriter(0.2))
+    td = make_td(rng, 150)
+    idx = rb.extend(td)
+    g = rb.storage
+    assert idx.shape == (150,) and (idx == -1).any() and (idx >= 0).any()
+    e = g._storage["embedding"][g.live_indices()]
+    d = torch.cdist(e, e) + torch.eye(len(e)) * 10
+    assert d.min() >= 0.2 - 1e-5  # uniform: no two vertices closer than r_min
+    assert (rb.extend(td[idx >= 0]) == -1).all()  # nothing novel the second time
+    full = make_rb(5, writer=NoveltyWriter(0.01, when_full="skip"))
+    out = full.extend(make_td(rng, 10))
+    assert (out[:5] >= 0).all() and (out[5:] == -1).all() and full.storage.num_vertices == 5
+
+
+def test_sampler_targets_paths_and_cache():
+    rng = np.random.default_rng(4)
+    for cap, apm in ((60, 2000), (60, 10)):  # cached all-pairs / few sources
+        rb = make_rb(cap, sampler=GoalPairSampler(min_distance=0.3, all_pairs_max_vertices=apm, return_path=True))
+        rb.extend(make_td(rng, 80))
+        g = rb.storage
+        s = rb.sample()
+        start, goal = s["index"], s["goal_index"]
+        assert (start != goal).all() and (s["target_length"] >= 0.3).all()
+        dist, hops, _ = g.shortest_lengths_from(start)
+        np.testing.assert_allclose(s["target_length"].numpy(), dist[np.arange(16), goal.numpy()].astype(np.float32))
+        np.testing.assert_array_equal(s["target_hops"].numpy(), hops[np.arange(16), goal.numpy()])
+        for q in range(16):
+            p = s["path"][q][s["path"][q] >= 0].tolist()
+            assert p[0] == start[q] and p[-1] == goal[q] and len(p) == s["target_hops"][q] + 1
+            assert all(b in g.neighbors(a)[0].tolist() for a, b in zip(p[:-1], p[1:]))
+        # the cache is refreshed when the edges change
+        v = g.edge_version
+        g.prune(torch.tensor(p[:-1]), torch.tensor(p[1:]), soft=False)
+        assert g.edge_version > v
+        s2 = rb.sample()
+        d2, _, _ = g.shortest_lengths_from(s2["index"])
+        np.testing.assert_allclose(s2["target_length"].numpy(), d2[np.arange(16), s2["goal_index"].numpy()]
+                                   .astype(np.float32))
+    empty = EpisodicMemoryGraph(4, r_max=0.0, trajectory_edges=False)
+    empty.set([0, 1], make_td(rng, 2))
+    with pytest.raises(RuntimeError, match="reachable"):
+        GoalPairSampler().sample(empty, 4)
+
+
+def test_dumps_loads_and_state_dict_round_trip(tmp_path):
+    rng = np.random.default_rng(6)
+    rb = make_rb(30, num_masks=2, fail_threshold=2)
+    rb.extend(make_td(rng, 50))
+    g = rb.storage
+    src, dst, _, _ = g.edge_list()
+    g.prune(src[:3], dst[:3])
+    g.prune(src[:1], dst[:1])
+    g.mark_visited(src[3:6], dst[3:6], mask_id=1)
+    rb.dumps(tmp_path / "rb")
+    rb2 = make_rb(30, num_masks=2, fail_threshold=2)
+    rb2.loads(tmp_path / "rb")
+    assert_same_graph(g, rb2.storage)
+    assert rb2.storage.edge_version != 0 and rb2.writer._write_count == rb.writer._write_count
+    rb3 = make_rb(30, num_masks=2, fail_threshold=2)
+    rb3.load_state_dict(rb.state_dict())
+    assert_same_graph(g, rb3.storage)
+    # the restored graphs keep evolving exactly like the original
+    more = make_td(rng, 20, episode=0, step0=50)
+    for r in (rb, rb2, rb3):
+        r.extend(more)
+    assert_same_graph(rb.storage, rb2.storage)
+    assert_same_graph(rb.storage, rb3.storage)
+    check_invariants(rb2.storage)
+    # loading into a graph of another shape is refused
+    with pytest.raises(ValueError, match="max_degree"):
+        make_rb(30, num_masks=2, max_degree=3).load_state_dict(rb.state_dict())
+
+
+def test_plain_replay_buffer_composition():
+    rng = np.random.default_rng(7)
+    rb = ReplayBuffer(storage=EpisodicMemoryGraph(50, max_degree=6, r_max=0.7), writer=DensityEvictionWriter(),
+                      sampler=GoalPairSampler(), batch_size=8)
+    idx = rb.extend(make_td(rng, 70))
+    assert idx.shape == (70,) and len(rb) == 50 and rb.storage.num_vertices == 50
+    data, info = rb.sample(return_info=True)
+    assert data.batch_size == (8,) and set(info) >= {"goal_index", "target_length", "target_hops", "index"}
+    assert torch.equal(data["embedding"], rb.storage._storage["embedding"][info["index"]])
+    # a TorchRL round-robin writer also works with the graph (set() links edges at the given slots)
+    from torchrl.data import RoundRobinWriter
+
+    rr = ReplayBuffer(storage=EpisodicMemoryGraph(20, max_degree=4, r_max=0.7), writer=RoundRobinWriter(),
+                      batch_size=4)
+    rr.extend(make_td(rng, 30))
+    check_invariants(rr.storage)
+    assert rr.storage.num_vertices == 20
+
+
+def test_bad_input_leaves_graph_unchanged():
+    rng = np.random.default_rng(8)
+    for bad in (0, -3, 2.5, True):
+        with pytest.raises(ValueError, match=str(bad)):
+            EpisodicMemoryGraph(bad)
+    with pytest.raises(ValueError, match="r_min"):
+        EpisodicMemoryGraph(5, r_min=2.0, r_max=1.0)
+    with pytest.raises(ValueError, match="metric"):
+        EpisodicMemoryGraph(5, metric="cosine")
+    with pytest.raises(ValueError, match="p must"):
+        DensityEvictionWriter(p=-1)
+    rb = make_rb(20, fail_threshold=2)
+    rb.extend(make_td(rng, 25))
+    g = rb.storage
+    before = graph_state(g)
+
+    def unchanged():
+        arrays, storage = before
+        for k, v in arrays.items():
+            np.testing.assert_array_equal(v, g._arrays[k], err_msg=k)
+        assert (storage == g._storage).all()
+
+    td = make_td(rng, 3)
+    with pytest.raises(ValueError, match="width 5"):
+        rb.extend(make_td(rng, 3, dim=5))
+    with pytest.raises(TypeError, match="float64"):
+        rb.extend(td.clone().set("embedding", td["embedding"].double()))
+    with pytest.raises(TypeError, match="int64"):
+        rb.extend(td.clone().set("embedding", td["embedding"].long()))
+    for v in (math.nan, math.inf):
+        t = td.clone()
+        t["embedding"][1, 0] = v
+        with pytest.raises(ValueError, match="NaN or inf"):
+            rb.extend(t)
+    live = g.live_indices().numpy()
+    for w in (math.nan, math.inf, -1.0):
+        with pytest.raises(ValueError, match="weight"):
+            g.add_edges(live[:2], live[1:3], [0.5, w])
+    with pytest.raises(IndexError, match="99"):
+        g.add_edges([live[0]], [99], [0.5])
+    with pytest.raises(IndexError, match="99"):
+        g.prune([99], [live[0]])
+    with pytest.raises(IndexError, match="-1"):
+        g.neighbors(-1)
+    with pytest.raises(ValueError, match="shape"):
+        g.update_embeddings(live[:2], torch.zeros(3, D))
+    with pytest.raises(ValueError, match="NaN"):
+        g.update_embeddings(live[:1], torch.full((1, D), math.nan))
+    with pytest.raises(ValueError, match="shape"):
+        g.rebuild_metric_edges(torch.zeros(3, D))
+    with pytest.raises(ValueError, match="mask_id"):
+        g.mark_visited(live[:1], live[1:2], mask_id=4)
+    with pytest.raises(ValueError, match="unknown priority"):
+        g.plan(live[:1], live[1:2], "a*")
+    unchanged()
+    # evicted vertex: indices of removed slots are rejected
+    g.remove_vertex(live[:1])
+    with pytest.raises(IndexError, match="not a live vertex"):
+        g.neighbors(live[0])
+    with pytest.raises(IndexError, match="not a live vertex"):
+        g.plan(live[:1], live[1:2], "dijkstra")
+    with pytest.raises(IndexError, match="not a live vertex"):
+        g.remove_vertex(live[:1])

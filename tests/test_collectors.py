@@ -129,6 +129,18 @@ def test_single_collector():
     print(f"\n[collector single tick] {rate:.0f} frames/s")
 
 
+def test_single_collector_writes_into_replay_buffer():
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+
+    rb = ReplayBuffer(storage=LazyTensorStorage(1000))
+    collector = make_collector(CollectorConfig(kind="single", frames_per_batch=50, total_frames=200), TickEnv,
+                               replay_buffer=rb)
+    assert all(batch is None for batch in collector)  # the collector writes, the loop gets None
+    shutdown(collector)
+    assert len(rb) == 200
+    _check_tick(rb[:200])
+
+
 def test_multi_async_collector_spawned():
     cfg = CollectorConfig(kind="multi_async", num_workers=2, frames_per_batch=50, total_frames=600)
     collector = make_collector(cfg, TickEnv)

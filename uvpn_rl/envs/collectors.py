@@ -13,8 +13,10 @@ Example (plain Python; a Hydra/OmegaConf ``collector`` node works the same way):
             ...
         shutdown(collector)
 
-``create_env_fn`` must be picklable for the multi-process and Ray kinds (spawned workers import it): a
-module-level callable, a :class:`functools.partial` of one, or a :class:`~torchrl.envs.EnvCreator`.
+``create_env_fn`` is shipped to the workers of the multi-process and Ray kinds with cloudpickle (torchrl wraps
+it): a module-level callable, a :class:`functools.partial` of one, an :class:`~torchrl.envs.EnvCreator`, or a
+lambda. Names defined in importable modules are pickled by reference, so the workers must be able to import them
+(local Ray workers get the driver's ``sys.path``; cluster workers need the package installed).
 """
 
 from __future__ import annotations
@@ -176,7 +178,7 @@ def make_collector(
 
     Args:
         cfg: a :class:`CollectorConfig` or a mapping with its field names.
-        create_env_fn: a zero-argument env constructor; picklable for the multi-process/Ray kinds.
+        create_env_fn: a zero-argument env constructor (cloudpickle-able for the multi-process/Ray kinds).
         policy: a TensorDict policy (e.g. a ``TensorDictModule``); ``None`` -> a random policy drawn from
             the env's action spec (torchrl's ``RandomPolicy``, built inside each worker).
         replay_buffer: optional; the collector then writes into it and yields ``None``. For ``kind="ray"``

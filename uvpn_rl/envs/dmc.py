@@ -502,7 +502,16 @@ def make_dmc_env(
         device: device of the output tensors (the simulation runs on CPU).
 
     Returns:
-        a :class:`GoalDMControlEnv` that passes ``torchrl.envs.utils.check_env_specs``.
+        a :class:`GoalDMControlEnv` that passes ``torchrl.envs.utils.check_env_specs``. Goals are drawn at
+        each reset from the seeded generator, or requested by the caller:
+        ``env.reset(TensorDict({"desired_goal_position": xy}))`` (or ``env.reset(desired_goal_position=xy)``;
+        also ``"desired_goal_qpos"`` and ``"init_qpos"``, see :class:`GoalDMControlEnv`).
+
+    Example:
+        >>> env = make_dmc_env("point_mass", seed=0)
+        >>> td = env.reset(desired_goal_position=[0.1, -0.2])
+        >>> td["goal"]  # the observation of the mass at rest at the goal
+        tensor([ 0.1000, -0.2000,  0.0000,  0.0000])
     """
     if num_directions != 8:
         raise ValueError(f"num_directions={num_directions!r}: only the fixed 8-direction action set is supported.")

@@ -66,12 +66,17 @@ class FixedAction(nn.Module):
 
 
 def _drain(collector):
-    """Returns the batches and the frame rate measured after the first batch (start-up excluded)."""
+    """Returns the batches and the frame rate measured after the first batch (start-up excluded).
+
+    Always shuts the collector down (and a Ray runtime that make_collector started), even on failure."""
     batches, t0 = [], None
-    for batch in collector:
-        batches.append(batch.clone())
-        if t0 is None:
-            t0 = time.perf_counter()
+    try:
+        for batch in collector:
+            batches.append(batch.clone())
+            if t0 is None:
+                t0 = time.perf_counter()
+    finally:
+        shutdown(collector)
     rest = sum(b.numel() for b in batches[1:])
     rate = rest / max(time.perf_counter() - t0, 1e-9) if len(batches) > 1 else float("nan")
     return batches, rate
@@ -121,7 +126,6 @@ def test_single_collector():
     collector = make_collector(cfg, TickEnv)
     assert type(collector) is Collector
     batches, rate = _drain(collector)
-    shutdown(collector)
     assert sum(b.numel() for b in batches) == 400 and all(b.shape == (50,) for b in batches)
     for b in batches:
         _check_tick(b)
@@ -135,8 +139,10 @@ def test_single_collector_writes_into_replay_buffer():
     rb = ReplayBuffer(storage=LazyTensorStorage(1000))
     collector = make_collector(CollectorConfig(kind="single", frames_per_batch=50, total_frames=200), TickEnv,
                                replay_buffer=rb)
-    assert all(batch is None for batch in collector)  # the collector writes, the loop gets None
-    shutdown(collector)
+    try:
+        assert all(batch is None for batch in collector)  # the collector writes, the loop gets None
+    finally:
+        shutdown(collector)
     assert len(rb) == 200
     _check_tick(rb[:200])
 
@@ -146,7 +152,6 @@ def test_multi_async_collector_spawned():
     collector = make_collector(cfg, TickEnv)
     assert type(collector) is MultiAsyncCollector
     batches, rate = _drain(collector)
-    shutdown(collector)
     assert sum(b.numel() for b in batches) >= 600 and all(b.shape == (50,) for b in batches)
     for b in batches:
         _check_tick(b)
@@ -163,16 +168,18 @@ def test_multi_sync_dmc_point_mass_with_weight_sync():
     assert type(collector) is MultiSyncCollector
     batches = []
     t0 = None
-    for i, batch in enumerate(collector):
-        batches.append(batch.clone())
-        if i == 0:
-            t0 = time.perf_counter()
-            with torch.no_grad():  # an "optimizer step", not pushed yet
-                policy.module.pref.copy_(torch.nn.functional.one_hot(torch.tensor(5), 8).float())
-        if i == 1:
-            collector.update_policy_weights_()
-    rate = sum(b.numel() for b in batches[1:]) / (time.perf_counter() - t0)
-    shutdown(collector)
+    try:
+        for i, batch in enumerate(collector):
+            batches.append(batch.clone())
+            if i == 0:
+                t0 = time.perf_counter()
+                with torch.no_grad():  # an "optimizer step", not pushed yet
+                    policy.module.pref.copy_(torch.nn.functional.one_hot(torch.tensor(5), 8).float())
+            if i == 1:
+                collector.update_policy_weights_()
+        rate = sum(b.numel() for b in batches[1:]) / (time.perf_counter() - t0)
+    finally:
+        shutdown(collector)
     assert [b.shape for b in batches] == [torch.Size([200])] * 4
     acts = [b["action"].unique().tolist() for b in batches]
     assert acts[0] == [3] and acts[1] == [3], acts  # atomic sync: workers keep the old weights ...
@@ -197,11 +204,14 @@ def test_ray_collector_two_local_workers():
     cfg = CollectorConfig(kind="ray", num_workers=2, frames_per_batch=200, total_frames=2000)
     t_start = time.perf_counter()
     collector = make_collector(cfg, TickEnv)
-    assert ray.is_initialized()
-    assert ray.cluster_resources().get("CPU") == 2.0
-    batches, rate = _drain(collector)
+    try:
+        assert ray.is_initialized()
+        assert ray.cluster_resources().get("CPU") == 2.0  # a local instance sized to num_workers
+    except BaseException:
+        shutdown(collector)
+        raise
+    batches, rate = _drain(collector)  # shuts down
     total_s = time.perf_counter() - t_start
-    shutdown(collector)
     assert not ray.is_initialized()  # make_collector started it, so shutdown() stopped it
     assert sum(b.numel() for b in batches) == 2000
     assert all(b.shape == (2, 100) for b in batches)  # synchronous: one row per Ray worker

@@ -223,7 +223,7 @@ def make_collector(
             from torchrl.weight_update import SharedMemWeightSyncScheme
 
             common.update(update_at_each_batch=cfg.update_at_each_batch)
-            if policy is not None:  # P6: workers read weights only at update_policy_weights_()
+            if isinstance(policy, torch.nn.Module):  # P6: workers read weights only at update_policy_weights_()
                 common["weight_sync_schemes"] = {"policy": SharedMemWeightSyncScheme(atomic=True)}
             envs = [create_env_fn] * cfg.num_workers
             if cfg.kind == "multi_sync":

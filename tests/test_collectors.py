@@ -66,20 +66,22 @@ class FixedAction(nn.Module):
 
 
 def _drain(collector):
-    """Returns the batches and the frame rate measured after the first batch (start-up excluded).
-
-    Always shuts the collector down (and a Ray runtime that make_collector started), even on failure."""
-    batches, t0 = [], None
+    """Returns the batches and the time each arrived. Always shuts the collector down (and a Ray runtime
+    that make_collector started), even on failure."""
+    batches, times = [], []
     try:
         for batch in collector:
             batches.append(batch.clone())
-            if t0 is None:
-                t0 = time.perf_counter()
+            times.append(time.perf_counter())
     finally:
         shutdown(collector)
-    rest = sum(b.numel() for b in batches[1:])
-    rate = rest / max(time.perf_counter() - t0, 1e-9) if len(batches) > 1 else float("nan")
-    return batches, rate
+    return batches, times
+
+
+def _rate(batches, times, start=0):
+    """Frames per second after batch ``start`` arrived (start-up excluded)."""
+    frames = sum(b.numel() for b in batches[start + 1:])
+    return frames / max(times[-1] - times[start], 1e-9) if len(batches) > start + 1 else float("nan")
 
 
 def _check_tick(batch):
@@ -125,7 +127,8 @@ def test_single_collector():
     cfg = CollectorConfig(kind="single", frames_per_batch=50, total_frames=400)
     collector = make_collector(cfg, TickEnv)
     assert type(collector) is Collector
-    batches, rate = _drain(collector)
+    batches, times = _drain(collector)
+    rate = _rate(batches, times)
     assert sum(b.numel() for b in batches) == 400 and all(b.shape == (50,) for b in batches)
     for b in batches:
         _check_tick(b)
@@ -151,8 +154,10 @@ def test_multi_async_collector_spawned():
     cfg = CollectorConfig(kind="multi_async", num_workers=2, frames_per_batch=50, total_frames=600)
     collector = make_collector(cfg, TickEnv)
     assert type(collector) is MultiAsyncCollector
-    batches, rate = _drain(collector)
+    batches, times = _drain(collector)
     assert sum(b.numel() for b in batches) >= 600 and all(b.shape == (50,) for b in batches)
+    first_of_second_worker = next(i for i, b in enumerate(batches) if b["pid"][0] != batches[0]["pid"][0])
+    rate = _rate(batches, times, first_of_second_worker)  # both workers running
     for b in batches:
         _check_tick(b)
         assert b["pid"].unique().numel() == 1  # each async batch comes from one worker
@@ -210,7 +215,8 @@ def test_ray_collector_two_local_workers():
     except BaseException:
         shutdown(collector)
         raise
-    batches, rate = _drain(collector)  # shuts down
+    batches, times = _drain(collector)  # shuts down
+    rate = _rate(batches, times)
     total_s = time.perf_counter() - t_start
     assert not ray.is_initialized()  # make_collector started it, so shutdown() stopped it
     assert sum(b.numel() for b in batches) == 2000

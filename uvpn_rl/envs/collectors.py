@@ -83,8 +83,9 @@ class CollectorConfig:
     seed: int | None = None
     # multi-process kinds: push weights to the workers at every batch (else call update_policy_weights_()).
     update_at_each_batch: bool = False
-    # Ray: None starts a local Ray instance with num_workers * ray_num_cpus CPUs (and shuts it down in
-    # shutdown()); "auto" or "ray://host:port" / "host:port" connects to an existing cluster.
+    # Ray: None starts a local Ray instance with num_workers * ray_num_cpus CPUs (shutdown() stops it);
+    # "auto" or "host:port" / "ray://host:port" connects to an existing cluster (shutdown() disconnects, the
+    # cluster keeps running). If Ray is already initialised in this process, that runtime is used and left alone.
     ray_address: str | None = None
     # Ray: CPUs reserved per worker actor.
     ray_num_cpus: float = 1.0
@@ -141,14 +142,15 @@ def _as_config(cfg: CollectorConfig | Mapping[str, Any]) -> CollectorConfig:
 
 
 def _start_local_ray(cfg: CollectorConfig) -> bool:
-    """Starts Ray if needed; returns True when this call started it (and so shutdown() must stop it)."""
+    """Initialises Ray in this process if needed (starting a local instance, or connecting to
+    ``cfg.ray_address``); returns True when it did, so that shutdown() undoes it."""
     import ray
 
     if ray.is_initialized():
         return False
     if cfg.ray_address is not None:
-        ray.init(address=cfg.ray_address, ignore_reinit_error=True, log_to_driver=False)
-        return False
+        ray.init(address=cfg.ray_address, log_to_driver=False)
+        return True  # shutdown() disconnects; the cluster keeps running
     # Local workers must import the same code as the driver (the project may be run from a checkout
     # without being installed): hand them the driver's import path.
     path = [p for p in sys.path if p and os.path.isdir(p)]
@@ -157,6 +159,9 @@ def _start_local_ray(cfg: CollectorConfig) -> bool:
         if var in os.environ:
             env_vars[var] = os.environ[var]
     ray.init(
+        # "local" always starts a fresh instance: without it Ray would join a cluster that `ray start` left
+        # on this machine (or RAY_ADDRESS), and then reject num_cpus.
+        address="local",
         num_cpus=max(1, math.ceil(cfg.num_workers * cfg.ray_num_cpus)),
         num_gpus=math.ceil(cfg.num_workers * cfg.ray_num_gpus),
         object_store_memory=cfg.ray_object_store_memory,
@@ -285,7 +290,9 @@ def _make_ray(cfg, create_env_fn, policy, replay_buffer, common) -> BaseCollecto
 
 
 def shutdown(collector: BaseCollector) -> None:
-    """Shuts the collector down, and the local Ray instance too when :func:`make_collector` started it."""
+    """Shuts the collector down; for kind="ray" also stops the local Ray instance that :func:`make_collector`
+    started (or disconnects from the cluster it connected to). A Ray runtime initialised by the caller is left
+    running."""
     try:
         collector.shutdown()
     finally:

@@ -61,7 +61,7 @@ def test_wall_inserted_mid_episode_blocks_open_path():
         if i == 2:  # switch to four rooms while the episode runs
             env.set_layout("four_rooms")
         td = env.step(td.set("action", east))["next"]
-    assert td["position"][0, 0] < -0.05 + 1e-3  # stopped at the new separation
+    assert td["position"][0, 0] < -0.1 + 1e-3  # stopped at the new separation
     assert td["step_count"].item() == 6 and not td["done"].item()
 
 
@@ -175,7 +175,7 @@ def test_exact_geodesic_against_grid_and_euclid(layout):
 
 def test_c_maze_geodesic_known_value():
     d = GeodesicOracle.for_layout("c_maze").distance(np.array([-0.5, 0.5]), np.array([-0.5, -0.5]))
-    assert d == pytest.approx(2 * math.hypot(1.0, 0.45) + 0.1, rel=1e-5)
+    assert d == pytest.approx(2 * math.hypot(1.0, 0.4) + 0.2, rel=1e-5)
     assert MazeEnv("c_maze").geodesic_oracle().distance(torch.zeros(2) + 0.6, torch.zeros(2) - 0.6).item() > 1.6
 
 

@@ -20,7 +20,7 @@ class GraphConfig:
     writer: str = "density"  # "density" (evict the densest vertex when full) | "novelty" (skip near-duplicates too)
     density_p: float = 2.0  # p in w_i = sum_j 1 / e_ij^p
     r_min: float = 0.0  # metric edges only above this local distance (novelty writer: skip closer vertices)
-    r_max: float = 0.8  # metric edges only below this local distance (in steps of the local metric)
+    r_max: float = 1.5  # metric edges only below this local distance (in steps of the local metric)
     max_degree: int = 16  # metric out-edges per vertex
     trajectory_degree: int = 2  # reserved slots for trajectory edges
     fail_threshold: int = 1  # soft pruning: failures before an edge is disabled
@@ -62,6 +62,7 @@ class AlgoConfig:
     inverse_steps: int = 150  # stand-alone inverse model steps per iteration
     gred_steps: int = 200  # GRED steps per iteration (0: off)
     gred_relabel: str = "backward"  # GRED relabelling: forward | backward
+    gred_paths: int = 16  # planned paths per GRED step (each gives one student pair per vertex)
     beta: float = 1.0  # inverse temperature of softmax(beta A)
     advantage_clip: Optional[float] = 5.0  # clip |A target| (paper 6.8 normalises weights to max 1)
     min_step_cost: float = 1.0  # A* uses max(V(o, o'), this): a move blocked by a wall is not free

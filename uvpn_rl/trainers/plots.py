@@ -85,7 +85,9 @@ def plot_planning_cost(cost: dict, path: Path) -> Path:
     for i, v in enumerate(exp):
         ax.text(i - 0.2, v, f"{v:.1f}", ha="center", va="bottom", fontsize=8)
     ax.set_xticks(x, prios)
-    ax.set_yscale("log")
+    finite = [v for v in exp + gen if np.isfinite(v)]
+    if finite and all(v > 0 for v in finite):
+        ax.set_yscale("log")
     ax.set(ylabel="nodes per planning step", title="planning cost per priority")
     ax.legend()
     fig.tight_layout()

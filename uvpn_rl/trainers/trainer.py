@@ -262,7 +262,7 @@ class UVPNTrainer:
                            "target_length": td["target_length"].float()}, batch_size=td.batch_size)
 
     def _path_batch(self) -> TensorDict:
-        idx, info = self.path_sampler.sample(self.graph, self.cfg.algo.batch_size)
+        idx, info = self.path_sampler.sample(self.graph, self.cfg.algo.gred_paths)
         path = info["path"]
         obs = self.graph._storage.get(self.obs_key)[path.clamp_min(0)]
         return TensorDict({"path_observations": obs, "path_mask": path >= 0}, batch_size=[path.shape[0]])

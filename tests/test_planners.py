@@ -1,0 +1,158 @@
+"""Planner modules on a hand-built graph: TensorDict composition, a collector, pruning and plan repair."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from torchrl.collectors import Collector
+
+from uvpn_rl.envs import MazeEnv
+from uvpn_rl.graph import DensityEvictionWriter, EpisodicMemoryGraph
+from uvpn_rl.planners import GoalReachingPolicy, GraphPlanner, PlanFollowingPolicy
+
+SCALE = 10.0  # local-metric units per arena unit: one move of 0.1 is one step
+
+
+class Embed(torch.nn.Module):
+    def embed(self, obs):
+        return obs * SCALE
+
+
+class TowardTarget(TensorDictModuleBase):
+    """An oracle low level: scores the 8 compass moves by their alignment with (target - observation)."""
+
+    def __init__(self, first="observation", second="waypoint"):
+        super().__init__()
+        self.in_keys, self.out_keys = [first, second], ["scores"]
+        ang = torch.arange(8) * (2 * math.pi / 8)
+        self.dirs = torch.stack([ang.cos(), ang.sin()], -1)
+
+    def scores(self, x, y):
+        return (y - x) @ self.dirs.T
+
+    def forward(self, td):
+        td.set("scores", self.scores(td.get(self.in_keys[0]), td.get(self.in_keys[1])))
+        return td
+
+
+def grid_graph(layout="c_maze", spacing=0.1, r_max=1.5, num_masks=4):
+    env = MazeEnv(layout, batch_size=[1])
+    xs = torch.arange(-0.95, 0.96, spacing)
+    pts = torch.stack(torch.meshgrid(xs, xs, indexing="xy"), -1).reshape(-1, 2)
+    pts = pts[env.in_free_space(pts)]
+    g = EpisodicMemoryGraph(len(pts), max_degree=8, r_max=r_max, num_masks=num_masks, trajectory_edges=False)
+    w = DensityEvictionWriter()
+    w.register_storage(g)
+    w.extend(TensorDict(observation=pts, position=pts, embedding=pts * SCALE, batch_size=[len(pts)]))
+    return env, g, pts
+
+
+def test_planner_in_sequential_inside_collector():
+    env, g, _ = grid_graph("c_maze")
+    planner = GraphPlanner(g, Embed(), priority="dijkstra")
+    low = TowardTarget()
+
+    class Act(TensorDictModuleBase):
+        in_keys, out_keys = ["observation", "waypoint"], ["action"]
+
+        def forward(self, td):
+            return td.set("action", low.scores(td["observation"], td["waypoint"]).argmax(-1))
+
+    policy = TensorDictSequential(planner, Act())
+    assert set(policy.in_keys) == {"observation", "goal"}
+    make = lambda: MazeEnv("c_maze", batch_size=[4], seed=0, max_steps=60)  # noqa: E731
+    collector = Collector(make, policy, frames_per_batch=240, total_frames=240)
+    batch = next(iter(collector))
+    collector.shutdown()
+    for k in ("waypoint", "waypoint_index", "plan_hops", "nodes_expanded", "nodes_generated", "reachable"):
+        assert k in batch.keys()
+    assert batch["reachable"].all()
+    assert (batch["nodes_generated"] >= batch["nodes_expanded"]).all()
+    assert batch["next", "success"].any(-2).float().mean() >= 0.75  # most episodes reach their goal
+
+
+def test_priorities_agree_on_reachability_and_value_needs_a_net():
+    env, g, pts = grid_graph("c_maze")
+    with pytest.raises(ValueError, match="needs a trained value network"):
+        GraphPlanner(g, Embed(), priority="uvpn_star")
+    with pytest.raises(ValueError, match="unknown planner priority 'dfs'"):
+        GraphPlanner(g, Embed(), priority="dfs")
+    start, goal = torch.tensor([[-0.5, 0.5]]), torch.tensor([[-0.5, -0.5]])
+    lengths = {}
+    for prio in ("bfs", "dijkstra", "greedy", "astar"):
+        td = GraphPlanner(g, Embed(), priority=prio)(TensorDict(observation=start, goal=goal, batch_size=[1]))
+        assert td["reachable"].all()
+        lengths[prio] = float(td["plan_length"])
+        assert td["nodes_expanded"].item() >= 1
+    assert lengths["astar"] == pytest.approx(lengths["dijkstra"])
+    assert lengths["dijkstra"] / SCALE >= 2.2  # goes around the wall (the geodesic is ~2.36)
+
+
+def test_pruning_makes_the_next_plan_avoid_the_edge():
+    env, g, pts = grid_graph("open")
+    planner = GraphPlanner(g, Embed(), priority="dijkstra")
+    td = TensorDict(observation=torch.tensor([[-0.55, 0.05]]), goal=torch.tensor([[0.55, 0.05]]), batch_size=[1])
+    first = planner(td.clone())
+    u, w = int(first["start_index"]), int(first["waypoint_index"])
+    g.prune(u, w)
+    second = planner(td.clone())
+    res = planner.plan_indices(second["start_index"], second["goal_index"])
+    path = res["path"][0, : int(res["path_hops"][0]) + 1].tolist()
+    assert all((a, b) != (u, w) for a, b in zip(path[:-1], path[1:]))
+    assert int(second["waypoint_index"]) != w
+
+
+def test_plan_following_prunes_a_shortcut_through_a_wall_and_arrives():
+    env, g, pts = grid_graph("c_maze", num_masks=2)
+    # a false shortcut straight through the wall, as a stale memory would give
+    top = int(torch.cdist(torch.tensor([[-0.45, 0.15]]), pts).argmin())
+    bottom = int(torch.cdist(torch.tensor([[-0.45, -0.15]]), pts).argmin())
+    g.add_edges([top, bottom], [bottom, top], [1.0, 1.0], kind="user")
+    results = {}
+    for prune in (True, False):
+        gg = EpisodicMemoryGraph(g.capacity, max_degree=8, r_max=1.5, num_masks=2, trajectory_edges=False)
+        gg.load_state_dict(g.state_dict())
+        pol = PlanFollowingPolicy(GraphPlanner(gg, Embed(), priority="dijkstra"), TowardTarget(), num_envs=2,
+                                  fail_steps=3, reach_radius=0.6, prune=prune)
+        env = MazeEnv("c_maze", batch_size=[2], max_steps=200)
+        td = env.reset(TensorDict(position=torch.tensor([[-0.45, 0.5], [-0.6, 0.6]]),
+                                  goal_position=torch.tensor([[-0.45, -0.5], [-0.6, -0.6]]), batch_size=[2]))
+        success = torch.zeros(2, dtype=torch.bool)
+        for _ in range(150):
+            td = env.step(pol(td))["next"]
+            success |= td["success"].squeeze(-1)
+        results[prune] = (success.all().item(), pol.total_pruned, pol.plans_reused)
+    assert results[True][0] and results[True][1] >= 1  # pruned the shortcut, went around the wall
+    assert not results[False][0]  # without pruning the agent keeps pushing into the wall
+    assert results[True][2] > 0  # the cached plan was reused while the agent followed it
+
+
+def test_plan_cache_saves_search_without_changing_the_outcome():
+    outcome = {}
+    for cache in (True, False):
+        env, g, pts = grid_graph("c_maze", num_masks=4)
+        pol = PlanFollowingPolicy(GraphPlanner(g, Embed(), priority="dijkstra"), TowardTarget(), num_envs=4,
+                                  cache_plans=cache, reach_radius=0.6)
+        env = MazeEnv("c_maze", batch_size=[4], max_steps=200, seed=3)
+        td = env.reset()
+        success = torch.zeros(4, dtype=torch.bool)
+        for _ in range(80):
+            td = env.step(pol(td))["next"]
+            success |= td["success"].squeeze(-1)
+        outcome[cache] = (success.float().mean().item(), pol.total_expanded, pol.plans_made)
+    assert outcome[True][0] == outcome[False][0]
+    assert outcome[True][1] < outcome[False][1] / 2
+
+
+def test_goal_reaching_policy_random_and_epsilon():
+    pol = GoalReachingPolicy(None, 8)
+    td = pol(TensorDict(observation=torch.zeros(500, 2), goal=torch.ones(500, 2), batch_size=[500]))
+    assert td["action"].unique().numel() == 8
+    greedy = GoalReachingPolicy(TowardTarget("observation", "goal"), 8, epsilon=0.0)
+    td = greedy(TensorDict(observation=torch.zeros(4, 2), goal=torch.ones(4, 2), batch_size=[4]))
+    assert (td["action"] == 1).all()  # north-east
+    with pytest.raises(ValueError, match="epsilon"):
+        GoalReachingPolicy(None, 8, epsilon=1.5)

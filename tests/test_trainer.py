@@ -1,0 +1,157 @@
+"""The think-act-learn trainer end to end (tiny settings), resume, bad config, and the Hydra app."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from uvpn_rl.trainers import UVPNTrainer, load_config
+from uvpn_rl.trainers.checkpoint import load as load_checkpoint
+
+ROOT = Path(__file__).resolve().parents[1]
+PRIOS = ["bfs", "dijkstra", "greedy", "astar", "uvpn", "uvpn_star"]
+
+
+def tiny(run_dir, **over):
+    cfg = {
+        "run_dir": str(run_dir), "iterations": 2, "progress": False, "plots": False, "threads": 1,
+        "env": {"num_envs": 4, "max_steps": 50},
+        "collector": {"kind": "single", "frames_per_batch": 400, "total_frames": -1},
+        "graph": {"capacity": 300},
+        "algo": {"hidden": 64, "metric_steps": 20, "value_steps": 20, "uvpn_steps": 10, "inverse_steps": 10,
+                 "gred_steps": 5, "gred_paths": 4, "batch_size": 64},
+        "eval": {"num_pairs": 4, "value_pairs": 100, "max_steps": 30, "priorities": PRIOS},
+    }
+    for k, v in over.items():
+        if isinstance(v, dict):
+            cfg.setdefault(k, {}).update(v)
+        else:
+            cfg[k] = v
+    return cfg
+
+
+def test_smoke_maze_outputs(tmp_path):
+    summary = UVPNTrainer(tiny(tmp_path, plots=True)).train()
+    for key in ("value_pearson_r", "value_rel_error", "success_planner", "success_uvpn_policy",
+                "success_gred_policy", "success_inverse_only", "graph_size", "env_frames", "wall_time_s"):
+        assert key in summary
+    for p in PRIOS:
+        assert f"expanded_per_step_{p}" in summary and f"generated_per_step_{p}" in summary
+    assert summary["env_frames"] == 800 and summary["graph_size"] == 300
+    assert json.loads((tmp_path / "summary.json").read_text())["env_frames"] == 800
+    for f in ("checkpoint.pt", "config.json", "value_vs_geodesic.png", "embedding.png", "planning_cost.png",
+              "graph_plan.png"):
+        assert (tmp_path / f).exists(), f
+    rows = (tmp_path / "uvpn" / "scalars" / "train" / "value" / "loss_value.csv").read_text().strip().splitlines()
+    assert len(rows) == 2  # one row per iteration
+    assert (tmp_path / "uvpn" / "scalars" / "time" / "collect_s.csv").exists()
+    assert (tmp_path / "uvpn" / "scalars" / "eval" / "success_planner.csv").exists()
+    # the planner's exact priorities agree, the heuristic ones never expand more than BFS on this graph
+    assert summary["plan_length_ratio_astar"] == pytest.approx(1.0)
+
+
+def test_smoke_dmc_point_mass(tmp_path):
+    cfg = tiny(tmp_path, env={"kind": "dmc", "domain": "point_mass", "task": "easy", "max_steps": 100},
+               graph={"capacity": 200}, eval={"num_pairs": 2, "max_steps": 20, "value_pairs": 50})
+    summary = UVPNTrainer(cfg).train()
+    assert summary["env_frames"] == 800
+    assert np.isfinite(summary["value_pearson_r"])  # against hop distance on the graph
+    assert "success_planner" in summary and "expanded_per_step_uvpn_star" in summary
+
+
+def test_resume_continues_counters_and_graph(tmp_path):
+    first = UVPNTrainer(tiny(tmp_path, iterations=3, stop_after=1))
+    assert first.train() == {"stopped_at": 1}
+    graph_before = first.graph.state_dict()["graph"]
+    resumed = UVPNTrainer(tiny(tmp_path, iterations=3, resume=True))
+    assert resumed.iteration == 1 and resumed.env_frames == 400
+    for k, v in resumed.graph.state_dict()["graph"].items():
+        assert torch.equal(v, graph_before[k]), k
+    assert len(resumed.replay) == 400
+    for p0, p1 in zip(first.value.parameters(), resumed.value.parameters()):
+        assert torch.equal(p0, p1)
+    summary = resumed.train()
+    assert summary["iterations"] == 3 and summary["env_frames"] == 1200
+
+
+def test_sigkill_mid_training_resumes_and_finishes(tmp_path):
+    cfg = tiny(tmp_path, iterations=4)
+    cfg["algo"]["value_steps"] = 150  # slow enough to be killed mid-iteration
+    script = ("import json, sys\nfrom uvpn_rl.trainers import UVPNTrainer\n"
+              "if __name__ == '__main__':\n    UVPNTrainer(json.loads(sys.argv[1])).train()\n")
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([sys.executable, "-c", script, json.dumps(cfg)], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    ck = tmp_path / "checkpoint.pt"
+    deadline = time.time() + 240
+    while time.time() < deadline and not (ck.exists() and load_checkpoint(ck)["counters"]["iteration"] >= 1):
+        time.sleep(0.5)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done = load_checkpoint(ck)["counters"]["iteration"]
+    assert 1 <= done < 4
+    summary = UVPNTrainer({**cfg, "resume": True}).train()
+    assert summary["iterations"] == 4 and summary["env_frames"] == 4 * 400
+
+
+def test_bad_config_and_checkpoints(tmp_path):
+    with pytest.raises(ValueError, match=r"unknown GraphConfig keys \['capacty'\]"):
+        load_config({"graph": {"capacty": 10}})
+    with pytest.raises(TypeError, match="AlgoConfig.lr must be float, got 'fast'"):
+        load_config({"algo": {"lr": "fast"}})
+    with pytest.raises(ValueError, match="planner.priority 'dfs'"):
+        load_config({"planner": {"priority": "dfs"}})
+    with pytest.raises(ValueError, match="needs a value net"):
+        load_config({"planner": {"priority": "uvpn"}, "algo": {"value_steps": 0}})
+    with pytest.raises(FileNotFoundError, match="no checkpoint to resume from"):
+        UVPNTrainer(tiny(tmp_path / "empty", resume=True))
+    # a corrupt checkpoint: a clear error; saving never replaces the last good one with a bad write
+    trainer = UVPNTrainer(tiny(tmp_path / "run"))
+    path = trainer.save(tmp_path / "run")
+    good = path.read_bytes()
+    path.write_bytes(good[: len(good) // 3])
+    with pytest.raises(RuntimeError, match="is corrupt or unreadable"):
+        UVPNTrainer(tiny(tmp_path / "run", resume=True))
+    path.write_bytes(good)
+    trainer.save(tmp_path / "run")
+    assert (tmp_path / "run" / "checkpoint.pt.prev").read_bytes() == good
+
+
+def test_hydra_app_composes_and_rejects_unknown_options(tmp_path):
+    from hydra import compose, initialize_config_dir
+
+    from uvpn_rl.trainers.app import CONFIG_DIR
+
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        for overrides in ([], ["env=dmc_point_mass", "algo=gred", "planner=astar", "collector=ray"],
+                          ["env=maze_four_rooms_pixels", "algo.encoder=conv", "logger=tensorboard"]):
+            cfg = compose(config_name="config", overrides=overrides)
+            from omegaconf import OmegaConf
+
+            c = OmegaConf.to_container(cfg, resolve=True)
+            c.pop("hydra", None)
+            load_config(c)
+        with pytest.raises(Exception, match="Could not find 'env/maze_nope'"):
+            compose(config_name="config", overrides=["env=maze_nope"])
+
+
+def test_hydra_multirun_one_dir_per_job(tmp_path):
+    over = ["-m", f"hydra.sweep.dir={tmp_path}", "algo.lr=1e-4,3e-4", "iterations=1", "collector=single",
+            "collector.frames_per_batch=200", "env.num_envs=4", "graph.capacity=150", "algo.metric_steps=5",
+            "algo.value_steps=5", "algo.uvpn_steps=2", "algo.inverse_steps=2", "algo.gred_steps=2",
+            "algo.hidden=32", "eval.num_pairs=2", "eval.value_pairs=20", "eval.max_steps=5",
+            "eval.priorities=[dijkstra,uvpn_star]", "plots=false", "progress=false"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    subprocess.run([sys.executable, str(ROOT / "scripts" / "train.py"), *over], check=True, env=env,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=300)
+    jobs = sorted(p for p in tmp_path.iterdir() if p.is_dir() and (p / "summary.json").exists())
+    assert len(jobs) == 2
+    lrs = {json.loads((j / "config.json").read_text())["algo"]["lr"] for j in jobs}
+    assert lrs == {1e-4, 3e-4}

@@ -203,7 +203,7 @@ def _argmax_density(live, density):
 def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, density,
                  n_metric, p, eps, free_stack, free_top, in_stack, table, vert_action,
                  new_emb, new_action, forced, prev_ref, dmat, dbat, use_pre, exact_l2,
-                 r_min, r_max, novelty_r, evict, link_traj, out, evicted):
+                 r_min, r_max, novelty_r, evict, link_traj, out, evicted, topi, topd, use_top):
     """Insert ``B`` vertices one after the other (exact sequential semantics).
 
     ``forced[b] >= 0`` writes row b at that slot (replacing its vertex); otherwise the slot is a free one, or,
@@ -211,7 +211,10 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
     skips rows closer than it to a live vertex. ``prev_ref[b]`` is the previous step of the same episode:
     ``>= 0`` an existing slot, ``<= -2`` batch row ``-2-prev_ref``, ``-1`` none. Distances come from ``dmat``
     [B, N] / ``dbat`` [B, B] when ``use_pre`` (for slots overwritten in this batch ``dbat`` is used), else are
-    the exact L2 between ``new_emb`` and ``table`` (computed here); with ``exact_l2`` the chosen edges'
+    the exact L2 between ``new_emb`` and ``table`` (computed here). With ``use_top`` (no novelty test), the
+    candidates come from ``topi``/``topd`` [B, k] (the snapshot's k nearest within (r_min, r_max), ascending,
+    inf-padded) plus the rows inserted earlier in the batch; a row falls back to the full scan when too many of
+    its snapshot candidates were evicted meanwhile. With ``exact_l2`` the chosen edges'
     weights are recomputed exactly. ``out[b]``: final slot of row b, ``-1`` if skipped or evicted later in
     the batch. ``evicted[b]``: slot whose vertex row b evicted (``-1`` none). Returns the high-water slot."""
     N = nbr.shape[0]
@@ -230,7 +233,58 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
         nc = 0
         dmin = INF
         fs = forced[b]
-        for t in range(N):
+        full = True
+        if use_top:
+            valid = 0
+            kk = topi.shape[1]
+            exhausted = kk >= N
+            for c in range(kk):
+                d = topd[b, c]
+                if not (d < INF):
+                    exhausted = True
+                    break
+                t = topi[b, c]
+                if not live[t] or slot_row[t] >= 0 or t == fs:
+                    continue
+                valid += 1
+                if nc < M + 1:
+                    j = nc
+                    nc += 1
+                elif d < cand_d[nc - 1]:
+                    j = nc - 1
+                else:
+                    continue
+                while j > 0 and cand_d[j - 1] > d:
+                    cand_d[j] = cand_d[j - 1]
+                    cand[j] = cand[j - 1]
+                    j -= 1
+                cand_d[j] = d
+                cand[j] = t
+            if valid >= M + 1 or exhausted:
+                full = False
+                for r in range(b):
+                    t = out[r]
+                    if t < 0 or t == fs or slot_row[t] != r or not live[t]:
+                        continue
+                    d = dbat[b, r]
+                    if d <= r_min or d >= r_max:
+                        continue
+                    if nc < M + 1:
+                        j = nc
+                        nc += 1
+                    elif d < cand_d[nc - 1]:
+                        j = nc - 1
+                    else:
+                        continue
+                    while j > 0 and cand_d[j - 1] > d:
+                        cand_d[j] = cand_d[j - 1]
+                        cand[j] = cand[j - 1]
+                        j -= 1
+                    cand_d[j] = d
+                    cand[j] = t
+            else:
+                nc = 0
+        for t in range(N if full else 0):
             if not live[t] or t == fs:
                 continue
             if use_pre:
@@ -308,6 +362,8 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
             d = cand_d[c]
             if exact_l2:
                 d = _l2(x, table, t)
+                if d <= r_min or d >= r_max:
+                    continue
             _link(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, s, m, t, d, -1, 0)
             m += 1
             _add_edge(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, t, s, d, -1, 0, 0, M)
@@ -367,37 +423,35 @@ def reweigh_trajectory(nbr, wgt, kind, table, lo, hi):
                 wgt[u, k] = _l2(table[u], table, nbr[u, k])
 
 
-# --------------------------------------------------------------------------------------------- binary heap
+# --------------------------------------------------------------------------------------------- indexed heap
+# min-heap on (key, tie) with a position array, so that a node is in the heap at most once (decrease-key)
 @njit(cache=True, nogil=True, inline="always")
 def _less(hk, hc, i, j):
     return hk[i] < hk[j] or (hk[i] == hk[j] and hc[i] < hc[j])
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _swap(hk, hc, hn, pos, i, j):
+    hk[i], hk[j] = hk[j], hk[i]
+    hc[i], hc[j] = hc[j], hc[i]
+    hn[i], hn[j] = hn[j], hn[i]
+    pos[hn[i]] = i
+    pos[hn[j]] = j
+
+
 @njit(cache=True, nogil=True)
-def _heap_push(hk, hc, hn, size, key, cnt, node):
-    i = size
-    hk[i] = key
-    hc[i] = cnt
-    hn[i] = node
+def _sift_up(hk, hc, hn, pos, i):
     while i > 0:
         par = (i - 1) >> 1
         if _less(hk, hc, i, par):
-            hk[i], hk[par] = hk[par], hk[i]
-            hc[i], hc[par] = hc[par], hc[i]
-            hn[i], hn[par] = hn[par], hn[i]
+            _swap(hk, hc, hn, pos, i, par)
             i = par
         else:
             break
-    return size + 1
 
 
 @njit(cache=True, nogil=True)
-def _heap_pop(hk, hc, hn, size):
-    size -= 1
-    hk[0] = hk[size]
-    hc[0] = hc[size]
-    hn[0] = hn[size]
-    i = 0
+def _sift_down(hk, hc, hn, pos, i, size):
     while True:
         lft = 2 * i + 1
         if lft >= size:
@@ -406,12 +460,41 @@ def _heap_pop(hk, hc, hn, size):
         if lft + 1 < size and _less(hk, hc, lft + 1, lft):
             c = lft + 1
         if _less(hk, hc, c, i):
-            hk[i], hk[c] = hk[c], hk[i]
-            hc[i], hc[c] = hc[c], hc[i]
-            hn[i], hn[c] = hn[c], hn[i]
+            _swap(hk, hc, hn, pos, i, c)
             i = c
         else:
             break
+
+
+@njit(cache=True, nogil=True)
+def _push(hk, hc, hn, pos, size, key, tie, v):
+    """Insert v, or lower its key if already queued. Returns the new size."""
+    i = pos[v]
+    if i >= 0:
+        hk[i] = key
+        hc[i] = tie
+        _sift_up(hk, hc, hn, pos, i)
+        _sift_down(hk, hc, hn, pos, pos[v], size)
+        return size
+    hk[size] = key
+    hc[size] = tie
+    hn[size] = v
+    pos[v] = size
+    _sift_up(hk, hc, hn, pos, size)
+    return size + 1
+
+
+@njit(cache=True, nogil=True)
+def _pop(hk, hc, hn, pos, size):
+    """Remove the root (read hn[0] before calling). Returns the new size."""
+    pos[hn[0]] = -1
+    size -= 1
+    if size > 0:
+        hk[0] = hk[size]
+        hc[0] = hc[size]
+        hn[0] = hn[size]
+        pos[hn[0]] = 0
+        _sift_down(hk, hc, hn, pos, 0, size)
     return size
 
 
@@ -425,11 +508,10 @@ def _search_one(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, h
     hops = np.full(N, -1, np.int64)
     par = np.full(N, -1, np.int64)
     state = np.zeros(N, np.int8)  # 0 unseen, 1 open, 2 closed
-    cap = 64
-    hk = np.empty(cap, np.float64)
-    hc = np.empty(cap, np.float64)  # tie-break: FIFO order, or deeper first (-g) for A*
-    hn = np.empty(cap, np.int64)
-    size = 0
+    pos = np.full(N, -1, np.int64)
+    hk = np.empty(N, np.float64)
+    hc = np.empty(N, np.float64)  # tie-break: FIFO order, or deeper first (-g) for A*
+    hn = np.empty(N, np.int64)
     cnt = 0
     expanded = 0
     generated = 1
@@ -442,26 +524,12 @@ def _search_one(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, h
         k0 = hw * heur[hrow, s]
     else:
         k0 = 0.0
-    size = _heap_push(hk, hc, hn, size, k0, 0.0, s)
+    size = _push(hk, hc, hn, pos, 0, k0, 0.0, s)
     cnt += 1
     found = False
     while size > 0:
-        key = hk[0]
         u = hn[0]
-        size = _heap_pop(hk, hc, hn, size)
-        # stale entries
-        if prio == P_BFS:
-            if key != hops[u] or state[u] == 2:
-                continue
-        elif prio == P_DIJKSTRA:
-            if key != gc[u] or state[u] == 2:
-                continue
-        elif prio == P_ASTAR:
-            if key != gc[u] + hw * heur[hrow, u] or state[u] == 2:
-                continue
-        else:
-            if state[u] == 2:
-                continue
+        size = _pop(hk, hc, hn, pos, size)
         if u == g:
             found = True
             break
@@ -482,9 +550,7 @@ def _search_one(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, h
             ng = gu + w
             if prio == P_BFS:
                 nh = hops[u] + 1
-                if hops[v] >= 0 and nh >= hops[v]:
-                    continue
-                if state[v] == 2:
+                if state[v] == 2 or (hops[v] >= 0 and nh >= hops[v]):
                     continue
                 newkey = float(nh)
             elif prio == P_GREEDY:
@@ -499,26 +565,15 @@ def _search_one(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, h
                         continue
                     newkey = ng
                 else:
-                    newkey = ng + hw * heur[hrow, v]
+                    newkey = ng + hw * heur[hrow, v]  # a closed node is re-opened (inconsistent heuristics)
             if state[v] == 0:
                 generated += 1
             state[v] = 1
             gc[v] = ng
             hops[v] = hops[u] + 1
             par[v] = u
-            if size >= cap:
-                cap *= 2
-                hk2 = np.empty(cap, np.float64)
-                hc2 = np.empty(cap, np.float64)
-                hn2 = np.empty(cap, np.int64)
-                hk2[:size] = hk[:size]
-                hc2[:size] = hc[:size]
-                hn2[:size] = hn[:size]
-                hk = hk2
-                hc = hc2
-                hn = hn2
             tie = -ng if prio == P_ASTAR else float(cnt)
-            size = _heap_push(hk, hc, hn, size, newkey, tie, v)
+            size = _push(hk, hc, hn, pos, size, newkey, tie, v)
             cnt += 1
     res[2] = expanded
     res[3] = generated
@@ -582,46 +637,32 @@ def _sssp_one(nbr, wgt, dis, live, s, dist, hops, par):
         hops[i] = -1
         par[i] = -1
     done = np.zeros(N, np.bool_)
-    cap = 64
-    hk = np.empty(cap, np.float64)
-    hc = np.empty(cap, np.float64)
-    hn = np.empty(cap, np.int64)
+    pos = np.full(N, -1, np.int64)
+    hk = np.empty(N, np.float64)
+    hc = np.empty(N, np.float64)
+    hn = np.empty(N, np.int64)
     dist[s] = 0.0
     hops[s] = 0
-    size = _heap_push(hk, hc, hn, 0, 0.0, 0.0, s)
+    size = _push(hk, hc, hn, pos, 0, 0.0, 0.0, s)
     while size > 0:
-        key = hk[0]
         u = hn[0]
-        size = _heap_pop(hk, hc, hn, size)
-        if done[u] or key != dist[u]:
-            continue
+        size = _pop(hk, hc, hn, pos, size)
         done[u] = True
+        du = dist[u]
+        hu = hops[u] + 1
         for k in range(K):
             v = nbr[u, k]
-            if v < 0 or dis[u, k] or not live[v] or done[v]:
+            if v < 0 or dis[u, k] or done[v] or not live[v]:
                 continue
             w = wgt[u, k]
             if not (w < INF):
                 continue
-            ng = dist[u] + w
-            if ng < dist[v] or (ng == dist[v] and hops[u] + 1 < hops[v]):
-                improved = ng < dist[v]
+            ng = du + w
+            if ng < dist[v] or (ng == dist[v] and hu < hops[v]):
                 dist[v] = ng
-                hops[v] = hops[u] + 1
+                hops[v] = hu
                 par[v] = u
-                if improved:
-                    if size >= cap:
-                        cap *= 2
-                        hk2 = np.empty(cap, np.float64)
-                        hc2 = np.empty(cap, np.float64)
-                        hn2 = np.empty(cap, np.int64)
-                        hk2[:size] = hk[:size]
-                        hc2[:size] = hc[:size]
-                        hn2[:size] = hn[:size]
-                        hk = hk2
-                        hc = hc2
-                        hn = hn2
-                    size = _heap_push(hk, hc, hn, size, ng, float(hops[v]), v)
+                size = _push(hk, hc, hn, pos, size, ng, float(hu), v)
 
 
 @njit(cache=True, nogil=True, parallel=True)

@@ -217,17 +217,51 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         new = np.ascontiguousarray(emb.detach().cpu().numpy())
         use_pre = self.metric != "l2" or B >= 16
         if use_pre:
-            x = emb.detach().to(self._storage.get(self.embedding_key).dtype)
+            chunk = max(16, (1 << 25) // self.capacity)
+            if B > chunk:  # bound the [B, N] distance block: insert in chunks of rows (same sequential result)
+                out = torch.cat([self._insert(data[i:i + chunk], slots=None if slots is None else slots[i:i + chunk],
+                                              evict=evict, novelty_r=novelty_r) for i in range(0, B, chunk)])
+                # a row whose slot is reused by a later row was evicted within the batch: -1, as unchunked
+                o = out.numpy()
+                ok = np.nonzero(o >= 0)[0]
+                _, last = np.unique(o[ok][::-1], return_index=True)
+                keep = np.zeros(B, bool)
+                keep[ok[::-1][last]] = True
+                out[~torch.from_numpy(keep)] = -1
+                return out
             tab = self._storage.get(self.embedding_key)
-            dmat = np.ascontiguousarray(self._distances(x, tab).numpy(), dtype=np.float64) if B * self.capacity \
-                <= 2 ** 26 else None
-            if dmat is None:  # huge: in chunks of rows
-                return torch.cat([self._insert(data[i:i + 1024], slots=None if slots is None else slots[i:i + 1024],
-                                               evict=evict, novelty_r=novelty_r) for i in range(0, B, 1024)])
-            dbat = np.ascontiguousarray(self._distances(x, x).numpy(), dtype=np.float64)
+            x = emb.detach().to(tab.dtype)
+            use_top = not novelty_r
+            with torch.no_grad():
+                dbat = np.ascontiguousarray(self._distances(x, x).float().numpy())
+                if use_top and self.metric == "l2":
+                    # squared distances in matmul form, top-k, sqrt of the k kept only; rows that must fall back
+                    # to a full scan use the exact L2 in the kernel, so no [B, N] matrix goes to numpy
+                    d2 = torch.addmm((x * x).sum(-1, keepdim=True), x, tab.T, alpha=-2.0)
+                    d2 += (tab * tab).sum(-1)
+                    dm = d2.clamp_min_(0)
+                    lo, hi = self.r_min ** 2, self.r_max ** 2
+                    use_pre = False
+                    dmat = np.zeros((1, 1), np.float32)
+                else:
+                    dm = self._distances(x, tab).float()
+                    dmat = np.ascontiguousarray(dm.numpy())
+                    lo, hi = self.r_min, self.r_max
+                    dm = dm.clone() if use_top else dm
+                if use_top:  # candidate lists by one vectorised top-k (the kernel checks them / falls back)
+                    dm[:, ~torch.from_numpy(a["live"])] = math.inf
+                    dm[(dm <= lo) | (dm >= hi)] = math.inf
+                    kk = min(self.max_degree + 9, self.capacity)
+                    topd, topi = torch.topk(dm, kk, dim=-1, largest=False, sorted=True)
+                    if self.metric == "l2":
+                        topd = topd.sqrt_()
+                    topd, topi = np.ascontiguousarray(topd.numpy()), np.ascontiguousarray(topi.numpy())
+                else:
+                    topd, topi = np.zeros((1, 1), np.float32), np.zeros((1, 1), np.int64)
         else:
-            dmat = np.zeros((1, 1))
-            dbat = np.zeros((1, 1))
+            dmat = np.zeros((1, 1), np.float32)
+            dbat = np.zeros((1, 1), np.float32)
+            topd, topi, use_top = np.zeros((1, 1), np.float32), np.zeros((1, 1), np.int64), False
         new_action = ac if ac is not None else np.full(B, -1, np.int64)
         out = np.empty(B, np.int64)
         evicted = np.empty(B, np.int64)
@@ -235,7 +269,8 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         hi = K.insert_batch(*self._kargs(), a["live"], a["density"], self.max_degree, self.density_p,
                             self.density_eps, a["free_stack"], a["free_top"], a["in_stack"], table, a["vert_action"],
                             new, new_action, forced, prev, dmat, dbat, use_pre, self.metric == "l2",
-                            self.r_min, self.r_max, float(novelty_r), bool(evict), link_traj, out, evicted)
+                            self.r_min, self.r_max, float(novelty_r), bool(evict), link_traj, out, evicted,
+                            topi, topd, bool(use_top))
         ok = out >= 0
         rows = np.nonzero(ok)[0]
         if rows.size:

@@ -1,0 +1,186 @@
+"""Benchmark of the episodic memory graph: insertion with eviction, planning queries, value targets.
+
+    python scripts/bench_graph.py [--quick] [--out results/bench_graph.json]
+
+Prints a table and writes a flat JSON object of numbers. Keys:
+``insert_10k_b256_per_s``, ``insert_10k_b1_per_s``, ``insert_100k_b256_per_s`` (steady-state insertion with
+density eviction into a full graph, embedding dim 32, through ``ReplayBuffer.extend`` / ``add``),
+``query_10k_ms_<priority>`` (latency of one planning query on a 10k-vertex graph, ``graph.plan`` call
+included), ``targets_per_s`` (``GoalPairSampler``), ``expanded_per_step_<priority>`` (nodes expanded per step
+of the returned path on a 100x100 grid graph with a Euclidean heuristic), plus ``generated_per_step_<priority>``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+TARGETS = {
+    "insert_10k_b256_per_s": (">=", 20_000),
+    "insert_10k_b1_per_s": (">=", 5_000),
+    "insert_100k_b256_per_s": (">=", 3_000),
+    "query_10k_ms_astar": ("<=", 0.2),
+    "query_10k_ms_uvpn_star": ("<=", 0.2),
+    "targets_per_s": (">=", 1_000_000),
+}
+DIM = 32
+
+
+def embed(rng, n, proj):
+    """Points of the unit square (intrinsic dim 2) mapped into R^32 (an isometry up to scale)."""
+    xy = rng.uniform(0, 1, (n, 2))
+    return torch.from_numpy((xy @ proj).astype(np.float32))
+
+
+def batch(rng, n, proj, ep, step0):
+    e = embed(rng, n, proj)
+    return TensorDict(embedding=e, episode=torch.full((n,), ep, dtype=torch.long),
+                      step=torch.arange(step0, step0 + n), action=torch.from_numpy(rng.integers(0, 8, n)),
+                      batch_size=[n])
+
+
+def make_rb(cap, r_max):
+    from torchrl.data import TensorDictReplayBuffer
+
+    from uvpn_rl.graph import DensityEvictionWriter, EpisodicMemoryGraph, GoalPairSampler
+
+    g = EpisodicMemoryGraph(cap, max_degree=16, r_max=r_max)
+    return TensorDictReplayBuffer(storage=g, writer=DensityEvictionWriter(p=2.0), sampler=GoalPairSampler(),
+                                  batch_size=256)
+
+
+def fill(rb, rng, proj, cap):
+    step = 0
+    while rb.storage.num_vertices < cap:
+        n = 1024
+        rb.extend(batch(rng, n, proj, 0, step))
+        step += n
+    return step
+
+
+def bench_insert(cap, bs, n_insert, rng, proj, r_max):
+    rb = make_rb(cap, r_max)
+    step = fill(rb, rng, proj, cap)
+    ep = 1
+    if bs == 1:
+        tds = batch(rng, n_insert, proj, ep, 0).unbind(0)
+        rb.add(tds[0])
+        t0 = time.perf_counter()
+        for i in range(1, n_insert):
+            rb.add(tds[i])
+        dt = time.perf_counter() - t0
+        return (n_insert - 1) / dt, rb
+    tds = [batch(rng, bs, proj, ep, step + i * bs) for i in range(n_insert // bs + 1)]
+    rb.extend(tds[0])
+    t0 = time.perf_counter()
+    for td in tds[1:]:
+        rb.extend(td)
+    dt = time.perf_counter() - t0
+    return (len(tds) - 1) * bs / dt, rb
+
+
+def bench_queries(g, rng, n_queries):
+    from uvpn_rl.graph import PRIORITIES
+
+    live = g.live_indices().numpy()
+    emb = g._storage["embedding"]
+    s = live[rng.integers(0, live.size, n_queries)]
+    t = live[rng.integers(0, live.size, n_queries)]
+    # per-vertex heuristic toward the goal (the Euclidean embedding distance: consistent for L2 weights);
+    # computed once per goal in one batched pass, as a planner would
+    hs = [torch.linalg.vector_norm(emb - emb[int(q)], dim=-1).double() for q in t]
+    out = {}
+    for p in PRIORITIES:
+        g.plan(s[:1], t[:1], p, heuristic=hs[0])  # warm
+        times = []
+        for i in range(n_queries):
+            t0 = time.perf_counter()
+            g.plan(s[i:i + 1], t[i:i + 1], p, heuristic=hs[i])
+            times.append(time.perf_counter() - t0)
+        out[f"query_10k_ms_{p}"] = 1e3 * float(np.median(times))
+    return out
+
+
+def bench_targets(g, reps):
+    from uvpn_rl.graph import GoalPairSampler
+
+    smp = GoalPairSampler(sources_per_batch=8, all_pairs_max_vertices=0)
+    smp.sample(g, 1024)
+    bs = 65536
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        smp.sample(g, bs)
+    return reps * bs / (time.perf_counter() - t0)
+
+
+def bench_grid(rng, n_queries, side=100):
+    from uvpn_rl.graph import PRIORITIES, EpisodicMemoryGraph
+
+    xy = np.stack(np.meshgrid(np.arange(side), np.arange(side), indexing="ij"), -1).reshape(-1, 2)
+    xy = torch.from_numpy(xy.astype(np.float32))
+    g = EpisodicMemoryGraph(side * side, max_degree=8, r_max=1.5, trajectory_edges=False)  # 8-connected grid
+    g.set(torch.arange(side * side), TensorDict(embedding=xy, batch_size=[side * side]))
+    n = side * side
+    s, t = rng.integers(0, n, n_queries), rng.integers(0, n, n_queries)
+    keep = s != t
+    s, t = s[keep], t[keep]
+    h = torch.cdist(xy[torch.from_numpy(t)].double(), xy.double())  # [Q, N] Euclidean heuristic
+    out = {}
+    for p in PRIORITIES:
+        r = g.plan(s, t, p, heuristic=h)
+        steps = r["path_hops"].double().clamp_min(1)
+        out[f"expanded_per_step_{p}"] = float((r["nodes_expanded"] / steps).mean())
+        out[f"generated_per_step_{p}"] = float((r["nodes_generated"] / steps).mean())
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="fewer repetitions (< 1 minute), same keys")
+    ap.add_argument("--out", default="results/bench_graph.json")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    logging.getLogger("torchrl").setLevel(logging.WARNING)
+    rng = np.random.default_rng(args.seed)
+    proj = rng.normal(size=(2, DIM)) / np.sqrt(DIM / 2)
+    r_max = 0.05  # ~ a few dozen neighbours inside r_max at 10k points of the unit square; 16 kept
+    q = args.quick
+    res = {}
+    t_all = time.perf_counter()
+    res["insert_10k_b256_per_s"], rb10k = bench_insert(10_000, 256, 5_120 if q else 25_600, rng, proj, r_max)
+    res["insert_10k_b1_per_s"], _ = bench_insert(10_000, 1, 1_000 if q else 5_000, rng, proj, r_max)
+    res["insert_100k_b256_per_s"], _ = bench_insert(100_000, 256, 1_024 if q else 5_120, rng, proj, r_max / 3)
+    res.update(bench_queries(rb10k.storage, rng, 50 if q else 300))
+    res["targets_per_s"] = bench_targets(rb10k.storage, 3 if q else 20)
+    res.update(bench_grid(rng, 50 if q else 300))
+    res["wall_s"] = time.perf_counter() - t_all
+    res["threads_torch"] = torch.get_num_threads()
+    import numba
+
+    res["threads_numba"] = numba.config.NUMBA_NUM_THREADS
+    res["cpu_count"] = os.cpu_count()
+
+    print(f"{'metric':34s} {'value':>14s}  target")
+    for k, v in res.items():
+        tgt = TARGETS.get(k)
+        mark = ""
+        if tgt:
+            ok = v >= tgt[1] if tgt[0] == ">=" else v <= tgt[1]
+            mark = f"{tgt[0]} {tgt[1]:g}  {'ok' if ok else 'MISSED'}"
+        print(f"{k:34s} {v:14.4g}  {mark}")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({k: float(v) for k, v in res.items()}, indent=1))
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

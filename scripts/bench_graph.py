@@ -58,18 +58,20 @@ def make_rb(cap, r_max):
 
 
 def fill(rb, rng, proj, cap):
-    step = 0
-    while rb.storage.num_vertices < cap:
-        n = 1024
-        rb.extend(batch(rng, n, proj, 0, step))
-        step += n
-    return step
+    """Fill the graph (one batched kNN build), then run it to steady state with a few evicting batches."""
+    rb.storage.bulk_load(batch(rng, cap, proj, 0, 0))
+    for i in range(4):
+        rb.extend(batch(rng, 256, proj, 0, cap + 256 * i))
+    return cap + 1024
 
 
-def bench_insert(cap, bs, n_insert, rng, proj, r_max):
-    rb = make_rb(cap, r_max)
-    step = fill(rb, rng, proj, cap)
-    ep = 1
+def bench_insert(cap, bs, n_insert, rng, proj, r_max, rb=None, ep=1):
+    """Inserts/s into a full graph (every insertion evicts the densest vertex)."""
+    if rb is None:
+        rb = make_rb(cap, r_max)
+        step = fill(rb, rng, proj, cap)
+    else:
+        step = 0
     if bs == 1:
         tds = batch(rng, n_insert, proj, ep, 0).unbind(0)
         rb.add(tds[0])
@@ -156,12 +158,13 @@ def main():
     res = {}
     t_all = time.perf_counter()
     res["insert_10k_b256_per_s"], rb10k = bench_insert(10_000, 256, 5_120 if q else 25_600, rng, proj, r_max)
-    res["insert_10k_b1_per_s"], _ = bench_insert(10_000, 1, 1_000 if q else 5_000, rng, proj, r_max)
+    res["insert_10k_b1_per_s"], _ = bench_insert(10_000, 1, 1_000 if q else 5_000, rng, proj, r_max, rb=rb10k, ep=2)
     res["insert_100k_b256_per_s"], _ = bench_insert(100_000, 256, 1_024 if q else 5_120, rng, proj, r_max / 3)
     res.update(bench_queries(rb10k.storage, rng, 50 if q else 300))
     res["targets_per_s"] = bench_targets(rb10k.storage, 3 if q else 20)
     res.update(bench_grid(rng, 50 if q else 300))
     res["wall_s"] = time.perf_counter() - t_all
+    res["graph_10k_mean_out_degree"] = float((rb10k.storage._arrays["nbr"] >= 0).sum(1).mean())
     res["threads_torch"] = torch.get_num_threads()
     import numba
 

@@ -161,6 +161,26 @@ def test_batch_insertion_equals_one_at_a_time():
     assert torch.equal(out_a, expect)
 
 
+def test_bulk_load_equals_knn_and_then_evicts():
+    rng = np.random.default_rng(9)
+    rb = make_rb(50, r_max=math.inf)
+    g = rb.storage
+    td = make_td(rng, 40)
+    slots = g.bulk_load(td)
+    assert slots.tolist() == list(range(40)) and g.num_vertices == 40
+    e = td["embedding"].double()
+    d = torch.cdist(e, e) + torch.eye(40) * 1e9
+    for u in range(40):  # each vertex's metric out-edges are its max_degree nearest
+        dst, w, _, kind = g.neighbors(u)
+        assert sorted(dst[kind == 0].tolist()) == sorted(torch.topk(d[u], 5, largest=False).indices.tolist())
+    check_invariants(g)
+    with pytest.raises(ValueError, match="free slots"):
+        g.bulk_load(make_td(rng, 11))
+    rb.extend(make_td(rng, 30, episode=1))
+    check_invariants(g)
+    assert g.num_vertices == 50
+
+
 def test_trajectory_edges_and_metric_edges():
     g = EpisodicMemoryGraph(10, max_degree=2, trajectory_degree=1, r_max=1.5)
     rb = TensorDictReplayBuffer(storage=g, writer=DensityEvictionWriter(), batch_size=2)

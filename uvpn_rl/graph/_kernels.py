@@ -188,6 +188,16 @@ def _l2(x, table, t):
     return np.sqrt(s)
 
 
+@njit(cache=True, nogil=True, fastmath=True)
+def _sq32(x, table, t):
+    """Squared L2 in float32 (vectorised; used to rank candidates, weights use the exact ``_l2``)."""
+    s = np.float32(0.0)
+    for j in range(x.shape[0]):
+        d = x[j] - table[t, j]
+        s += d * d
+    return s
+
+
 @njit(cache=True, nogil=True)
 def _argmax_density(live, density):
     best = -1
@@ -284,6 +294,9 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
                     cand[j] = t
             else:
                 nc = 0
+        sq = full and not use_pre  # the scan ranks squared float32 distances
+        rlo = r_min * r_min if sq else r_min
+        rhi = r_max * r_max if sq else r_max
         for t in range(N if full else 0):
             if not live[t] or t == fs:
                 continue
@@ -291,10 +304,10 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
                 r = slot_row[t]
                 d = dmat[b, t] if r < 0 else dbat[b, r]
             else:
-                d = _l2(x, table, t)
+                d = _sq32(x, table, t)
             if d < dmin:
                 dmin = d
-            if d <= r_min or d >= r_max:
+            if d <= rlo or d >= rhi:
                 continue
             if nc < M + 1:
                 j = nc
@@ -309,6 +322,10 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
                 j -= 1
             cand_d[j] = d
             cand[j] = t
+        if sq:
+            dmin = np.sqrt(dmin)
+            for c in range(nc):
+                cand_d[c] = np.sqrt(cand_d[c])
         if novelty_r > 0.0 and dmin < novelty_r:
             continue
         # ---- choose the slot
@@ -620,6 +637,17 @@ def _search_one(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, h
 def search_batch(nbr, wgt, dis, visited, mask_ids, live, starts, goals, prio, heur, hw, max_exp, paths, lengths, res):
     Q = starts.shape[0]
     for q in prange(Q):
+        hrow = np.int64(0)
+        if heur.shape[0] == Q and Q > 1:
+            hrow = np.int64(q)
+        lengths[q] = _search_one(nbr, wgt, dis, visited, mask_ids[q], live, starts[q], goals[q], prio, heur, hrow,
+                                 hw, max_exp, paths[q], res[q])
+
+
+@njit(cache=True, nogil=True)
+def search_serial(nbr, wgt, dis, visited, mask_ids, live, starts, goals, prio, heur, hw, max_exp, paths, lengths, res):
+    Q = starts.shape[0]
+    for q in range(Q):
         hrow = np.int64(0)
         if heur.shape[0] == Q and Q > 1:
             hrow = np.int64(q)

@@ -131,7 +131,8 @@ def _run(graph, s, g, code, h, hw, me, m, lcap):
     lengths = np.empty(Q, np.float64)
     res = np.zeros((Q, 5), np.int64)
     a = graph._arrays
-    K.search_batch(a["nbr"], a["wgt"], a["dis"], a["visited"], m, a["live"], s, g, code, h, hw, me,
+    fn = K.search_serial if Q <= 2 else K.search_batch  # no thread launch for single queries
+    fn(a["nbr"], a["wgt"], a["dis"], a["visited"], m, a["live"], s, g, code, h, hw, me,
                    paths, lengths, res)
     return paths, lengths, res
 

@@ -178,6 +178,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
 
     def _insert(self, data, *, slots=None, evict: bool = True, novelty_r: float = 0.0) -> torch.Tensor:
         """Insert the rows of ``data`` (sequential semantics); returns the slot of each row (-1 = not stored)."""
+        single = data if isinstance(data, TensorDictBase) and data.batch_dims == 0 else None
         data = self._prep_data(data)
         B = data.shape[0]
         if B == 0:
@@ -265,7 +266,6 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         new_action = ac if ac is not None else np.full(B, -1, np.int64)
         out = np.empty(B, np.int64)
         evicted = np.empty(B, np.int64)
-        old_ep, old_st = a["episode"].copy() if link_traj else None, a["step"].copy() if link_traj else None
         hi = K.insert_batch(*self._kargs(), a["live"], a["density"], self.max_degree, self.density_p,
                             self.density_eps, a["free_stack"], a["free_top"], a["in_stack"], table, a["vert_action"],
                             new, new_action, forced, prev, dmat, dbat, use_pre, self.metric == "l2",
@@ -275,13 +275,15 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         rows = np.nonzero(ok)[0]
         if rows.size:
             slots_t = torch.from_numpy(out[rows])
-            super().set(slots_t, data[torch.from_numpy(rows)], set_cursor=False)
+            if single is not None:
+                super().set(int(out[0]), single, set_cursor=False)
+            else:
+                super().set(slots_t, data if rows.size == B else data[torch.from_numpy(rows)], set_cursor=False)
             self._set_last_cursor(slots_t)
             self._len = max(self._len, int(hi) + 1)
         # bookkeeping of the (episode, step) index
-        for s in evicted[evicted >= 0]:
-            if old_ep is not None:
-                self._traj_index.pop((int(old_ep[s]), int(old_st[s])), None)
+        for s in evicted[evicted >= 0]:  # episode/step still hold the evicted vertex's values here
+            self._traj_index.pop((int(a["episode"][s]), int(a["step"][s])), None)
             a["episode"][s] = -1
             a["step"][s] = -1
         if ep is not None and st is not None:
@@ -293,6 +295,36 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         self._bump_edges()
         self._last_evicted = torch.from_numpy(evicted)
         return torch.from_numpy(out)
+
+    def bulk_load(self, data) -> torch.Tensor:
+        """Write many vertices into free slots at once and link them with one batched kNN
+        (:meth:`rebuild_metric_edges`): much faster than incremental insertion to build a large graph (e.g. from
+        a dataset). No eviction: raises ``ValueError`` if they do not fit. Trajectory edges are not created.
+        Returns the slots."""
+        data = self._prep_data(data)
+        B = data.shape[0]
+        a = self._arrays
+        free = np.nonzero(~a["live"])[0]
+        if B > free.size:
+            raise ValueError(f"bulk_load of {B} vertices into {free.size} free slots")
+        slots = free[:B]
+        if not self.initialized:
+            self._init(data[0])
+        st = torch.from_numpy(slots)
+        super().set(st, data, set_cursor=False)
+        self._set_last_cursor(st)
+        a["live"][slots] = True  # their free-stack entries are skipped lazily
+        ac = self._int_col(data, self.action_key, B)
+        if ac is not None:
+            a["vert_action"][slots] = ac
+        ep, stp = self._int_col(data, self.episode_key, B), self._int_col(data, self.step_key, B)
+        if ep is not None and stp is not None:
+            a["episode"][slots], a["step"][slots] = ep, stp
+            for s_, e_, t_ in zip(slots.tolist(), ep.tolist(), stp.tolist()):
+                self._traj_index[(e_, t_)] = s_
+        self._len = max(self._len, int(slots.max()) + 1)
+        self.rebuild_metric_edges()
+        return st
 
     # ------------------------------------------------------------------------------------------ storage protocol
     def set(self, cursor, data, *, set_cursor: bool = True):

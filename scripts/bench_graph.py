@@ -157,9 +157,11 @@ def main():
     q = args.quick
     res = {}
     t_all = time.perf_counter()
+    sec = time.perf_counter()
     res["insert_10k_b256_per_s"], rb10k = bench_insert(10_000, 256, 5_120 if q else 25_600, rng, proj, r_max)
     res["insert_10k_b1_per_s"], _ = bench_insert(10_000, 1, 1_000 if q else 5_000, rng, proj, r_max, rb=rb10k, ep=2)
     res["insert_100k_b256_per_s"], _ = bench_insert(100_000, 256, 1_024 if q else 5_120, rng, proj, r_max / 3)
+    print(f"[insert benchmarks: {time.perf_counter() - sec:.1f} s]", flush=True)
     res.update(bench_queries(rb10k.storage, rng, 50 if q else 300))
     res["targets_per_s"] = bench_targets(rb10k.storage, 3 if q else 20)
     res.update(bench_grid(rng, 50 if q else 300))

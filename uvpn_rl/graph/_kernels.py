@@ -222,8 +222,7 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
     ``>= 0`` an existing slot, ``<= -2`` batch row ``-2-prev_ref``, ``-1`` none. Distances come from ``dmat``
     [B, N] / ``dbat`` [B, B] when ``use_pre`` (for slots overwritten in this batch ``dbat`` is used), else are
     the exact L2 between ``new_emb`` and ``table`` (computed here). With ``use_top`` (no novelty test), the
-    candidates come from ``topi``/``topd`` [B, k] (the snapshot's k nearest within (r_min, r_max), ascending,
-    inf-padded) plus the rows inserted earlier in the batch; a row falls back to the full scan when too many of
+    candidates come from ``topi``/``topd`` [B, k] (the snapshot's k nearest, ascending, inf-padded) plus the rows inserted earlier in the batch; a row falls back to the full scan when too many of
     its snapshot candidates were evicted meanwhile. With ``exact_l2`` the chosen edges'
     weights are recomputed exactly. ``out[b]``: final slot of row b, ``-1`` if skipped or evicted later in
     the batch. ``evicted[b]``: slot whose vertex row b evicted (``-1`` none). Returns the high-water slot."""
@@ -253,8 +252,11 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
                 if not (d < INF):
                     exhausted = True
                     break
+                if d >= r_max:  # ascending: nothing further is in range
+                    exhausted = True
+                    break
                 t = topi[b, c]
-                if not live[t] or slot_row[t] >= 0 or t == fs:
+                if not live[t] or slot_row[t] >= 0 or t == fs or d <= r_min:
                     continue
                 valid += 1
                 if nc < M + 1:
@@ -415,7 +417,7 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
 
 @njit(cache=True, nogil=True)
 def link_knn(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, density, n_metric, p, eps,
-             verts, knn_idx, knn_d, table, exact_l2):
+             verts, knn_idx, knn_d, table, exact_l2, r_min, r_max):
     """Rebuild: metric out-edges of ``verts[i]`` = the valid entries of ``knn_idx[i]`` (slot ids, -1 = none)."""
     for i in range(verts.shape[0]):
         u = verts[i]
@@ -427,6 +429,8 @@ def link_knn(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev,
             d = knn_d[i, c]
             if exact_l2:
                 d = _l2(table[u], table, t)
+                if d <= r_min or d >= r_max:
+                    continue
             _link(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, u, m, t, d, -1, 0)
             m += 1
     recompute_all_densities(nbr, wgt, n_metric, live, density, p, eps)

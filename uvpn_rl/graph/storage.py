@@ -236,26 +236,24 @@ class EpisodicMemoryGraph(LazyTensorStorage):
             with torch.no_grad():
                 dbat = np.ascontiguousarray(self._distances(x, x).float().numpy())
                 if use_top and self.metric == "l2":
-                    # squared distances in matmul form, top-k, sqrt of the k kept only; rows that must fall back
-                    # to a full scan use the exact L2 in the kernel, so no [B, N] matrix goes to numpy
-                    d2 = torch.addmm((x * x).sum(-1, keepdim=True), x, tab.T, alpha=-2.0)
-                    d2 += (tab * tab).sum(-1)
-                    dm = d2.clamp_min_(0)
-                    lo, hi = self.r_min ** 2, self.r_max ** 2
+                    # rank by |t|^2 - 2 x.t (= squared distance minus a per-row constant): one addmm + one top-k
+                    # over [B, N]; the k kept get the constant back and a sqrt. Rows that must fall back to a
+                    # full scan use the exact L2 in the kernel, so no [B, N] matrix goes to numpy
+                    dm = torch.addmm((tab * tab).sum(-1), x, tab.T, alpha=-2.0)
                     use_pre = False
                     dmat = np.zeros((1, 1), np.float32)
                 else:
                     dm = self._distances(x, tab).float()
                     dmat = np.ascontiguousarray(dm.numpy())
-                    lo, hi = self.r_min, self.r_max
                     dm = dm.clone() if use_top else dm
                 if use_top:  # candidate lists by one vectorised top-k (the kernel checks them / falls back)
-                    dm[:, ~torch.from_numpy(a["live"])] = math.inf
-                    dm[(dm <= lo) | (dm >= hi)] = math.inf
+                    dead = ~torch.from_numpy(a["live"])
+                    if dead.any():
+                        dm.masked_fill_(dead, math.inf)
                     kk = min(self.max_degree + 9, self.capacity)
                     topd, topi = torch.topk(dm, kk, dim=-1, largest=False, sorted=True)
                     if self.metric == "l2":
-                        topd = topd.sqrt_()
+                        topd = topd.add_((x * x).sum(-1, keepdim=True)).clamp_min_(0).sqrt_()
                     topd, topi = np.ascontiguousarray(topd.numpy()), np.ascontiguousarray(topi.numpy())
                 else:
                     topd, topi = np.zeros((1, 1), np.float32), np.zeros((1, 1), np.int64)
@@ -594,19 +592,38 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         idx_all = np.full((live.numel(), M), -1, np.int64)
         d_all = np.full((live.numel(), M), np.inf)
         kk = min(M + 1, live.numel())
+        l2 = self.metric == "l2"
+        lo, hi = (self.r_min ** 2, self.r_max ** 2) if l2 else (self.r_min, self.r_max)
+        tn = (tab * tab).sum(-1) if l2 else None
         for c in range(0, live.numel(), batch_size):
-            d = self._distances(tab[c:c + batch_size], tab).to(torch.float64)
+            x = tab[c:c + batch_size]
+            with torch.no_grad():
+                if l2:  # rank by |t|^2 - 2 x.t (squared distance minus a row constant), added back after top-k
+                    d = torch.addmm(tn, x, tab.T, alpha=-2.0)
+                else:
+                    d = self._distances(x, tab).float()
             r = torch.arange(c, min(c + batch_size, live.numel()))
             d[r - c, r] = math.inf
-            d[(d <= self.r_min) | (d >= self.r_max)] = math.inf
+            if lo > 0:  # r_min must be masked before the top-k; r_max is applied to the (ascending) result
+                if l2:
+                    d.add_(tn[c:c + batch_size, None])
+                d.masked_fill_(d <= lo, math.inf)
+                if l2:
+                    d.sub_(tn[c:c + batch_size, None])
             dv, di = torch.topk(d, kk, dim=-1, largest=False)
-            dv, di = dv[:, :M], di[:, :M]
+            dv, di = dv[:, :M].double(), di[:, :M]
+            if l2:
+                dv = (dv + tn[c:c + batch_size, None].double()).clamp_min_(0)
+            dv = torch.where(dv < hi, dv, math.inf)
+            if l2:
+                dv = dv.sqrt()
             di = torch.where(torch.isfinite(dv), live[di], torch.full_like(di, -1))
             idx_all[c:c + batch_size, :di.shape[1]] = di.numpy()
             d_all[c:c + batch_size, :dv.shape[1]] = dv.numpy()
         K.clear_region(*self._kargs(), 0, M)
         K.link_knn(*self._kargs(), a["live"], a["density"], M, self.density_p, self.density_eps,
-                   live.numpy().astype(np.int64), idx_all, d_all, ref.numpy(), self.metric == "l2")
+                   live.numpy().astype(np.int64), idx_all, d_all, ref.numpy(), self.metric == "l2",
+                   self.r_min, self.r_max)
         if self.trajectory_degree:
             if self.metric == "l2":
                 K.reweigh_trajectory(a["nbr"], a["wgt"], a["kind"], ref.numpy(), M, M + self.trajectory_degree)

@@ -178,6 +178,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
 
     def _insert(self, data, *, slots=None, evict: bool = True, novelty_r: float = 0.0) -> torch.Tensor:
         """Insert the rows of ``data`` (sequential semantics); returns the slot of each row (-1 = not stored)."""
+        single = data if isinstance(data, TensorDictBase) and data.batch_dims == 0 else None
         data = self._prep_data(data)
         B = data.shape[0]
         if B == 0:
@@ -217,36 +218,70 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         new = np.ascontiguousarray(emb.detach().cpu().numpy())
         use_pre = self.metric != "l2" or B >= 16
         if use_pre:
-            x = emb.detach().to(self._storage.get(self.embedding_key).dtype)
+            chunk = max(16, (1 << 25) // self.capacity)
+            if B > chunk:  # bound the [B, N] distance block: insert in chunks of rows (same sequential result)
+                out = torch.cat([self._insert(data[i:i + chunk], slots=None if slots is None else slots[i:i + chunk],
+                                              evict=evict, novelty_r=novelty_r) for i in range(0, B, chunk)])
+                # a row whose slot is reused by a later row was evicted within the batch: -1, as unchunked
+                o = out.numpy()
+                ok = np.nonzero(o >= 0)[0]
+                _, last = np.unique(o[ok][::-1], return_index=True)
+                keep = np.zeros(B, bool)
+                keep[ok[::-1][last]] = True
+                out[~torch.from_numpy(keep)] = -1
+                return out
             tab = self._storage.get(self.embedding_key)
-            dmat = np.ascontiguousarray(self._distances(x, tab).numpy(), dtype=np.float64) if B * self.capacity \
-                <= 2 ** 26 else None
-            if dmat is None:  # huge: in chunks of rows
-                return torch.cat([self._insert(data[i:i + 1024], slots=None if slots is None else slots[i:i + 1024],
-                                               evict=evict, novelty_r=novelty_r) for i in range(0, B, 1024)])
-            dbat = np.ascontiguousarray(self._distances(x, x).numpy(), dtype=np.float64)
+            x = emb.detach().to(tab.dtype)
+            use_top = not novelty_r
+            with torch.no_grad():
+                dbat = np.ascontiguousarray(self._distances(x, x).float().numpy())
+                if use_top and self.metric == "l2":
+                    # rank by |t|^2 - 2 x.t (= squared distance minus a per-row constant): one addmm + one top-k
+                    # over [B, N]; the k kept get the constant back and a sqrt. Rows that must fall back to a
+                    # full scan use the exact L2 in the kernel, so no [B, N] matrix goes to numpy
+                    dm = torch.addmm((tab * tab).sum(-1), x, tab.T, alpha=-2.0)
+                    use_pre = False
+                    dmat = np.zeros((1, 1), np.float32)
+                else:
+                    dm = self._distances(x, tab).float()
+                    dmat = np.ascontiguousarray(dm.numpy())
+                    dm = dm.clone() if use_top else dm
+                if use_top:  # candidate lists by one vectorised top-k (the kernel checks them / falls back)
+                    dead = ~torch.from_numpy(a["live"])
+                    if dead.any():
+                        dm.masked_fill_(dead, math.inf)
+                    kk = min(self.max_degree + 9, self.capacity)
+                    topd, topi = torch.topk(dm, kk, dim=-1, largest=False, sorted=True)
+                    if self.metric == "l2":
+                        topd = topd.add_((x * x).sum(-1, keepdim=True)).clamp_min_(0).sqrt_()
+                    topd, topi = np.ascontiguousarray(topd.numpy()), np.ascontiguousarray(topi.numpy())
+                else:
+                    topd, topi = np.zeros((1, 1), np.float32), np.zeros((1, 1), np.int64)
         else:
-            dmat = np.zeros((1, 1))
-            dbat = np.zeros((1, 1))
+            dmat = np.zeros((1, 1), np.float32)
+            dbat = np.zeros((1, 1), np.float32)
+            topd, topi, use_top = np.zeros((1, 1), np.float32), np.zeros((1, 1), np.int64), False
         new_action = ac if ac is not None else np.full(B, -1, np.int64)
         out = np.empty(B, np.int64)
         evicted = np.empty(B, np.int64)
-        old_ep, old_st = a["episode"].copy() if link_traj else None, a["step"].copy() if link_traj else None
         hi = K.insert_batch(*self._kargs(), a["live"], a["density"], self.max_degree, self.density_p,
                             self.density_eps, a["free_stack"], a["free_top"], a["in_stack"], table, a["vert_action"],
                             new, new_action, forced, prev, dmat, dbat, use_pre, self.metric == "l2",
-                            self.r_min, self.r_max, float(novelty_r), bool(evict), link_traj, out, evicted)
+                            self.r_min, self.r_max, float(novelty_r), bool(evict), link_traj, out, evicted,
+                            topi, topd, bool(use_top))
         ok = out >= 0
         rows = np.nonzero(ok)[0]
         if rows.size:
             slots_t = torch.from_numpy(out[rows])
-            super().set(slots_t, data[torch.from_numpy(rows)], set_cursor=False)
+            if single is not None:
+                super().set(int(out[0]), single, set_cursor=False)
+            else:
+                super().set(slots_t, data if rows.size == B else data[torch.from_numpy(rows)], set_cursor=False)
             self._set_last_cursor(slots_t)
             self._len = max(self._len, int(hi) + 1)
         # bookkeeping of the (episode, step) index
-        for s in evicted[evicted >= 0]:
-            if old_ep is not None:
-                self._traj_index.pop((int(old_ep[s]), int(old_st[s])), None)
+        for s in evicted[evicted >= 0]:  # episode/step still hold the evicted vertex's values here
+            self._traj_index.pop((int(a["episode"][s]), int(a["step"][s])), None)
             a["episode"][s] = -1
             a["step"][s] = -1
         if ep is not None and st is not None:
@@ -258,6 +293,36 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         self._bump_edges()
         self._last_evicted = torch.from_numpy(evicted)
         return torch.from_numpy(out)
+
+    def bulk_load(self, data) -> torch.Tensor:
+        """Write many vertices into free slots at once and link them with one batched kNN
+        (:meth:`rebuild_metric_edges`): much faster than incremental insertion to build a large graph (e.g. from
+        a dataset). No eviction: raises ``ValueError`` if they do not fit. Trajectory edges are not created.
+        Returns the slots."""
+        data = self._prep_data(data)
+        B = data.shape[0]
+        a = self._arrays
+        free = np.nonzero(~a["live"])[0]
+        if B > free.size:
+            raise ValueError(f"bulk_load of {B} vertices into {free.size} free slots")
+        slots = free[:B]
+        if not self.initialized:
+            self._init(data[0])
+        st = torch.from_numpy(slots)
+        super().set(st, data, set_cursor=False)
+        self._set_last_cursor(st)
+        a["live"][slots] = True  # their free-stack entries are skipped lazily
+        ac = self._int_col(data, self.action_key, B)
+        if ac is not None:
+            a["vert_action"][slots] = ac
+        ep, stp = self._int_col(data, self.episode_key, B), self._int_col(data, self.step_key, B)
+        if ep is not None and stp is not None:
+            a["episode"][slots], a["step"][slots] = ep, stp
+            for s_, e_, t_ in zip(slots.tolist(), ep.tolist(), stp.tolist()):
+                self._traj_index[(e_, t_)] = s_
+        self._len = max(self._len, int(slots.max()) + 1)
+        self.rebuild_metric_edges()
+        return st
 
     # ------------------------------------------------------------------------------------------ storage protocol
     def set(self, cursor, data, *, set_cursor: bool = True):
@@ -527,19 +592,38 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         idx_all = np.full((live.numel(), M), -1, np.int64)
         d_all = np.full((live.numel(), M), np.inf)
         kk = min(M + 1, live.numel())
+        l2 = self.metric == "l2"
+        lo, hi = (self.r_min ** 2, self.r_max ** 2) if l2 else (self.r_min, self.r_max)
+        tn = (tab * tab).sum(-1) if l2 else None
         for c in range(0, live.numel(), batch_size):
-            d = self._distances(tab[c:c + batch_size], tab).to(torch.float64)
+            x = tab[c:c + batch_size]
+            with torch.no_grad():
+                if l2:  # rank by |t|^2 - 2 x.t (squared distance minus a row constant), added back after top-k
+                    d = torch.addmm(tn, x, tab.T, alpha=-2.0)
+                else:
+                    d = self._distances(x, tab).float()
             r = torch.arange(c, min(c + batch_size, live.numel()))
             d[r - c, r] = math.inf
-            d[(d <= self.r_min) | (d >= self.r_max)] = math.inf
+            if lo > 0:  # r_min must be masked before the top-k; r_max is applied to the (ascending) result
+                if l2:
+                    d.add_(tn[c:c + batch_size, None])
+                d.masked_fill_(d <= lo, math.inf)
+                if l2:
+                    d.sub_(tn[c:c + batch_size, None])
             dv, di = torch.topk(d, kk, dim=-1, largest=False)
-            dv, di = dv[:, :M], di[:, :M]
+            dv, di = dv[:, :M].double(), di[:, :M]
+            if l2:
+                dv = (dv + tn[c:c + batch_size, None].double()).clamp_min_(0)
+            dv = torch.where(dv < hi, dv, math.inf)
+            if l2:
+                dv = dv.sqrt()
             di = torch.where(torch.isfinite(dv), live[di], torch.full_like(di, -1))
             idx_all[c:c + batch_size, :di.shape[1]] = di.numpy()
             d_all[c:c + batch_size, :dv.shape[1]] = dv.numpy()
         K.clear_region(*self._kargs(), 0, M)
         K.link_knn(*self._kargs(), a["live"], a["density"], M, self.density_p, self.density_eps,
-                   live.numpy().astype(np.int64), idx_all, d_all, ref.numpy(), self.metric == "l2")
+                   live.numpy().astype(np.int64), idx_all, d_all, ref.numpy(), self.metric == "l2",
+                   self.r_min, self.r_max)
         if self.trajectory_degree:
             if self.metric == "l2":
                 K.reweigh_trajectory(a["nbr"], a["wgt"], a["kind"], ref.numpy(), M, M + self.trajectory_degree)

@@ -31,21 +31,49 @@ def test_seeded_reproducible():
     assert torch.equal(rollouts[0]["goal_position"], rollouts[1]["goal_position"])
 
 
+@pytest.mark.parametrize("slide", [False, True])
 @pytest.mark.parametrize("layout", ["c_maze", "four_rooms"])
-def test_no_wall_crossing_large_steps(layout):
-    """10^5 random continuous moves per layout, up to 3x the arena width: no segment enters a wall."""
+def test_no_wall_crossing_large_steps(layout, slide):
+    """10^5 random continuous moves per case, up to 3x the arena width: no path segment enters a wall.
+
+    Without sliding a move is one segment; with sliding it is the stopped segment then the slide along the
+    wall, both checked.
+    """
+    from uvpn_rl.envs.geometry import sweep
+
     g = torch.Generator().manual_seed(0)
     for step in (0.3, 1.5, 6.0):
-        env = MazeEnv(layout, batch_size=[500], action_mode="continuous", step_size=step, max_steps=10_000)
+        env = MazeEnv(layout, batch_size=[500], action_mode="continuous", step_size=step, max_steps=10_000,
+                      slide=slide)
         walls = env.walls.double().numpy()
         td = env.reset()
         for _ in range(67):
             a = (torch.rand(500, 2, generator=g) * 2 - 1) * step
             out = env.step(td.set("action", a))["next"]
-            old, new = td["position"].double().numpy(), out["position"].double().numpy()
-            assert not segment_blocked(old, new, walls).any()
-            assert env.in_free_space(out["position"]).all()
+            old, new = td["position"], out["position"]
+            mid = sweep(old, a, env.walls, env.size, slide=False)
+            for p, q in ((old, mid), (mid, new)):
+                assert not segment_blocked(p.double().numpy(), q.double().numpy(), walls).any()
+            assert env.in_free_space(new).all()
+            if not slide:
+                assert torch.equal(mid, new)
             td = out
+
+
+def test_sliding_along_a_wall():
+    env = MazeEnv("c_maze", batch_size=[1], step_size=0.1, slide=True)
+    td = env.reset(TensorDict(position=torch.tensor([[0.3, 0.1 + 1e-3]]), goal_position=torch.tensor([[0.9, 0.9]]),
+                              batch_size=[1]))
+    south_east = torch.tensor([7])  # (cos -45, sin -45): into the wall's top face
+    for _ in range(4):
+        td = env.step(td.set("action", south_east))["next"]
+    x, y = td["position"][0].tolist()
+    assert x > 0.5 and y < 0.1  # slid east along the face, then went down past the wall's end
+    stuck = MazeEnv("c_maze", batch_size=[1], step_size=0.1, slide=False)
+    td = stuck.reset(TensorDict(position=torch.tensor([[0.3, 0.1 + 1e-3]]), goal_position=torch.tensor([[0.9, 0.9]]),
+                                batch_size=[1]))
+    td = stuck.step(td.set("action", south_east))["next"]
+    assert td["position"][0, 0] == pytest.approx(0.3, abs=2e-3)
 
 
 def test_wall_inserted_mid_episode_blocks_open_path():

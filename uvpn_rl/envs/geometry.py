@@ -24,34 +24,55 @@ def inside_walls(points: torch.Tensor, walls: torch.Tensor, margin: float = 0.0)
             & (y > walls[:, 1] - margin) & (y < walls[:, 3] + margin)).any(-1)
 
 
-def sweep(pos: torch.Tensor, delta: torch.Tensor, walls: torch.Tensor, size: float) -> torch.Tensor:
-    """Move ``pos`` by ``delta``, stopping just before the first wall or arena edge on the segment.
-
-    Swept (continuous) collision with the slab method: for each wall the entry time ``t`` in ``[0, 1]``
-    of the segment ``pos + t * delta`` is computed and the move stops ``CONTACT_MARGIN`` before the earliest
-    one, so no step size can tunnel through a wall. The arena is one more box, whose exit time bounds ``t``.
-    A wall that already contains ``pos`` (it was inserted on top of the robot) does not block, so the robot
-    can leave it.
-    """
-    lim = size - CONTACT_MARGIN
-    arena = torch.tensor([[-lim, -lim, lim, lim]], dtype=pos.dtype, device=pos.device)
-    boxes = torch.cat([arena, walls.to(pos.dtype)]) if walls.numel() else arena  # [1 + W, 4]
+def _sweep_once(pos: torch.Tensor, delta: torch.Tensor, boxes: torch.Tensor):
+    """One swept move; returns the end point, the stop time ``t`` and the normal axis of what stopped it."""
     p = pos.unsqueeze(-2)  # [B, 1, 2]
     eps = 1e-12
     # A still axis gets a tiny velocity: its slab is then crossed at +-1e12, i.e. always or never.
     d = torch.where(delta.abs() < eps, torch.full_like(delta, eps), delta).unsqueeze(-2)
     inv = d.reciprocal()
     t1, t2 = (boxes[:, :2] - p) * inv, (boxes[:, 2:] - p) * inv  # [B, 1 + W, 2]
-    t_enter = torch.minimum(t1, t2).amax(-1)  # [B, 1 + W]
-    t_exit = torch.maximum(t1, t2).amin(-1)
-    t_stop = t_exit[..., 0].clamp(0.0, 1.0)  # leaving the arena
-    if walls.numel():
-        te, tx = t_enter[..., 1:], t_exit[..., 1:]
+    tmin, tmax = torch.minimum(t1, t2), torch.maximum(t1, t2)
+    t_exit_arena, axis_arena = tmax[..., 0, :].min(-1)  # leaving the arena (box 0), through which axis
+    t_stop = t_exit_arena.clamp(0.0, 1.0)
+    axis = axis_arena
+    if boxes.shape[0] > 1:
+        te_axes = tmin[..., 1:, :]  # [B, W, 2]
+        te, axis_wall = te_axes.max(-1)  # entry time of each wall, and the axis entered last (the face normal)
+        tx = tmax[..., 1:, :].min(-1).values
         hit = (te <= tx) & (te >= 0.0) & (te <= 1.0)
-        t_hit = torch.where(hit, te, torch.full_like(te, 2.0)).amin(-1)
+        t_hit, w = torch.where(hit, te, torch.full_like(te, 2.0)).min(-1)
         t_wall = (t_hit - CONTACT_MARGIN / delta.norm(dim=-1).clamp_min(eps)).clamp_min(0.0)
-        t_stop = torch.minimum(t_stop, t_wall)
-    return torch.addcmul(pos, delta, t_stop.unsqueeze(-1))
+        by_wall = t_wall < t_stop
+        t_stop = torch.where(by_wall, t_wall, t_stop)
+        axis = torch.where(by_wall, axis_wall.gather(-1, w.unsqueeze(-1)).squeeze(-1), axis)
+    return torch.addcmul(pos, delta, t_stop.unsqueeze(-1)), t_stop, axis
+
+
+def sweep(pos: torch.Tensor, delta: torch.Tensor, walls: torch.Tensor, size: float, slide: bool = True
+          ) -> torch.Tensor:
+    """Move ``pos`` by ``delta``, stopping just before the first wall or arena edge on the segment.
+
+    Swept (continuous) collision with the slab method: for each wall the entry time ``t`` in ``[0, 1]`` of
+    the segment ``pos + t * delta`` is computed and the move stops ``CONTACT_MARGIN`` before the earliest one,
+    so no step size can tunnel through a wall. The arena is one more box, whose exit time bounds ``t``. With
+    ``slide``, the rest of a blocked move continues along the face it hit (its normal component dropped), with
+    a second swept test, like a point mass sliding along a wall. A wall that already contains ``pos`` (it was
+    inserted on top of the robot) does not block, so the robot can leave it.
+    """
+    lim = size - CONTACT_MARGIN
+    arena = torch.tensor([[-lim, -lim, lim, lim]], dtype=pos.dtype, device=pos.device)
+    boxes = torch.cat([arena, walls.to(pos.dtype)]) if walls.numel() else arena  # [1 + W, 4]
+    new, t, axis = _sweep_once(pos, delta, boxes)
+    if not slide:
+        return new
+    rest = delta * (1.0 - t).unsqueeze(-1)
+    rest = rest * (torch.arange(2, device=pos.device) != axis.unsqueeze(-1))  # keep the tangential part
+    blocked = t < 1.0
+    if not blocked.any():
+        return new
+    slid, _, _ = _sweep_once(new, rest, boxes)
+    return torch.where(blocked.unsqueeze(-1), slid, new)
 
 
 def render_background(walls: torch.Tensor, size: float, height: int, width: int,

@@ -52,6 +52,7 @@ class MazeEnv(EnvBase):
         max_steps: episode length before truncation.
         image_size: side of the rendered frames in pixels (>= 16).
         robot_half_extent: half-width of the drawn robot square, in arena units.
+        slide: a move blocked by a wall continues along the wall (its normal part dropped); else it stops.
         seed: seed of the env's own generator (start and goal sampling).
 
     The caller can choose starts and goals: pass ``"position"`` and/or ``"goal_position"`` ``[B, 2]`` in the
@@ -63,7 +64,8 @@ class MazeEnv(EnvBase):
     def __init__(self, layout: Any = "c_maze", *, batch_size: Sequence[int] | int = (1,), obs_mode: str = "state",
                  action_mode: str = "discrete", num_directions: int = 8, step_size: float = 0.1,
                  success_radius: float | None = None, max_steps: int = 100, image_size: int = 64,
-                 robot_half_extent: float = 0.06, seed: int | None = None, device: Any = "cpu") -> None:
+                 robot_half_extent: float = 0.06, slide: bool = True, seed: int | None = None,
+                 device: Any = "cpu") -> None:
         if isinstance(batch_size, int):
             batch_size = (batch_size,)
         batch_size = torch.Size(batch_size)
@@ -91,6 +93,7 @@ class MazeEnv(EnvBase):
             raise ValueError(f"success_radius must be positive, got {success_radius!r}")
         self.max_steps, self.image_size = max_steps, image_size
         self.robot_half_extent = float(robot_half_extent)
+        self.slide = bool(slide)
         angles = torch.arange(num_directions, dtype=torch.float32) * (2 * math.pi / num_directions)
         self.directions = (torch.stack([angles.cos(), angles.sin()], -1) * self.step_size).to(self.device)
         self._install_layout(self.layout)
@@ -257,7 +260,7 @@ class MazeEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         delta = self._delta(tensordict["action"])
-        pos = sweep(tensordict["position"], delta, self.walls, self.size)
+        pos = sweep(tensordict["position"], delta, self.walls, self.size, slide=self.slide)
         goal = tensordict["goal_position"]
         steps = tensordict["step_count"] + 1
         td = self._observe(pos, goal, steps, tensordict.get("goal_pixels", None))

@@ -15,6 +15,7 @@ inverse_steps: 150          # stand-alone inverse model steps per iteration
 gred_steps: 200             # GRED steps per iteration (0: off)
 gred_relabel: backward      # forward | backward
 gred_paths: 16              # planned paths per GRED step (one student pair per path vertex)
+gred_spacing: 1.0           # thin paths to vertices ~this far apart (local-metric units; 0: keep all)
 beta: 1.0                   # inverse temperature of softmax(beta A)
 advantage_clip: 5.0         # clip the advantage target
 min_step_cost: 1.0          # A* uses max(V(o,o'), this): blocked moves are not free

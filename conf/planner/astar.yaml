@@ -4,6 +4,7 @@ heuristic_weight: 1.0 # w in D + w * H
 low_level: inverse    # waypoint -> action: inverse (inverse model) | advantage (UVPN head)
 fail_steps: 4         # a waypoint not reached within this many steps: its edge is pruned
 reach_radius: 0.5     # local-metric distance that counts as reaching a waypoint
+horizon: 1.0          # low-level target: farthest plan vertex within this path length (0: next vertex)
 prune: true           # prune failed edges in the shared graph
 soft_prune: false     # count failures; disable after graph.fail_threshold; restore on success
 cache_plans: true     # reuse the cached plan while the agent follows it (repair, not re-plan)

@@ -161,8 +161,12 @@ class PlanFollowingPolicy(TensorDictModuleBase):
        ``fail_threshold`` failures) and the row re-plans;
     3. an edge reached in time is marked visited in the row's mask (so plans do not cycle) and, in soft mode,
        recorded as a success;
-    4. the action comes from ``low_level(observation, waypoint)`` (an inverse model or an advantage head: the
-       argmax of its scores); with no path, toward the goal itself.
+    4. the action comes from ``low_level(observation, target)`` (an inverse model or an advantage head: the
+       argmax of its scores); with no path, toward the goal itself. The target is the waypoint ``w`` (the next
+       vertex) or, with ``horizon > 0``, the farthest vertex of the plan within that path length (local-metric
+       units) from the agent's vertex: a target about one step away suits an inverse model trained on one-step
+       transitions better than a vertex a fraction of a step away. Failure then means not reaching the target,
+       and the edge pruned is still the plan's first edge ``u -> w``.
 
     Cached plans are dropped when vertices are written; after ``rebuild_metric_edges`` call :meth:`reset_state`.
     The mask of a row is reset when its goal changes. In keys: the planner's. Out keys: the planner's plus
@@ -172,8 +176,9 @@ class PlanFollowingPolicy(TensorDictModuleBase):
     """
 
     def __init__(self, planner: GraphPlanner, low_level: TensorDictModuleBase, *, num_envs: int,
-                 fail_steps: int = 4, reach_radius: float = 0.5, prune: bool = True, soft_prune: bool = False,
-                 cache_plans: bool = True, mark_visited: bool = True, action_key: NestedKey = "action") -> None:
+                 fail_steps: int = 4, reach_radius: float = 0.5, horizon: float = 0.0, prune: bool = True,
+                 soft_prune: bool = False, cache_plans: bool = True, mark_visited: bool = True,
+                 action_key: NestedKey = "action") -> None:
         super().__init__()
         if planner.graph.num_masks < num_envs:
             raise ValueError(f"the graph has {planner.graph.num_masks} visited-edge masks, fewer than "
@@ -182,7 +187,7 @@ class PlanFollowingPolicy(TensorDictModuleBase):
             raise ValueError(f"fail_steps must be >= 1, got {fail_steps!r}")
         self.planner, self.low_level = planner, low_level
         self.num_envs = int(num_envs)
-        self.fail_steps, self.reach_radius = int(fail_steps), float(reach_radius)
+        self.fail_steps, self.reach_radius, self.horizon = int(fail_steps), float(reach_radius), float(horizon)
         self.prune, self.soft_prune = bool(prune), bool(soft_prune)
         self.cache_plans, self.mark_visited = bool(cache_plans), bool(mark_visited)
         self.in_keys = list(planner.in_keys)
@@ -196,6 +201,7 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         self._goal: torch.Tensor | None = None
         self._src = np.full(n, -1, np.int64)
         self._wp = np.full(n, -1, np.int64)
+        self._target = np.full(n, -1, np.int64)
         self._since = np.zeros(n, np.int64)
         self._paths: list[np.ndarray | None] = [None] * n
         self._cache_version = None
@@ -237,7 +243,7 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         if new_goal.any():
             rows = np.nonzero(new_goal)[0]
             graph.reset_visited(rows)
-            self._src[rows], self._wp[rows], self._since[rows] = -1, -1, 0
+            self._src[rows], self._wp[rows], self._target[rows], self._since[rows] = -1, -1, -1, 0
             for b in rows:
                 self._paths[b] = None
         version = graph._mutation_revision
@@ -253,8 +259,9 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         has = self._wp >= 0
         if has.any():
             rows = np.nonzero(has)[0]
-            d_wp = (psi[rows] - emb[self._wp[rows]]).norm(dim=-1).numpy()
-            reached = (s[rows] == self._wp[rows]) | (d_wp <= self.reach_radius)
+            tgt = self._target[rows]
+            d_wp = (psi[rows] - emb[tgt]).norm(dim=-1).numpy()
+            reached = (s[rows] == tgt) | (s[rows] == self._wp[rows]) | (d_wp <= self.reach_radius)
             for b, ok in zip(rows, reached):
                 u, w = int(self._src[b]), int(self._wp[b])
                 if ok:
@@ -298,23 +305,30 @@ class PlanFollowingPolicy(TensorDictModuleBase):
                     paths[b] = res["path"][k, :hops + 1].numpy()
         self.plans_reused += int(reused.sum())
         wp = np.empty(n, np.int64)
+        target = np.empty(n, np.int64)
         hops_out = np.zeros(n, np.int64)
+        a = graph._arrays
         for b in range(n):
             p = paths[b]
             self._paths[b] = p
             if p is None:
-                wp[b] = g[b]
+                wp[b] = target[b] = g[b]
                 length[b] = np.inf
                 continue
             hops_out[b] = len(p) - 1
-            wp[b] = p[1] if len(p) > 1 else p[0]
+            wp[b] = target[b] = p[1] if len(p) > 1 else p[0]
             if len(p) > 1:
-                a = graph._arrays
-                w = a["wgt"][p[:-1]][a["nbr"][p[:-1]] == p[1:, None]]
-                length[b] = float(w.sum()) if len(w) else 0.0
-            # a new target edge starts its clock
+                rows = a["nbr"][p[:-1]] == p[1:, None]
+                w = np.where(rows, a["wgt"][p[:-1]], 0.0).sum(-1)  # weight of each path edge
+                cum = np.cumsum(w)
+                length[b] = float(cum[-1])
+                if self.horizon > 0:
+                    k = int(np.searchsorted(cum, self.horizon, side="right"))  # edges within the horizon
+                    target[b] = p[max(k, 1)]
+            # a new first edge starts its clock
             if wp[b] != self._wp[b]:
                 self._src[b], self._wp[b], self._since[b] = int(s[b]), int(wp[b]), 0
+            self._target[b] = target[b]
         self.total_pruned += int(pruned.sum())
         self.total_expanded += int(expanded.sum())
         self.total_generated += int(generated.sum())
@@ -322,8 +336,9 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         verts = graph._storage.get(planner.vertex_observation_key)
         wp_t = torch.as_tensor(wp)
         wp_obs = verts[wp_t].to(obs.dtype)
-        target = torch.where(torch.as_tensor(reachable).reshape(n, *[1] * (obs.ndim - 1)), wp_obs, goal)
-        ll_in = tensordict.empty().set(self.low_level.in_keys[0], obs).set(self.low_level.in_keys[1], target)
+        tgt_obs = verts[torch.as_tensor(target)].to(obs.dtype)
+        tgt_obs = torch.where(torch.as_tensor(reachable).reshape(n, *[1] * (obs.ndim - 1)), tgt_obs, goal)
+        ll_in = tensordict.empty().set(self.low_level.in_keys[0], obs).set(self.low_level.in_keys[1], tgt_obs)
         scores = self.low_level(ll_in).get(self.low_level.out_keys[0])
         tensordict.set(planner.out_keys[0], wp_obs)
         out = {"waypoint_index": wp_t, "start_index": torch.as_tensor(s), "goal_index": torch.as_tensor(g),

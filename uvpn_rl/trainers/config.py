@@ -37,6 +37,7 @@ class PlannerConfig:
     low_level: str = "inverse"  # waypoint -> action: "inverse" (inverse model) | "advantage" (UVPN head)
     fail_steps: int = 4  # a waypoint not reached within this many steps: the edge is pruned
     reach_radius: float = 0.5  # local-metric distance that counts as reaching a waypoint
+    horizon: float = 1.0  # low-level target: the farthest plan vertex within this path length (0: next vertex)
     prune: bool = True  # prune failed edges in the shared graph
     soft_prune: bool = False  # count failures, disable after graph.fail_threshold, restore on success
     cache_plans: bool = True  # reuse the cached plan while the agent follows it (repair instead of re-plan)
@@ -63,6 +64,7 @@ class AlgoConfig:
     gred_steps: int = 200  # GRED steps per iteration (0: off)
     gred_relabel: str = "backward"  # GRED relabelling: forward | backward
     gred_paths: int = 16  # planned paths per GRED step (each gives one student pair per vertex)
+    gred_spacing: float = 1.0  # thin paths to vertices about this far apart (local-metric units; 0: keep all)
     beta: float = 1.0  # inverse temperature of softmax(beta A)
     advantage_clip: Optional[float] = 5.0  # clip |A target| (paper 6.8 normalises weights to max 1)
     min_step_cost: float = 1.0  # A* uses max(V(o, o'), this): a move blocked by a wall is not free

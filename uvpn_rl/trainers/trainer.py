@@ -264,8 +264,28 @@ class UVPNTrainer:
     def _path_batch(self) -> TensorDict:
         idx, info = self.path_sampler.sample(self.graph, self.cfg.algo.gred_paths)
         path = info["path"]
+        if self.cfg.algo.gred_spacing > 0:
+            path = self._thin_paths(path, self.cfg.algo.gred_spacing)
         obs = self.graph._storage.get(self.obs_key)[path.clamp_min(0)]
         return TensorDict({"path_observations": obs, "path_mask": path >= 0}, batch_size=[path.shape[0]])
+
+    def _thin_paths(self, path: torch.Tensor, spacing: float) -> torch.Tensor:
+        """Keep the vertices of each path where its length crosses a multiple of ``spacing`` (and both ends), so
+        that the inverse-model teacher of GRED sees successive vertices about one step apart."""
+        a = self.graph._arrays
+        out = torch.full_like(path, -1)
+        for r, row in enumerate(path.numpy()):
+            p = row[row >= 0]
+            if len(p) < 2:
+                out[r, : len(p)] = torch.as_tensor(p)
+                continue
+            w = np.where(a["nbr"][p[:-1]] == p[1:, None], a["wgt"][p[:-1]], 0.0).sum(-1)
+            cum = np.concatenate([[0.0], np.cumsum(w)])
+            keep = np.flatnonzero(np.diff(np.floor(cum / spacing), prepend=-1.0) > 0)
+            if keep[-1] != len(p) - 1:
+                keep = np.append(keep, len(p) - 1)
+            out[r, : len(keep)] = torch.as_tensor(p[keep])
+        return out
 
     def _fit(self, name: str, steps: int, sample: Callable[[], TensorDict]) -> dict:
         """``steps`` Adam steps of one loss; returns the mean of its outputs as ``train/<name>/<key>``."""

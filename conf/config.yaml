@@ -10,7 +10,7 @@ defaults:
   - _self_
 
 seed: 0               # global seed
-iterations: 8         # think-act-learn iterations (one collected batch each)
+iterations: 10        # think-act-learn iterations (one collected batch each)
 run_dir: null         # null: Hydra's run directory (hydra.run.dir=...)
 checkpoint_every: 1   # iterations between checkpoints (0: only at the end)
 resume: false         # true: continue the run in hydra.run.dir; or a run directory to continue

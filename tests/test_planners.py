@@ -156,3 +156,16 @@ def test_goal_reaching_policy_random_and_epsilon():
     assert (td["action"] == 1).all()  # north-east
     with pytest.raises(ValueError, match="epsilon"):
         GoalReachingPolicy(None, 8, epsilon=1.5)
+
+
+def test_cached_plan_is_dropped_when_its_edge_is_marked_visited():
+    env, g, pts = grid_graph("open", num_masks=1)
+    pol = PlanFollowingPolicy(GraphPlanner(g, Embed(), priority="dijkstra"), TowardTarget(), num_envs=1)
+    td = TensorDict(observation=torch.tensor([[-0.55, 0.05]]), goal=torch.tensor([[0.55, 0.05]]), batch_size=[1])
+    pol(td.clone())
+    assert bool(pol(td.clone())["plan_reused"])  # same place, same goal: the cached plan serves
+    path = pol._paths[0]
+    g.mark_visited(int(path[0]), int(path[1]), mask_id=0)
+    out = pol(td.clone())
+    assert not bool(out["plan_reused"])  # the search skips visited edges, so the cache must not reuse it
+    assert int(out["waypoint_index"]) != int(path[1])

@@ -10,9 +10,9 @@ batch_size: 256             # minibatch of every loss
 metric_objective: regression # regression (L1 to the step + hinge) | contrastive
 metric_steps: 150           # local-metric steps per iteration
 value_steps: 400            # value distillation steps per iteration
-uvpn_steps: 200             # advantage + inverse steps per iteration
+uvpn_steps: 300             # advantage + inverse steps per iteration
 inverse_steps: 150          # stand-alone inverse model steps per iteration
-gred_steps: 200             # GRED steps per iteration (0: off)
+gred_steps: 400             # GRED steps per iteration (0: off)
 gred_relabel: backward      # forward | backward
 gred_paths: 16              # planned paths per GRED step (one student pair per path vertex)
 gred_spacing: 1.0           # thin paths to vertices ~this far apart (local-metric units; 0: keep all)

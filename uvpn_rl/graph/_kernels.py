@@ -209,6 +209,26 @@ def _argmax_density(live, density):
     return best
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _offer(cand, cand_d, nc, cap, d, t):
+    """Offer candidate ``t`` at distance ``d`` to the ascending top-``cap`` list ``cand_d[:nc]``; returns its new
+    length (insertion sort: the list is short)."""
+    if nc < cap:
+        j = nc
+        nc += 1
+    elif d < cand_d[nc - 1]:
+        j = nc - 1
+    else:
+        return nc
+    while j > 0 and cand_d[j - 1] > d:
+        cand_d[j] = cand_d[j - 1]
+        cand[j] = cand[j - 1]
+        j -= 1
+    cand_d[j] = d
+    cand[j] = t
+    return nc
+
+
 @njit(cache=True, nogil=True)
 def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, density,
                  n_metric, p, eps, free_stack, free_top, in_stack, table, vert_action,
@@ -259,19 +279,7 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
                 if not live[t] or slot_row[t] >= 0 or t == fs or d <= r_min:
                     continue
                 valid += 1
-                if nc < M + 1:
-                    j = nc
-                    nc += 1
-                elif d < cand_d[nc - 1]:
-                    j = nc - 1
-                else:
-                    continue
-                while j > 0 and cand_d[j - 1] > d:
-                    cand_d[j] = cand_d[j - 1]
-                    cand[j] = cand[j - 1]
-                    j -= 1
-                cand_d[j] = d
-                cand[j] = t
+                nc = _offer(cand, cand_d, nc, M + 1, d, t)
             if valid >= M + 1 or exhausted:
                 full = False
                 for r in range(b):
@@ -281,19 +289,7 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
                     d = dbat[b, r]
                     if d <= r_min or d >= r_max:
                         continue
-                    if nc < M + 1:
-                        j = nc
-                        nc += 1
-                    elif d < cand_d[nc - 1]:
-                        j = nc - 1
-                    else:
-                        continue
-                    while j > 0 and cand_d[j - 1] > d:
-                        cand_d[j] = cand_d[j - 1]
-                        cand[j] = cand[j - 1]
-                        j -= 1
-                    cand_d[j] = d
-                    cand[j] = t
+                    nc = _offer(cand, cand_d, nc, M + 1, d, t)
             else:
                 nc = 0
         sq = full and not use_pre  # the scan ranks squared float32 distances
@@ -311,19 +307,7 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
                 dmin = d
             if d <= rlo or d >= rhi:
                 continue
-            if nc < M + 1:
-                j = nc
-                nc += 1
-            elif d < cand_d[nc - 1]:
-                j = nc - 1
-            else:
-                continue
-            while j > 0 and cand_d[j - 1] > d:
-                cand_d[j] = cand_d[j - 1]
-                cand[j] = cand[j - 1]
-                j -= 1
-            cand_d[j] = d
-            cand[j] = t
+            nc = _offer(cand, cand_d, nc, M + 1, d, t)
         if sq:
             dmin = np.sqrt(dmin)
             for c in range(nc):

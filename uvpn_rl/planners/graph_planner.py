@@ -209,10 +209,13 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         self.plans_made = self.plans_reused = 0
 
     # ------------------------------------------------------------------------------------------- internals
-    def _edge_ok(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    def _edge_ok(self, u: np.ndarray, v: np.ndarray, mask_id: int | None = None) -> np.ndarray:
+        """Bool per edge ``u -> v``: present, enabled, finite, and (with ``mask_id``) not visited in that mask."""
         a = self.planner.graph._arrays
         rows = a["nbr"][u] == v[:, None]
         usable = rows & ~a["dis"][u] & np.isfinite(a["wgt"][u])
+        if mask_id is not None:
+            usable &= ~a["visited"][mask_id][u]
         return usable.any(-1)
 
     def _reusable(self, b: int, s: int) -> np.ndarray | None:
@@ -223,7 +226,8 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         if len(hit) == 0:
             return None
         rest = path[hit[0]:]
-        if len(rest) > 1 and not self._edge_ok(rest[:-1], rest[1:]).all():
+        # the search skips pruned and visited edges: a reused plan must too, or the agent cycles on an edge
+        if len(rest) > 1 and not self._edge_ok(rest[:-1], rest[1:], mask_id=b if self.mark_visited else None).all():
             return None
         return rest
 

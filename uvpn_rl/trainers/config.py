@@ -59,9 +59,9 @@ class AlgoConfig:
     metric_objective: str = "regression"  # "regression" (L1 to the step + hinge) | "contrastive"
     metric_steps: int = 150  # local-metric steps per iteration
     value_steps: int = 400  # value distillation steps per iteration
-    uvpn_steps: int = 200  # advantage + inverse (Eq. 3-4) steps per iteration
+    uvpn_steps: int = 300  # advantage + inverse (Eq. 3-4) steps per iteration
     inverse_steps: int = 150  # stand-alone inverse model steps per iteration
-    gred_steps: int = 200  # GRED steps per iteration (0: off)
+    gred_steps: int = 400  # GRED steps per iteration (0: off)
     gred_relabel: str = "backward"  # GRED relabelling: forward | backward
     gred_paths: int = 16  # planned paths per GRED step (each gives one student pair per vertex)
     gred_spacing: float = 1.0  # thin paths to vertices about this far apart (local-metric units; 0: keep all)
@@ -108,7 +108,7 @@ class TrainConfig:
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     seed: int = 0  # global seed
-    iterations: int = 8  # think-act-learn iterations (one collected batch each)
+    iterations: int = 10  # think-act-learn iterations (one collected batch each)
     run_dir: Optional[str] = None  # where outputs go (the Hydra app sets it to Hydra's run dir)
     checkpoint_every: int = 1  # iterations between checkpoints (0: only at the end)
     resume: Any = False  # true: continue the run in run_dir; a path: continue that run directory

@@ -232,7 +232,11 @@ def run_adaptation(trainer=None, *, num_episodes: int = 20, switch_step: int = 5
     env_cfg = dataclasses.replace(ec, layout=lay_b.to_dict(), num_envs=n, max_steps=max_steps, seed=seed)
     maze = make_env(env_cfg)
     pos_v = _vertex_positions(g, observation_key)
-    walls_after = maze.walls.new_tensor(lay_a.walls).reshape(-1, 4).numpy().astype(np.float64)
+    # the walls that appear at the switch, shrunk by 0.02 so an edge clipping a corner does not count as crossing
+    old_walls = set(lay_b.walls)
+    new_walls = np.array([w for w in lay_a.walls if w not in old_walls], np.float64).reshape(-1, 4)
+    new_walls = new_walls + np.array([0.02, 0.02, -0.02, -0.02])
+    new_walls = new_walls[(new_walls[:, 0] < new_walls[:, 2]) & (new_walls[:, 1] < new_walls[:, 3])]
     # ------------------------------------------------------------------ the episode
     td = maze.reset(TensorDict(position=starts, goal_position=goals, batch_size=[n]))
     success = torch.zeros(n, dtype=torch.bool)
@@ -259,12 +263,12 @@ def run_adaptation(trainer=None, *, num_episodes: int = 20, switch_step: int = 5
         total_pruned += n_pruned
         path = policy._paths[record_plans_of]
         plans.append(pos_v[path].tolist() if (path is not None and pos_v is not None) else None)
-        if t == switch_step and pos_v is not None:  # do the plans in force at the switch cross the new walls?
+        if t == switch_step and pos_v is not None and len(new_walls):  # do the plans in force at the switch cross the new walls?
             cross = []
             for b in range(n):
                 p = policy._paths[b]
                 if p is not None and len(p) > 1 and bool(active[b]):
-                    cross.append(bool(segment_blocked(pos_v[p[:-1]], pos_v[p[1:]], walls_after).any()))
+                    cross.append(bool(segment_blocked(pos_v[p[:-1]], pos_v[p[1:]], new_walls).any()))
             crossing = float(np.mean(cross)) if cross else float("nan")
         act = active.numpy()
         reach = td["reachable"].numpy() & act
@@ -300,7 +304,7 @@ def run_adaptation(trainer=None, *, num_episodes: int = 20, switch_step: int = 5
         "steps_mean": _mean(steps[ok].astype(np.float64)),
         "steps_after_switch_mean": _mean((steps[after_ok] - switch_step).astype(np.float64)),
         "edges_pruned_total": int(total_pruned),
-        "plans_cross_new_walls": crossing,
+        "plans_cross_new_walls": crossing,  # fraction of the plans in force at the switch (nan: no new wall)
         "nodes_expanded_per_step": policy.total_expanded / max(calls, 1),
         "plans_made": int(policy.plans_made), "plans_reused": int(policy.plans_reused),
         "geodesic_before_mean": float(np.mean(geo["geodesic_before"])),

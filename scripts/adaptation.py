@@ -98,6 +98,7 @@ def main() -> None:
     (out / "adaptation.json").write_text(json.dumps(clean, indent=2))
     logs = {name: {**scalar(r), "log": r["log"], "plans": r["plans"], "trajectory": r["trajectory"],
                    "pruned_edges": r["pruned_edges"], "starts": r["starts"], "goals": r["goals"],
+                   "walls_before": r["walls_before"], "walls_after": r["walls_after"],
                    "success_steps": r["success_steps"]} for name, r in runs.items()}
     (out / "adaptation_log.json").write_text(json.dumps(logs, default=lambda v: None))
     plot_adaptation(runs["with_pruning"], runs["without_pruning"], out / "adaptation.png")

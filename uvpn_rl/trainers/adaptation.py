@@ -416,7 +416,7 @@ def plot_adaptation(with_pruning: Mapping, without_pruning: Mapping | None, path
            title=f"success within the episode ({r['num_episodes']} episodes)")
     h1, l1 = ax.get_legend_handles_labels()
     h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, loc="center right")
+    ax.legend(h1 + h2, l1 + l2, loc="upper right")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)

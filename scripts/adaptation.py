@@ -56,6 +56,9 @@ def main() -> None:
     ap.add_argument("--fail-steps", type=int, default=2,
                     help="a waypoint not reached in this many steps is a failed edge (default 2; the trainer's "
                          "planner.fail_steps is 4, which spends 4 steps against the new wall per pruned edge)")
+    ap.add_argument("--prune-radius", type=float, default=1.0,
+                    help="a failed edge u->w also prunes u's other out-edges ending this close to w (default 1.0, "
+                         "one step; the trainer's planner.prune_radius is 0)")
     ap.add_argument("--reach-radius", type=float, default=None, help="override planner.reach_radius")
     ap.add_argument("--seed", type=int, default=0, help="seed of the start/goal pairs")
     args = ap.parse_args()
@@ -66,7 +69,7 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     trainer, train_summary = _trainer(args, out)
     n = args.episodes or (8 if args.quick else 20)
-    planner = {**vars(trainer.cfg.planner), "fail_steps": args.fail_steps}
+    planner = {**vars(trainer.cfg.planner), "fail_steps": args.fail_steps, "prune_radius": args.prune_radius}
     if args.reach_radius is not None:
         planner["reach_radius"] = args.reach_radius
     common = dict(num_episodes=n, switch_step=args.switch_step, max_steps=args.max_steps, seed=args.seed,
@@ -88,6 +91,7 @@ def main() -> None:
             summary[f"{key}_{name}"] = r[k]
     w = runs["with_pruning"]
     summary.update(num_episodes=n, switch_step=args.switch_step, max_steps=args.max_steps, fail_steps=args.fail_steps,
+                   prune_radius=args.prune_radius,
                    reach_radius=w["reach_radius"], priority=trainer.cfg.planner.priority, seed=args.seed,
                    geodesic_before_mean=w["geodesic_before_mean"], geodesic_after_mean=w["geodesic_after_mean"],
                    graph_size=trainer.graph.num_vertices, run_dir=str(args.run_dir or out / "train"))

@@ -155,3 +155,15 @@ def test_hydra_multirun_one_dir_per_job(tmp_path):
     assert len(jobs) == 2
     lrs = {json.loads((j / "config.json").read_text())["algo"]["lr"] for j in jobs}
     assert lrs == {1e-4, 3e-4}
+
+
+def test_smoke_maze_pixels(tmp_path):
+    cfg = tiny(tmp_path, env={"obs_mode": "pixels", "image_size": 32}, graph={"capacity": 150},
+               algo={"encoder": "conv", "batch_size": 16, "metric_steps": 5, "value_steps": 5, "uvpn_steps": 3,
+                     "inverse_steps": 3, "gred_steps": 2, "gred_paths": 2},
+               eval={"num_pairs": 2, "value_pairs": 20, "max_steps": 5, "priorities": ["dijkstra", "uvpn_star"]})
+    trainer = UVPNTrainer(cfg)
+    assert trainer.obs_key == "pixels" and trainer.obs_shape == (3, 32, 32)
+    summary = trainer.train()
+    assert summary["graph_size"] == 150 and trainer.graph._storage.get("pixels").dtype == torch.uint8
+    assert "value_pearson_r" in summary and "expanded_per_step_uvpn_star" in summary

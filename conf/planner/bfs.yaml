@@ -4,6 +4,8 @@ heuristic_weight: 1.0 # w in D + w * H
 low_level: inverse    # waypoint -> action: inverse (inverse model) | advantage (UVPN head)
 fail_steps: 4         # a waypoint not reached within this many steps: its edge is pruned
 reach_radius: 0.5     # local-metric distance that counts as reaching a waypoint
+prune_radius: 0.0     # a failure also prunes u's other out-edges ending this close to w (0: only u->w)
+stall_steps: 6        # no shorter remaining plan for this many steps: prune its first edge (0: off)
 horizon: 1.0          # low-level target: farthest plan vertex within this path length (0: next vertex)
 prune: true           # prune failed edges in the shared graph
 soft_prune: false     # count failures; disable after graph.fail_threshold; restore on success

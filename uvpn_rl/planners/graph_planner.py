@@ -156,9 +156,14 @@ class PlanFollowingPolicy(TensorDictModuleBase):
     1. localise on the graph and plan to the goal (a cached plan is reused when the agent is on it and none of
        its remaining edges changed: this *repair* skips the search; a pruned edge on the path forces a re-plan);
     2. if the agent was heading for waypoint ``w`` from vertex ``u`` for ``fail_steps`` steps without reaching it
-       (its nearest vertex is not ``w`` and its local-metric distance to ``w`` is above ``reach_radius``), the
+       (its nearest vertex is not ``w``, and it is still localised at ``u`` or farther than ``reach_radius`` from
+       ``w`` in the local metric), the
        edge ``u -> w`` is pruned in the shared graph at once (``soft_prune``: counted, disabled after the graph's
        ``fail_threshold`` failures) and the row re-plans;
+       With ``stall_steps > 0``, a row whose remaining plan length has not shortened for that many steps (the
+       agent oscillates between vertices, e.g. stale ones inside a new wall) also prunes its plan's first edge:
+       the "no progress" test. With ``prune_radius > 0`` a failure also prunes the other out-edges of ``u``
+       ending within that local-metric distance of ``w``.
     3. an edge reached in time is marked visited in the row's mask (so plans do not cycle) and, in soft mode,
        recorded as a success;
     4. the action comes from ``low_level(observation, target)`` (an inverse model or an advantage head: the
@@ -176,7 +181,8 @@ class PlanFollowingPolicy(TensorDictModuleBase):
     """
 
     def __init__(self, planner: GraphPlanner, low_level: TensorDictModuleBase, *, num_envs: int,
-                 fail_steps: int = 4, reach_radius: float = 0.5, horizon: float = 0.0, prune: bool = True,
+                 fail_steps: int = 4, reach_radius: float = 0.5, horizon: float = 0.0, stall_steps: int = 0,
+                 prune: bool = True, prune_radius: float = 0.0,
                  soft_prune: bool = False, cache_plans: bool = True, mark_visited: bool = True,
                  action_key: NestedKey = "action") -> None:
         super().__init__()
@@ -188,6 +194,7 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         self.planner, self.low_level = planner, low_level
         self.num_envs = int(num_envs)
         self.fail_steps, self.reach_radius, self.horizon = int(fail_steps), float(reach_radius), float(horizon)
+        self.stall_steps, self.prune_radius = int(stall_steps), float(prune_radius)
         self.prune, self.soft_prune = bool(prune), bool(soft_prune)
         self.cache_plans, self.mark_visited = bool(cache_plans), bool(mark_visited)
         self.in_keys = list(planner.in_keys)
@@ -202,11 +209,35 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         self._src = np.full(n, -1, np.int64)
         self._wp = np.full(n, -1, np.int64)
         self._target = np.full(n, -1, np.int64)
+        self._best = np.full(n, np.inf)
+        self._stall = np.zeros(n, np.int64)
         self._since = np.zeros(n, np.int64)
         self._paths: list[np.ndarray | None] = [None] * n
         self._cache_version = None
         self.total_pruned = self.total_expanded = self.total_generated = 0
         self.plans_made = self.plans_reused = 0
+
+    def _prune(self, u: int, w: int) -> int:
+        """Prune ``u -> w`` and, with ``prune_radius``, every other out-edge of ``u`` whose end lies within that
+        local-metric distance of ``w`` (behind the same obstacle, most likely). Returns the number pruned."""
+        graph = self.planner.graph
+        targets = [w]
+        if self.prune_radius > 0:
+            dst = graph.neighbors(u)[0]
+            if len(dst):
+                emb = graph._storage.get(graph.embedding_key)
+                near = (emb[dst] - emb[w]).norm(dim=-1) <= self.prune_radius
+                targets += [int(x) for x in dst[near] if int(x) != w]
+        n = 0
+        for x in targets:
+            if self._edge_ok(np.array([u]), np.array([x]))[0]:
+                graph.prune(u, x, soft=self.soft_prune)
+                n += 1
+        return n
+
+    def current_plan(self, row: int) -> np.ndarray | None:
+        """The vertex path row ``row`` is following (from its vertex to the goal vertex), or None."""
+        return self._paths[row]
 
     # ------------------------------------------------------------------------------------------- internals
     def _edge_ok(self, u: np.ndarray, v: np.ndarray, mask_id: int | None = None) -> np.ndarray:
@@ -248,6 +279,7 @@ class PlanFollowingPolicy(TensorDictModuleBase):
             rows = np.nonzero(new_goal)[0]
             graph.reset_visited(rows)
             self._src[rows], self._wp[rows], self._target[rows], self._since[rows] = -1, -1, -1, 0
+            self._best[rows], self._stall[rows] = np.inf, 0
             for b in rows:
                 self._paths[b] = None
         version = graph._mutation_revision
@@ -265,7 +297,10 @@ class PlanFollowingPolicy(TensorDictModuleBase):
             rows = np.nonzero(has)[0]
             tgt = self._target[rows]
             d_wp = (psi[rows] - emb[tgt]).norm(dim=-1).numpy()
-            reached = (s[rows] == tgt) | (s[rows] == self._wp[rows]) | (d_wp <= self.reach_radius)
+            # Near the target only counts once the agent has left u: a stale vertex inside a new wall is "near"
+            # an agent pressed against that wall, which would otherwise never fail (and never prune) the edge.
+            left = s[rows] != self._src[rows]
+            reached = (s[rows] == tgt) | (s[rows] == self._wp[rows]) | ((d_wp <= self.reach_radius) & left)
             for b, ok in zip(rows, reached):
                 u, w = int(self._src[b]), int(self._wp[b])
                 if ok:
@@ -278,8 +313,7 @@ class PlanFollowingPolicy(TensorDictModuleBase):
                     self._since[b] += 1
                     if self._since[b] >= self.fail_steps:
                         if self.prune and u >= 0 and u != w and self._edge_ok(np.array([u]), np.array([w]))[0]:
-                            graph.prune(u, w, soft=self.soft_prune)
-                            pruned[b] += 1
+                            pruned[b] += self._prune(u, w)
                         self._wp[b], self._since[b], self._paths[b] = -1, 0, None
         # 1. plans: reuse where possible, search the rest in one batched call
         paths: list[np.ndarray | None] = [None] * n
@@ -329,6 +363,16 @@ class PlanFollowingPolicy(TensorDictModuleBase):
                 if self.horizon > 0:
                     k = int(np.searchsorted(cum, self.horizon, side="right"))  # edges within the horizon
                     target[b] = p[max(k, 1)]
+                if self.stall_steps:  # no progress along the plan: its first edge is pruned
+                    if length[b] < self._best[b] - 1e-6:
+                        self._best[b], self._stall[b] = length[b], 0
+                    else:
+                        self._stall[b] += 1
+                        if self._stall[b] >= self.stall_steps:
+                            u0, w0 = np.array([p[0]]), np.array([p[1]])
+                            if self.prune and self._edge_ok(u0, w0)[0]:
+                                pruned[b] += self._prune(int(p[0]), int(p[1]))
+                            self._best[b], self._stall[b], self._paths[b] = np.inf, 0, None
             # a new first edge starts its clock
             if wp[b] != self._wp[b]:
                 self._src[b], self._wp[b], self._since[b] = int(s[b]), int(wp[b]), 0

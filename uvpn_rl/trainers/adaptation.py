@@ -227,7 +227,7 @@ def run_adaptation(trainer=None, *, num_episodes: int = 20, switch_step: int = 5
     gp = GraphPlanner(g, embed, value=value, priority=pc.priority, heuristic_weight=pc.heuristic_weight,
                       observation_key=observation_key, goal_key=goal_key, vertex_observation_key=observation_key)
     policy = PlanFollowingPolicy(gp, low_level, num_envs=n, fail_steps=pc.fail_steps, reach_radius=pc.reach_radius,
-                                 prune=prune, soft_prune=pc.soft_prune, cache_plans=pc.cache_plans,
+                                 horizon=pc.horizon, stall_steps=pc.stall_steps, prune_radius=pc.prune_radius, prune=prune, soft_prune=pc.soft_prune, cache_plans=pc.cache_plans,
                                  mark_visited=pc.mark_visited)
     env_cfg = dataclasses.replace(ec, layout=lay_b.to_dict(), num_envs=n, max_steps=max_steps, seed=seed)
     maze = make_env(env_cfg)
@@ -261,12 +261,12 @@ def run_adaptation(trainer=None, *, num_episodes: int = 20, switch_step: int = 5
                 pruned_edges.append({"step": t, "src": pos_v[u].tolist(), "dst": pos_v[w].tolist()})
         n_pruned = int(td["edges_pruned"].sum())
         total_pruned += n_pruned
-        path = policy._paths[record_plans_of]
+        path = policy.current_plan(record_plans_of)
         plans.append(pos_v[path].tolist() if (path is not None and pos_v is not None) else None)
         if t == switch_step and pos_v is not None and len(new_walls):  # do the plans in force at the switch cross the new walls?
             cross = []
             for b in range(n):
-                p = policy._paths[b]
+                p = policy.current_plan(b)
                 if p is not None and len(p) > 1 and bool(active[b]):
                     cross.append(bool(segment_blocked(pos_v[p[:-1]], pos_v[p[1:]], new_walls).any()))
             crossing = float(np.mean(cross)) if cross else float("nan")

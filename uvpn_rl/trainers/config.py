@@ -37,6 +37,8 @@ class PlannerConfig:
     low_level: str = "inverse"  # waypoint -> action: "inverse" (inverse model) | "advantage" (UVPN head)
     fail_steps: int = 4  # a waypoint not reached within this many steps: the edge is pruned
     reach_radius: float = 0.5  # local-metric distance that counts as reaching a waypoint
+    prune_radius: float = 0.0  # a failure also prunes u's other out-edges ending this close to w (0: only u->w)
+    stall_steps: int = 6  # no shorter remaining plan for this many steps: prune its first edge (0: off)
     horizon: float = 1.0  # low-level target: the farthest plan vertex within this path length (0: next vertex)
     prune: bool = True  # prune failed edges in the shared graph
     soft_prune: bool = False  # count failures, disable after graph.fail_threshold, restore on success

@@ -109,7 +109,7 @@ def evaluate(trainer: "UVPNTrainer", plots: bool = False) -> dict:
         low = trainer.inverse if c.planner.low_level == "inverse" else trainer.advantage
         p = c.planner
         planner_policy = PlanFollowingPolicy(trainer.planner(), low, num_envs=n, fail_steps=p.fail_steps,
-                                             reach_radius=p.reach_radius, horizon=p.horizon, prune=p.prune, soft_prune=p.soft_prune,
+                                             reach_radius=p.reach_radius, horizon=p.horizon, stall_steps=p.stall_steps, prune_radius=p.prune_radius, prune=p.prune, soft_prune=p.soft_prune,
                                              cache_plans=p.cache_plans, mark_visited=p.mark_visited)
         keys = dict(observation_key=trainer.obs_key, goal_key=trainer.goal_key)
         policies = {

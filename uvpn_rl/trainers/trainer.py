@@ -180,9 +180,9 @@ class UVPNTrainer:
                 self._log(metrics, self.iteration)
                 if (c.checkpoint_every and self.iteration % c.checkpoint_every == 0) or self.iteration == c.iterations:
                     self.save(self.run_dir)
-                bar.update(1)
                 bar.set_postfix(frames=self.env_frames, graph=self.graph.num_vertices,
-                                v_loss=f"{metrics.get('train/value/loss_value', float('nan')):.3f}")
+                                v_loss=f"{metrics.get('train/value/loss_value', float('nan')):.3f}", refresh=False)
+                bar.update(1)
                 if c.stop_after and self.iteration >= c.stop_after and self.iteration < c.iterations:
                     return {"stopped_at": self.iteration}
         finally:

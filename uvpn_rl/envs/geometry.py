@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import torch
 
 __all__ = ["inside_walls", "sweep", "render_positions", "render_background"]
@@ -15,10 +16,27 @@ __all__ = ["inside_walls", "sweep", "render_positions", "render_background"]
 CONTACT_MARGIN = 1e-4
 
 
+@numba.njit(cache=True, nogil=True)
+def _inside_kernel(pts, walls, margin, out):  # pragma: no cover - compiled
+    for i in range(pts.shape[0]):
+        x, y = pts[i, 0], pts[i, 1]
+        hit = False
+        for w in range(walls.shape[0]):
+            if (x > walls[w, 0] - margin and x < walls[w, 2] + margin and y > walls[w, 1] - margin
+                    and y < walls[w, 3] + margin):
+                hit = True
+                break
+        out[i] = hit
+
+
 def inside_walls(points: torch.Tensor, walls: torch.Tensor, margin: float = 0.0) -> torch.Tensor:
     """Bool ``[B]``: the point lies inside (or within ``margin`` of) some wall. Boundaries count as outside."""
     if walls.numel() == 0:
         return torch.zeros(points.shape[:-1], dtype=torch.bool, device=points.device)
+    if points.device.type == "cpu" and points.ndim == 2 and not points.requires_grad:
+        out = torch.empty(points.shape[0], dtype=torch.bool)
+        _inside_kernel(points.detach().numpy(), walls.to(points.dtype).numpy(), float(margin), out.numpy())
+        return out
     x, y = points[..., 0:1], points[..., 1:2]
     return ((x > walls[:, 0] - margin) & (x < walls[:, 2] + margin)
             & (y > walls[:, 1] - margin) & (y < walls[:, 3] + margin)).any(-1)
@@ -49,6 +67,58 @@ def _sweep_once(pos: torch.Tensor, delta: torch.Tensor, boxes: torch.Tensor):
     return torch.addcmul(pos, delta, t_stop.unsqueeze(-1)), t_stop, axis
 
 
+@numba.njit(cache=True, nogil=True)
+def _sweep_kernel(pos, delta, boxes, margin, slide, out):  # pragma: no cover - compiled
+    """CPU kernel of :func:`sweep` (same slab arithmetic, float64 inside): one fused pass per point."""
+    eps = 1e-12
+    n_boxes = boxes.shape[0]
+    for i in range(pos.shape[0]):
+        px, py = float(pos[i, 0]), float(pos[i, 1])
+        dx, dy = float(delta[i, 0]), float(delta[i, 1])
+        for leg in range(2 if slide else 1):
+            ddx = dx if abs(dx) >= eps else eps
+            ddy = dy if abs(dy) >= eps else eps
+            ix, iy = 1.0 / ddx, 1.0 / ddy
+            # box 0 is the arena: exit time and axis
+            ax1, ax2 = (boxes[0, 0] - px) * ix, (boxes[0, 2] - px) * ix
+            ay1, ay2 = (boxes[0, 1] - py) * iy, (boxes[0, 3] - py) * iy
+            tx_exit, ty_exit = max(ax1, ax2), max(ay1, ay2)
+            if tx_exit <= ty_exit:
+                t_stop, axis = tx_exit, 0
+            else:
+                t_stop, axis = ty_exit, 1
+            t_stop = min(max(t_stop, 0.0), 1.0)
+            t_hit, hit_axis = 2.0, 0
+            for w in range(1, n_boxes):
+                x1, x2 = (boxes[w, 0] - px) * ix, (boxes[w, 2] - px) * ix
+                y1, y2 = (boxes[w, 1] - py) * iy, (boxes[w, 3] - py) * iy
+                tminx, tmaxx = min(x1, x2), max(x1, x2)
+                tminy, tmaxy = min(y1, y2), max(y1, y2)
+                if tminx >= tminy:
+                    te, ea = tminx, 0
+                else:
+                    te, ea = tminy, 1
+                tx = min(tmaxx, tmaxy)
+                if te <= tx and te >= 0.0 and te <= 1.0 and te < t_hit:
+                    t_hit, hit_axis = te, ea
+            length = max((dx * dx + dy * dy) ** 0.5, eps)
+            t_wall = max(t_hit - margin / length, 0.0)
+            if t_wall < t_stop:
+                t_stop, axis = t_wall, hit_axis
+            px += dx * t_stop
+            py += dy * t_stop
+            if t_stop >= 1.0:
+                break
+            # slide: the rest of the move, without its component along the blocking face's normal
+            dx, dy = dx * (1.0 - t_stop), dy * (1.0 - t_stop)
+            if axis == 0:
+                dx = 0.0
+            else:
+                dy = 0.0
+        out[i, 0] = px
+        out[i, 1] = py
+
+
 def sweep(pos: torch.Tensor, delta: torch.Tensor, walls: torch.Tensor, size: float, slide: bool = True
           ) -> torch.Tensor:
     """Move ``pos`` by ``delta``, stopping just before the first wall or arena edge on the segment.
@@ -63,6 +133,13 @@ def sweep(pos: torch.Tensor, delta: torch.Tensor, walls: torch.Tensor, size: flo
     lim = size - CONTACT_MARGIN
     arena = torch.tensor([[-lim, -lim, lim, lim]], dtype=pos.dtype, device=pos.device)
     boxes = torch.cat([arena, walls.to(pos.dtype)]) if walls.numel() else arena  # [1 + W, 4]
+    if pos.device.type == "cpu" and pos.ndim == 2 and not (pos.requires_grad or delta.requires_grad):
+        # CPU: one compiled pass (float64 inside) instead of ~40 small torch ops; the torch path below is the
+        # reference and serves other devices (the two can pick different faces at exact corner hits).
+        out = torch.empty_like(pos)
+        _sweep_kernel(pos.detach().numpy(), delta.detach().to(pos.dtype).numpy(), boxes.double().numpy(),
+                      CONTACT_MARGIN, bool(slide), out.numpy())
+        return out
     new, t, axis = _sweep_once(pos, delta, boxes)
     if not slide:
         return new

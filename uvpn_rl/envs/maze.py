@@ -209,13 +209,13 @@ class MazeEnv(EnvBase):
         # EnvBase keeps the old ones where "_reset" is False.
         n = self.batch_size[0]
         given = tensordict if tensordict is not None else {}
-        pos = (self._check_points(given["position"], "start position") if "position" in given.keys()
-               else self.sample_free(n))
-        goal = (self._check_points(given["goal_position"], "goal position") if "goal_position" in given.keys()
-                else self.sample_free(n))
-        steps = torch.zeros(*self.batch_size, 1, dtype=torch.int64, device=self.device)
         reset = given.get("_reset", None) if tensordict is not None else None
         rows = None if reset is None or reset.all() else reset.reshape(self.batch_size).nonzero().squeeze(-1)
+        pos = (self._check_points(given["position"], "start position") if "position" in given.keys()
+               else self._sample_rows(rows))
+        goal = (self._check_points(given["goal_position"], "goal position") if "goal_position" in given.keys()
+                else self._sample_rows(rows))
+        steps = torch.zeros(*self.batch_size, 1, dtype=torch.int64, device=self.device)
         td = self._observe(pos, goal, steps, rows=rows)
         false = torch.zeros(*self.batch_size, 1, dtype=torch.bool, device=self.device)
         td.update({"done": false, "terminated": false.clone(), "truncated": false.clone()})
@@ -240,6 +240,14 @@ class MazeEnv(EnvBase):
             merged[rows] = new[rows]
             tensordict.set(key, merged)
         return tensordict
+
+    def _sample_rows(self, rows: torch.Tensor | None) -> torch.Tensor:
+        """Free points for the whole batch; on a partial reset only the reset rows are drawn (others unset)."""
+        if rows is None:
+            return self.sample_free(self.batch_size[0])
+        out = torch.zeros(*self.batch_size, 2, device=self.device)
+        out[rows] = self.sample_free(rows.numel())
+        return out
 
     def _delta(self, action: torch.Tensor) -> torch.Tensor:
         if self.action_mode == "discrete":

@@ -167,3 +167,23 @@ def test_smoke_maze_pixels(tmp_path):
     summary = trainer.train()
     assert summary["graph_size"] == 150 and trainer.graph._storage.get("pixels").dtype == torch.uint8
     assert "value_pearson_r" in summary and "expanded_per_step_uvpn_star" in summary
+
+
+def test_planner_driven_collection(tmp_path):
+    trainer = UVPNTrainer(tiny(tmp_path, algo={"collect": "planner"}))
+    assert trainer.collect_policy is trainer.plan_policy and trainer.plan_policy.policy is None
+    summary = trainer.train()
+    follower = trainer.plan_policy.policy
+    assert follower is not None
+    # reset after the last iteration's learning: run one more batch by hand to see it act through the collector
+    from torchrl.collectors import Collector
+
+    from uvpn_rl.envs.factory import EnvFactory
+
+    collector = Collector(EnvFactory(trainer.cfg.env), trainer.collect_policy, frames_per_batch=200, total_frames=200)
+    batch = next(iter(collector))
+    collector.shutdown()
+    assert follower.plans_made + follower.plans_reused > 0 and batch.numel() == 200
+    assert summary["env_frames"] == 800
+    with pytest.raises(ValueError, match="needs collector.kind='single'"):
+        load_config({"algo": {"collect": "planner"}, "collector": {"kind": "multi_sync"}})

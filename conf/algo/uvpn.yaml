@@ -1,5 +1,6 @@
 # UVPN: value distillation from graph shortest paths + advantage/inverse (Eq. 1, 3-4); collects with softmax(beta A).
 name: uvpn                  # uvpn | gred: which learned policy collects the data
+collect: learned            # learned (the algo's policy, in workers) | planner (plan following; collector=single)
 encoder: mlp                # mlp (state) | conv | resnet18 (pixel observations)
 hidden: 256                 # width of the MLP encoders
 metric_dim: 32              # local-metric embedding size (cached per vertex)

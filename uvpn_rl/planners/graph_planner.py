@@ -312,7 +312,7 @@ class PlanFollowingPolicy(TensorDictModuleBase):
                 else:
                     self._since[b] += 1
                     if self._since[b] >= self.fail_steps:
-                        if self.prune and u >= 0 and u != w and self._edge_ok(np.array([u]), np.array([w]))[0]:
+                        if self.prune and u >= 0 and u != w:
                             pruned[b] += self._prune(u, w)
                         self._wp[b], self._since[b], self._paths[b] = -1, 0, None
         # 1. plans: reuse where possible, search the rest in one batched call
@@ -369,8 +369,7 @@ class PlanFollowingPolicy(TensorDictModuleBase):
                     else:
                         self._stall[b] += 1
                         if self._stall[b] >= self.stall_steps:
-                            u0, w0 = np.array([p[0]]), np.array([p[1]])
-                            if self.prune and self._edge_ok(u0, w0)[0]:
+                            if self.prune:
                                 pruned[b] += self._prune(int(p[0]), int(p[1]))
                             self._best[b], self._stall[b], self._paths[b] = np.inf, 0, None
             # a new first edge starts its clock

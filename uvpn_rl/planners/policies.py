@@ -8,7 +8,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
-__all__ = ["GoalReachingPolicy", "make_baseline_policy", "BASELINES"]
+__all__ = ["GoalReachingPolicy", "ExploringPlanPolicy", "make_baseline_policy", "BASELINES"]
 
 BASELINES = ("uvpn", "gred", "inverse", "random")
 
@@ -17,9 +17,9 @@ class GoalReachingPolicy(TensorDictModuleBase):
     """``pi(a | o, g) = softmax(beta * head(o, g))`` from any pair-scoring head (advantage, GRED policy, inverse).
 
     In keys: ``[observation_key, goal_key]``; out keys: ``[action_key]`` (int64 ``[*B]``). ``sample=False`` takes
-    the argmax (evaluation); ``sample=True`` draws from the softmax, and with probability ``epsilon`` a uniform
-    action (exploration in collectors). ``head=None`` is the uniform random policy over ``num_actions``.
-    The head stays a sub-module, so collectors sync its weights to their workers.
+    the argmax (evaluation); ``sample=True`` draws from the softmax; with probability ``epsilon`` the action is
+    uniform (exploration in collectors). ``head=None`` is the uniform random policy over ``num_actions``.
+    The head is a sub-module and ``epsilon`` a buffer, so collectors sync both to their workers.
     """
 
     def __init__(self, head: TensorDictModuleBase | None, num_actions: int, *, beta: float = 1.0,
@@ -31,9 +31,21 @@ class GoalReachingPolicy(TensorDictModuleBase):
         if beta <= 0:
             raise ValueError(f"beta must be > 0, got {beta!r}")
         self.head, self.num_actions = head, int(num_actions)
-        self.beta, self.sample, self.epsilon = float(beta), bool(sample), float(epsilon)
+        self.beta, self.sample = float(beta), bool(sample)
+        # a buffer, so that collectors' weight sync carries it to the workers with the head's weights
+        self.register_buffer("_epsilon", torch.tensor(float(epsilon)))
         self.in_keys = [observation_key, goal_key]
         self.out_keys = [action_key]
+
+    @property
+    def epsilon(self) -> float:
+        return float(self._epsilon)
+
+    @epsilon.setter
+    def epsilon(self, value: float) -> None:
+        if not 0.0 <= value <= 1.0:
+            raise ValueError(f"epsilon must be in [0, 1], got {value!r}")
+        self._epsilon.fill_(float(value))
 
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -47,8 +59,8 @@ class GoalReachingPolicy(TensorDictModuleBase):
                 action = torch.distributions.Categorical(logits=scores).sample()
             else:
                 action = scores.argmax(-1)
-            if self.epsilon > 0:
-                rand = torch.rand(shape, device=obs.device) < self.epsilon
+            if self._epsilon > 0:
+                rand = torch.rand(shape, device=obs.device) < self._epsilon
                 action = torch.where(rand, torch.randint(self.num_actions, shape, device=obs.device), action)
         tensordict.set(self.out_keys[0], action)
         return tensordict
@@ -63,3 +75,35 @@ def make_baseline_policy(name: str, *, advantage=None, goal_policy=None, inverse
     if name != "random" and heads[name] is None:
         raise ValueError(f"policy {name!r} needs its network, which was not given")
     return GoalReachingPolicy(heads[name], num_actions, **kwargs)
+
+
+class ExploringPlanPolicy(TensorDictModuleBase):
+    """A collection policy driven by the planner: a :class:`PlanFollowingPolicy` (set later through
+    :attr:`policy`, once the graph holds vertices) with epsilon-uniform actions; uniform until then.
+
+    It keeps live state (the shared graph, per-row plans), so it runs in the collecting process: use it with an
+    in-process collector (``Collector``), not with worker processes.
+    """
+
+    def __init__(self, num_actions: int, *, epsilon: float = 0.1, observation_key: NestedKey = "observation",
+                 goal_key: NestedKey = "goal", action_key: NestedKey = "action") -> None:
+        super().__init__()
+        if not 0.0 <= epsilon <= 1.0:
+            raise ValueError(f"epsilon must be in [0, 1], got {epsilon!r}")
+        self.num_actions, self.epsilon = int(num_actions), float(epsilon)
+        self.policy: TensorDictModuleBase | None = None
+        self.in_keys = [observation_key, goal_key]
+        self.out_keys = [action_key]
+
+    @torch.no_grad()
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        shape = tensordict.batch_size
+        key = self.out_keys[0]
+        if self.policy is None:
+            return tensordict.set(key, torch.randint(self.num_actions, shape))
+        out = self.policy(tensordict.copy())
+        action = out.get(key)
+        if self.epsilon > 0:
+            rand = torch.rand(shape) < self.epsilon
+            action = torch.where(rand, torch.randint(self.num_actions, shape), action)
+        return tensordict.set(key, action)

@@ -51,6 +51,8 @@ class AlgoConfig:
     """Networks, losses and optimisation (``conf/algo``)."""
 
     name: str = "uvpn"  # "uvpn" (collect with softmax(beta A)) | "gred" (collect with the GRED policy)
+    collect: str = "learned"  # "learned" (the algo's policy, synced to workers) | "planner" (plan following;
+    #                           the graph lives in this process, so it needs collector.kind=single)
     encoder: str = "mlp"  # mlp | conv | resnet18 (pixel observations)
     hidden: int = 256  # width of the MLP encoders
     metric_dim: int = 32  # local-metric embedding size (cached per vertex)
@@ -132,6 +134,11 @@ def load_config(cfg: Any) -> TrainConfig:
         (cfg.planner.low_level in ("inverse", "advantage"), f"planner.low_level must be 'inverse' or 'advantage', "
                                                             f"got {cfg.planner.low_level!r}"),
         (cfg.algo.name in ("uvpn", "gred"), f"algo.name must be 'uvpn' or 'gred', got {cfg.algo.name!r}"),
+        (cfg.algo.collect in ("learned", "planner"), f"algo.collect must be 'learned' or 'planner', got "
+                                                     f"{cfg.algo.collect!r}"),
+        (cfg.algo.collect != "planner" or cfg.collector.kind == "single",
+         f"algo.collect='planner' acts on the trainer's live graph, so it needs collector.kind='single' (got "
+         f"{cfg.collector.kind!r}); worker processes collect with algo.collect='learned'"),
         (cfg.algo.gred_relabel in ("forward", "backward"), f"algo.gred_relabel must be 'forward' or 'backward', "
                                                            f"got {cfg.algo.gred_relabel!r}"),
         (cfg.logger.backend in ("csv", "tensorboard", "wandb"), f"logger.backend must be csv, tensorboard or wandb, "

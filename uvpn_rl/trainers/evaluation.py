@@ -22,7 +22,7 @@ import torch
 from tensordict import TensorDict
 
 from ..envs.factory import make_env
-from ..planners import GoalReachingPolicy, PlanFollowingPolicy
+from ..planners import GoalReachingPolicy
 
 if TYPE_CHECKING:  # pragma: no cover
     from .trainer import UVPNTrainer
@@ -106,11 +106,7 @@ def evaluate(trainer: "UVPNTrainer", plots: bool = False) -> dict:
         if is_maze:
             starts, goals = maze_eval_pairs(env, n, c.eval.pairs, c.eval.seed)
             reset_td = TensorDict(position=starts, goal_position=goals, batch_size=[n])
-        low = trainer.inverse if c.planner.low_level == "inverse" else trainer.advantage
-        p = c.planner
-        planner_policy = PlanFollowingPolicy(trainer.planner(), low, num_envs=n, fail_steps=p.fail_steps,
-                                             reach_radius=p.reach_radius, horizon=p.horizon, stall_steps=p.stall_steps, prune_radius=p.prune_radius, prune=p.prune, soft_prune=p.soft_prune,
-                                             cache_plans=p.cache_plans, mark_visited=p.mark_visited)
+        planner_policy = trainer.plan_following(n)
         keys = dict(observation_key=trainer.obs_key, goal_key=trainer.goal_key)
         policies = {
             "planner": planner_policy,

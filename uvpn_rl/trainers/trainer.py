@@ -35,7 +35,7 @@ from ..envs.factory import EnvFactory, make_env
 from ..graph import DensityEvictionWriter, EpisodicMemoryGraph, GoalPairSampler, NoveltyWriter
 from ..modules import AdvantageHead, DistanceValue, GoalPolicy, InverseModel, LocalMetric, make_encoder
 from ..objectives import GREDLoss, InverseModelLoss, LocalMetricLoss, UVPNLoss, ValueDistillationLoss
-from ..planners import GoalReachingPolicy, GraphPlanner
+from ..planners import ExploringPlanPolicy, GoalReachingPolicy, GraphPlanner, PlanFollowingPolicy
 from . import checkpoint as ckpt
 from .config import TrainConfig, load_config
 
@@ -107,7 +107,7 @@ class UVPNTrainer:
         g = c.graph
         self.graph = EpisodicMemoryGraph(g.capacity, max_degree=g.max_degree, trajectory_degree=g.trajectory_degree,
                                          r_max=g.r_max, r_min=g.r_min, fail_threshold=g.fail_threshold,
-                                         num_masks=max(c.eval.num_pairs, 1), density_p=g.density_p)
+                                         num_masks=max(c.eval.num_pairs, c.env.num_envs, 1), density_p=g.density_p)
         writer = DensityEvictionWriter(p=g.density_p) if g.writer == "density" else NoveltyWriter(g.r_min)
         self.graph_rb = TensorDictReplayBuffer(storage=self.graph, writer=writer,
                                                sampler=GoalPairSampler(min_distance=g.min_target_distance),
@@ -116,9 +116,11 @@ class UVPNTrainer:
         self.replay = TensorDictReplayBuffer(storage=LazyTensorStorage(200_000), batch_size=a.batch_size)
         # --- the acting policy (synced to the collector's workers) and counters
         head = self.advantage if a.name == "uvpn" else self.goal_policy
-        self.policy = GoalReachingPolicy(head, self.num_actions, beta=a.beta, sample=True, epsilon=0.0,
-                                         observation_key=self.obs_key, goal_key=self.goal_key)
-        self.policy.register_buffer("explore_epsilon", torch.ones(()))  # uniform at the first batch
+        self.policy = GoalReachingPolicy(head, self.num_actions, beta=a.beta, sample=True, epsilon=1.0,
+                                         observation_key=self.obs_key, goal_key=self.goal_key)  # uniform at first
+        self.plan_policy = ExploringPlanPolicy(self.num_actions, epsilon=a.explore_epsilon,
+                                               observation_key=self.obs_key, goal_key=self.goal_key)
+        self.collect_policy = self.plan_policy if a.collect == "planner" else self.policy
         self.iteration = 0
         self.env_frames = 0
         self.optim_steps = 0
@@ -158,7 +160,7 @@ class UVPNTrainer:
         # Workers' env seeds are derived from (seed, iteration), so a resumed run does not replay old episodes.
         seed = c.seed + 1000 * self.iteration
         collector = make_collector({**_jsonable(c.collector), "seed": seed, "total_frames": -1},
-                                   EnvFactory(c.env, seed=seed), self.policy)
+                                   EnvFactory(c.env, seed=seed), self.collect_policy)
         from tqdm import tqdm
 
         bar = tqdm(total=c.iterations, initial=self.iteration, disable=not c.progress, desc="think-act-learn")
@@ -216,8 +218,12 @@ class UVPNTrainer:
         metrics.update(self._fit("inverse", a.inverse_steps, self.replay.sample))
         metrics.update(self._fit("gred", a.gred_steps, self._path_batch))
         metrics["time/policy_s"] = time.perf_counter() - t
-        self.policy.explore_epsilon.fill_(a.explore_epsilon)
         self.policy.epsilon = a.explore_epsilon
+        if a.collect == "planner":  # think: the next batch is collected by following plans on this graph
+            if self.plan_policy.policy is None:
+                self.plan_policy.policy = self.plan_following(self.cfg.env.num_envs)
+            self.plan_policy.policy.reset_state()  # new vertices and edges: drop cached plans
+            self.plan_policy.policy.planner.refresh()  # the value net changed: re-embed the vertices
         metrics["train/graph_edges"] = int((self.graph._arrays["nbr"] >= 0).sum())
         return metrics
 
@@ -315,6 +321,15 @@ class UVPNTrainer:
                             heuristic_weight=p.heuristic_weight, observation_key=self.obs_key,
                             goal_key=self.goal_key, vertex_observation_key=self.obs_key)
 
+    def plan_following(self, num_envs: int) -> PlanFollowingPolicy:
+        """A :class:`PlanFollowingPolicy` on the trainer's graph, planner config and low-level network."""
+        p = self.cfg.planner
+        low = self.inverse if p.low_level == "inverse" else self.advantage
+        return PlanFollowingPolicy(self.planner(), low, num_envs=num_envs, fail_steps=p.fail_steps,
+                                   reach_radius=p.reach_radius, horizon=p.horizon, stall_steps=p.stall_steps,
+                                   prune=p.prune, prune_radius=p.prune_radius, soft_prune=p.soft_prune,
+                                   cache_plans=p.cache_plans, mark_visited=p.mark_visited)
+
     def evaluate(self, plots: bool = False) -> dict:
         """Success rates, value accuracy and planning cost (see :mod:`uvpn_rl.trainers.evaluation`)."""
         from .evaluation import evaluate
@@ -328,7 +343,7 @@ class UVPNTrainer:
             "optims": {k: o.state_dict() for k, o in self.optims.items()},
             "graph": self.graph.state_dict(), "graph_writer": self.graph_rb.writer.state_dict(),
             "replay": self.replay.state_dict(),
-            "policy": self.policy.state_dict(), "policy_epsilon": self.policy.epsilon,
+            "policy": self.policy.state_dict(),
             "counters": {"iteration": self.iteration, "env_frames": self.env_frames,
                          "optim_steps": self.optim_steps, "elapsed": self.elapsed},
             "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()},
@@ -344,13 +359,18 @@ class UVPNTrainer:
         self.graph_rb.writer.load_state_dict(sd["graph_writer"])
         self.replay.load_state_dict(sd["replay"])
         self.policy.load_state_dict(sd["policy"])
-        self.policy.epsilon = sd["policy_epsilon"]
+        if self.cfg.algo.collect == "planner" and self.iteration_from(sd) > 0:
+            self.plan_policy.policy = self.plan_following(self.cfg.env.num_envs)
         cnt = sd["counters"]
         self.iteration, self.env_frames = int(cnt["iteration"]), int(cnt["env_frames"])
         self.optim_steps, self.elapsed = int(cnt["optim_steps"]), float(cnt["elapsed"])
         torch.set_rng_state(sd["rng"]["torch"])
         np.random.set_state(sd["rng"]["numpy"])
         random.setstate(sd["rng"]["python"])
+
+    @staticmethod
+    def iteration_from(sd: dict) -> int:
+        return int(sd["counters"]["iteration"])
 
     def save(self, run_dir: str | Path) -> Path:
         """Atomically write ``run_dir/checkpoint.pt`` (the previous one is kept as ``checkpoint.prev.pt``)."""

@@ -621,26 +621,27 @@ def _search_one(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, h
     return length
 
 
+@njit(cache=True, nogil=True)
+def _search_query(q, nbr, wgt, dis, visited, mask_ids, live, starts, goals, prio, heur, hw, max_exp, paths, lengths,
+                  res):
+    """Query ``q`` of a batch: a [Q, N] heuristic has one row per query, a [1, N] one is shared."""
+    hrow = np.int64(q) if heur.shape[0] == starts.shape[0] and starts.shape[0] > 1 else np.int64(0)
+    lengths[q] = _search_one(nbr, wgt, dis, visited, mask_ids[q], live, starts[q], goals[q], prio, heur, hrow, hw,
+                             max_exp, paths[q], res[q])
+
+
 @njit(cache=True, nogil=True, parallel=True)
 def search_batch(nbr, wgt, dis, visited, mask_ids, live, starts, goals, prio, heur, hw, max_exp, paths, lengths, res):
-    Q = starts.shape[0]
-    for q in prange(Q):
-        hrow = np.int64(0)
-        if heur.shape[0] == Q and Q > 1:
-            hrow = np.int64(q)
-        lengths[q] = _search_one(nbr, wgt, dis, visited, mask_ids[q], live, starts[q], goals[q], prio, heur, hrow,
-                                 hw, max_exp, paths[q], res[q])
+    for q in prange(starts.shape[0]):
+        _search_query(q, nbr, wgt, dis, visited, mask_ids, live, starts, goals, prio, heur, hw, max_exp, paths,
+                      lengths, res)
 
 
 @njit(cache=True, nogil=True)
 def search_serial(nbr, wgt, dis, visited, mask_ids, live, starts, goals, prio, heur, hw, max_exp, paths, lengths, res):
-    Q = starts.shape[0]
-    for q in range(Q):
-        hrow = np.int64(0)
-        if heur.shape[0] == Q and Q > 1:
-            hrow = np.int64(q)
-        lengths[q] = _search_one(nbr, wgt, dis, visited, mask_ids[q], live, starts[q], goals[q], prio, heur, hrow,
-                                 hw, max_exp, paths[q], res[q])
+    for q in range(starts.shape[0]):
+        _search_query(q, nbr, wgt, dis, visited, mask_ids, live, starts, goals, prio, heur, hw, max_exp, paths,
+                      lengths, res)
 
 
 @njit(cache=True, nogil=True)

@@ -39,9 +39,11 @@ def tiny(run_dir, **over):
 
 def test_smoke_maze_outputs(tmp_path):
     summary = UVPNTrainer(tiny(tmp_path, plots=True)).train()
+    from uvpn_rl.trainers.trainer import SUMMARY_KEYS
+
     for key in ("value_pearson_r", "value_rel_error", "success_planner", "success_uvpn_policy",
                 "success_gred_policy", "success_inverse_only", "graph_size", "env_frames", "wall_time_s"):
-        assert key in summary
+        assert key in summary and key in SUMMARY_KEYS
     for p in PRIOS:
         assert f"expanded_per_step_{p}" in summary and f"generated_per_step_{p}" in summary
     assert summary["env_frames"] == 800 and summary["graph_size"] == 300

@@ -41,6 +41,7 @@ from .config import TrainConfig, load_config
 
 __all__ = ["UVPNTrainer"]
 
+#: Keys ``summary.json`` always holds (with ``expanded_per_step_<p>`` / ``generated_per_step_<p>`` per priority).
 SUMMARY_KEYS = ("value_pearson_r", "value_rel_error", "success_planner", "success_uvpn_policy",
                 "success_gred_policy", "success_inverse_only", "graph_size", "env_frames", "wall_time_s")
 
@@ -194,6 +195,8 @@ class UVPNTrainer:
         summary.update(graph_size=self.graph.num_vertices, env_frames=self.env_frames,
                        wall_time_s=time.perf_counter() - t_start, iterations=self.iteration,
                        optim_steps=self.optim_steps)
+        for k in SUMMARY_KEYS:  # always present (NaN when the graph was too small to evaluate)
+            summary.setdefault(k, float("nan"))
         self._log({f"eval/{k}": v for k, v in summary.items()}, self.iteration)
         (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True))
         print_summary(summary)

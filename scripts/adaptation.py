@@ -56,9 +56,8 @@ def main() -> None:
     ap.add_argument("--fail-steps", type=int, default=2,
                     help="a waypoint not reached in this many steps is a failed edge (default 2; the trainer's "
                          "planner.fail_steps is 4, which spends 4 steps against the new wall per pruned edge)")
-    ap.add_argument("--prune-radius", type=float, default=1.0,
-                    help="a failed edge u->w also prunes u's other out-edges ending this close to w (default 1.0, "
-                         "one step; the trainer's planner.prune_radius is 0)")
+    ap.add_argument("--prune-radius", type=float, default=0.0,
+                    help="a failed edge u->w also prunes u's other out-edges ending this close to w (default 0)")
     ap.add_argument("--reach-radius", type=float, default=None, help="override planner.reach_radius")
     ap.add_argument("--seed", type=int, default=0, help="seed of the start/goal pairs")
     args = ap.parse_args()
@@ -86,7 +85,7 @@ def main() -> None:
     summary = {}
     for name, r in runs.items():
         for k in ("success", "success_after_switch", "steps_mean", "steps_after_switch_mean", "edges_pruned_total",
-                  "plans_cross_new_walls", "nodes_expanded_per_step", "wall_s"):
+                  "vertices_evicted", "plans_cross_new_walls", "nodes_expanded_per_step", "wall_s"):
             key = {"edges_pruned_total": "edges_pruned", "steps_mean": "steps"}.get(k, k)
             summary[f"{key}_{name}"] = r[k]
     w = runs["with_pruning"]
@@ -109,6 +108,7 @@ def main() -> None:
 
     rows = [("success within the episode", "success"), ("success after the switch", "success_after_switch"),
             ("steps to success (mean)", "steps_mean"), ("edges pruned", "edges_pruned_total"),
+            ("vertices evicted", "vertices_evicted"),
             ("plans crossing the new walls", "plans_cross_new_walls"),
             ("nodes expanded / step", "nodes_expanded_per_step"), ("wall time (s)", "wall_s")]
     names = list(runs)

@@ -55,8 +55,7 @@ def test_smoke_maze_outputs(tmp_path):
     assert len(rows) == 2  # one row per iteration
     assert (tmp_path / "uvpn" / "scalars" / "time" / "collect_s.csv").exists()
     assert (tmp_path / "uvpn" / "scalars" / "eval" / "success_planner.csv").exists()
-    # the planner's exact priorities agree, the heuristic ones never expand more than BFS on this graph
-    assert summary["plan_length_ratio_astar"] == pytest.approx(1.0)
+    assert summary["plan_length_ratio_astar"] == pytest.approx(1.0)  # A* finds Dijkstra's path lengths here
 
 
 def test_smoke_dmc_point_mass(tmp_path):
@@ -81,6 +80,13 @@ def test_resume_continues_counters_and_graph(tmp_path):
         assert torch.equal(p0, p1)
     summary = resumed.train()
     assert summary["iterations"] == 3 and summary["env_frames"] == 1200
+    # trajectory edges join consecutive steps of one episode, across the resume too (ids do not restart at 0)
+    a = resumed.graph._arrays
+    src, dst = np.nonzero((a["nbr"] >= 0) & (a["kind"] == 1))
+    dst = a["nbr"][src, dst]
+    assert len(src) > 0
+    assert (a["episode"][src] == a["episode"][dst]).all() and (a["step"][dst] == a["step"][src] + 1).all()
+    assert a["episode"].max() > resumed.graph._arrays["episode"][a["live"]].min()
 
 
 def test_sigkill_mid_training_resumes_and_finishes(tmp_path):

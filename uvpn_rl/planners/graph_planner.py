@@ -163,7 +163,9 @@ class PlanFollowingPolicy(TensorDictModuleBase):
        With ``stall_steps > 0``, a row whose remaining plan length has not shortened for that many steps (the
        agent oscillates between vertices, e.g. stale ones inside a new wall) also prunes its plan's first edge:
        the "no progress" test. With ``prune_radius > 0`` a failure also prunes the other out-edges of ``u``
-       ending within that local-metric distance of ``w``.
+       ending within that local-metric distance of ``w``. With ``evict_after = k > 0`` a vertex that the agent
+       failed to reach from ``k`` different vertices is removed from the graph (a memory of a place that a new
+       wall now covers; the agent would otherwise keep localising onto it).
     3. an edge reached in time is marked visited in the row's mask (so plans do not cycle) and, in soft mode,
        recorded as a success;
     4. the action comes from ``low_level(observation, target)`` (an inverse model or an advantage head: the
@@ -176,13 +178,13 @@ class PlanFollowingPolicy(TensorDictModuleBase):
     Cached plans are dropped when vertices are written; after ``rebuild_metric_edges`` call :meth:`reset_state`.
     The mask of a row is reset when its goal changes. In keys: the planner's. Out keys: the planner's plus
     ``action_key`` (int64 ``[B]``), ``"edges_pruned"`` (int64 ``[B]``: pruned at this step) and
-    ``"plan_reused"`` (bool ``[B]``). Counters: :attr:`total_pruned`, :attr:`total_expanded`,
+    ``"plan_reused"`` (bool ``[B]``); :attr:`last_pruned` lists the ``(u, w)`` pruned at the last step. Counters: :attr:`total_pruned`, :attr:`total_expanded`,
     :attr:`total_generated`, :attr:`plans_reused`, :attr:`plans_made`.
     """
 
     def __init__(self, planner: GraphPlanner, low_level: TensorDictModuleBase, *, num_envs: int,
                  fail_steps: int = 4, reach_radius: float = 0.5, horizon: float = 0.0, stall_steps: int = 0,
-                 prune: bool = True, prune_radius: float = 0.0,
+                 prune: bool = True, prune_radius: float = 0.0, evict_after: int = 0,
                  soft_prune: bool = False, cache_plans: bool = True, mark_visited: bool = True,
                  action_key: NestedKey = "action") -> None:
         super().__init__()
@@ -195,6 +197,7 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         self.num_envs = int(num_envs)
         self.fail_steps, self.reach_radius, self.horizon = int(fail_steps), float(reach_radius), float(horizon)
         self.stall_steps, self.prune_radius = int(stall_steps), float(prune_radius)
+        self.evict_after = int(evict_after)
         self.prune, self.soft_prune = bool(prune), bool(soft_prune)
         self.cache_plans, self.mark_visited = bool(cache_plans), bool(mark_visited)
         self.in_keys = list(planner.in_keys)
@@ -216,6 +219,9 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         self._cache_version = None
         self.total_pruned = self.total_expanded = self.total_generated = 0
         self.plans_made = self.plans_reused = 0
+        self.vertices_evicted = 0
+        self._vertex_failures = {}
+        self.last_pruned = []
 
     def _prune(self, u: int, w: int) -> int:
         """Prune ``u -> w`` and, with ``prune_radius``, every other out-edge of ``u`` whose end lies within that
@@ -232,7 +238,15 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         for x in targets:
             if self._edge_ok(np.array([u]), np.array([x]))[0]:
                 graph.prune(u, x, soft=self.soft_prune)
+                self.last_pruned.append((u, x))
                 n += 1
+        if self.evict_after > 0:  # unreachable from several places: most likely a stale memory inside a wall
+            sources = self._vertex_failures.setdefault(w, set())
+            sources.add(u)
+            if len(sources) >= self.evict_after and graph.num_vertices > 2 and bool(graph._arrays["live"][w]):
+                graph.remove_vertex(w)
+                self.vertices_evicted += 1
+                del self._vertex_failures[w]
         return n
 
     def current_plan(self, row: int) -> np.ndarray | None:
@@ -283,14 +297,17 @@ class PlanFollowingPolicy(TensorDictModuleBase):
             for b in rows:
                 self._paths[b] = None
         version = graph._mutation_revision
-        if self._cache_version != version:  # vertices written or evicted: cached plans are stale
+        if self._cache_version != version:  # vertices written: cached plans and failure records are stale
             self._paths = [None] * n
+            self._vertex_failures = {}
             self._cache_version = version
         s = planner.localize(obs).numpy()
         g = planner.localize(goal).numpy()
         psi = planner._embed(obs)
         emb = graph._storage.get(graph.embedding_key)
         pruned = np.zeros(n, np.int64)
+        self.last_pruned: list[tuple[int, int]] = []  # (u, w) pruned at this step
+        evicted_before = self.vertices_evicted
         # 1-3. progress on the current target edge
         has = self._wp >= 0
         if has.any():
@@ -315,6 +332,10 @@ class PlanFollowingPolicy(TensorDictModuleBase):
                         if self.prune and u >= 0 and u != w:
                             pruned[b] += self._prune(u, w)
                         self._wp[b], self._since[b], self._paths[b] = -1, 0, None
+        if self.vertices_evicted != evicted_before:  # a vertex was removed: localise again
+            s = planner.localize(obs).numpy()
+            g = planner.localize(goal).numpy()
+            self._paths = [None] * n
         # 1. plans: reuse where possible, search the rest in one batched call
         paths: list[np.ndarray | None] = [None] * n
         need = []

@@ -38,7 +38,7 @@ __all__ = ["run_adaptation", "adaptation_pairs", "plot_adaptation", "SUMMARY_KEY
 
 #: Flat summary numbers returned by :func:`run_adaptation` (besides the raw logs).
 SUMMARY_KEYS = ("success", "success_after_switch", "success_before_switch", "steps_mean", "steps_after_switch_mean",
-                "edges_pruned_total", "plans_cross_new_walls", "nodes_expanded_per_step", "plans_made",
+                "edges_pruned_total", "vertices_evicted", "plans_cross_new_walls", "nodes_expanded_per_step", "plans_made",
                 "plans_reused", "geodesic_before_mean", "geodesic_after_mean", "num_episodes", "switch_step",
                 "max_steps")
 
@@ -134,11 +134,6 @@ def _vertex_positions(graph, vertex_key) -> np.ndarray | None:
     return None
 
 
-def _edge_codes(graph) -> np.ndarray:
-    src, dst, _, _ = graph.edge_list()
-    return src.numpy() * graph.capacity + dst.numpy()
-
-
 def _mean(x: np.ndarray) -> float:
     return float(x.mean()) if x.size else float("nan")
 
@@ -227,8 +222,9 @@ def run_adaptation(trainer=None, *, num_episodes: int = 20, switch_step: int = 5
     gp = GraphPlanner(g, embed, value=value, priority=pc.priority, heuristic_weight=pc.heuristic_weight,
                       observation_key=observation_key, goal_key=goal_key, vertex_observation_key=observation_key)
     policy = PlanFollowingPolicy(gp, low_level, num_envs=n, fail_steps=pc.fail_steps, reach_radius=pc.reach_radius,
-                                 horizon=pc.horizon, stall_steps=pc.stall_steps, prune_radius=pc.prune_radius, prune=prune, soft_prune=pc.soft_prune, cache_plans=pc.cache_plans,
-                                 mark_visited=pc.mark_visited)
+                                 horizon=pc.horizon, stall_steps=pc.stall_steps, prune=prune,
+                                 prune_radius=pc.prune_radius, evict_after=pc.evict_after if prune else 0,
+                                 soft_prune=pc.soft_prune, cache_plans=pc.cache_plans, mark_visited=pc.mark_visited)
     env_cfg = dataclasses.replace(ec, layout=lay_b.to_dict(), num_envs=n, max_steps=max_steps, seed=seed)
     maze = make_env(env_cfg)
     pos_v = _vertex_positions(g, observation_key)
@@ -245,19 +241,13 @@ def run_adaptation(trainer=None, *, num_episodes: int = 20, switch_step: int = 5
     trajectory = [td["position"][record_plans_of].tolist()]
     total_pruned = 0
     crossing = float("nan")
-    edges = _edge_codes(g)
     for t in range(max_steps):
         if t == switch_step:
             maze.set_layout(lay_a)  # the same envs, mid-episode: effective at this step
         active = ~success
         td = policy(td)
-        # pruned edges of this step, by diffing the (copied) graph's edge set
-        now = _edge_codes(g)
-        gone = np.setdiff1d(edges, now, assume_unique=False)
-        edges = now
-        if pos_v is not None:
-            for code in gone:
-                u, w = divmod(int(code), g.capacity)
+        if pos_v is not None:  # the edges pruned at this step (their end vertices may have been evicted since)
+            for u, w in policy.last_pruned:
                 pruned_edges.append({"step": t, "src": pos_v[u].tolist(), "dst": pos_v[w].tolist()})
         n_pruned = int(td["edges_pruned"].sum())
         total_pruned += n_pruned
@@ -304,6 +294,7 @@ def run_adaptation(trainer=None, *, num_episodes: int = 20, switch_step: int = 5
         "steps_mean": _mean(steps[ok].astype(np.float64)),
         "steps_after_switch_mean": _mean((steps[after_ok] - switch_step).astype(np.float64)),
         "edges_pruned_total": int(total_pruned),
+        "vertices_evicted": int(policy.vertices_evicted),
         "plans_cross_new_walls": crossing,  # fraction of the plans in force at the switch (nan: no new wall)
         "nodes_expanded_per_step": policy.total_expanded / max(calls, 1),
         "plans_made": int(policy.plans_made), "plans_reused": int(policy.plans_reused),

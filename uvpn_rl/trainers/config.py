@@ -38,6 +38,8 @@ class PlannerConfig:
     fail_steps: int = 4  # a waypoint not reached within this many steps: the edge is pruned
     reach_radius: float = 0.5  # local-metric distance that counts as reaching a waypoint
     prune_radius: float = 0.0  # a failure also prunes u's other out-edges ending this close to w (0: only u->w)
+    evict_after: int = 2  # a vertex the agent failed to reach from this many vertices is removed (0: never);
+    #                       evaluation restores the graph afterwards, planner-driven collection keeps the change
     stall_steps: int = 6  # no shorter remaining plan for this many steps: prune its first edge (0: off)
     horizon: float = 1.0  # low-level target: the farthest plan vertex within this path length (0: next vertex)
     prune: bool = True  # prune failed edges in the shared graph
@@ -139,6 +141,9 @@ def load_config(cfg: Any) -> TrainConfig:
         (cfg.algo.collect != "planner" or cfg.collector.kind == "single",
          f"algo.collect='planner' acts on the trainer's live graph, so it needs collector.kind='single' (got "
          f"{cfg.collector.kind!r}); worker processes collect with algo.collect='learned'"),
+        (cfg.algo.collect != "planner" or cfg.env.kind == "maze",
+         f"algo.collect='planner' follows plans for a batch of episodes, which needs the batched Maze (env.kind="
+         f"{cfg.env.kind!r})"),
         (cfg.algo.gred_relabel in ("forward", "backward"), f"algo.gred_relabel must be 'forward' or 'backward', "
                                                            f"got {cfg.algo.gred_relabel!r}"),
         (cfg.logger.backend in ("csv", "tensorboard", "wandb"), f"logger.backend must be csv, tensorboard or wandb, "

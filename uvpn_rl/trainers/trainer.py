@@ -123,6 +123,8 @@ class UVPNTrainer:
                                                observation_key=self.obs_key, goal_key=self.goal_key)
         self.collect_policy = self.plan_policy if a.collect == "planner" else self.policy
         self.iteration = 0
+        self.episode_base = 0  # added to the collector's trajectory ids (a resumed collector restarts them at 0)
+        self.max_episode = -1
         self.env_frames = 0
         self.optim_steps = 0
         self.elapsed = 0.0
@@ -160,6 +162,7 @@ class UVPNTrainer:
         (self.run_dir / "config.json").write_text(json.dumps(_jsonable(c), indent=2, default=str))
         # Workers' env seeds are derived from (seed, iteration), so a resumed run does not replay old episodes.
         seed = c.seed + 1000 * self.iteration
+        self.episode_base = self.max_episode + 1  # new ids for this collector's trajectories
         collector = make_collector({**_jsonable(c.collector), "seed": seed, "total_frames": -1},
                                    EnvFactory(c.env, seed=seed), self.collect_policy)
         from tqdm import tqdm
@@ -250,8 +253,9 @@ class UVPNTrainer:
         if "position" in rows.keys():
             vertices["position"] = rows["position"]
         if episode is not None and step is not None:
-            vertices["episode"] = episode.reshape(-1).long()
+            vertices["episode"] = episode.reshape(-1).long() + self.episode_base
             vertices["step"] = step.reshape(-1).long()
+            self.max_episode = max(self.max_episode, int(vertices["episode"].max()))
         self.graph_rb.extend(vertices)
 
     def refresh_graph(self) -> None:
@@ -330,7 +334,8 @@ class UVPNTrainer:
         low = self.inverse if p.low_level == "inverse" else self.advantage
         return PlanFollowingPolicy(self.planner(), low, num_envs=num_envs, fail_steps=p.fail_steps,
                                    reach_radius=p.reach_radius, horizon=p.horizon, stall_steps=p.stall_steps,
-                                   prune=p.prune, prune_radius=p.prune_radius, soft_prune=p.soft_prune,
+                                   prune=p.prune, prune_radius=p.prune_radius, evict_after=p.evict_after,
+                                   soft_prune=p.soft_prune,
                                    cache_plans=p.cache_plans, mark_visited=p.mark_visited)
 
     def evaluate(self, plots: bool = False) -> dict:
@@ -347,7 +352,7 @@ class UVPNTrainer:
             "graph": self.graph.state_dict(), "graph_writer": self.graph_rb.writer.state_dict(),
             "replay": self.replay.state_dict(),
             "policy": self.policy.state_dict(),
-            "counters": {"iteration": self.iteration, "env_frames": self.env_frames,
+            "counters": {"iteration": self.iteration, "env_frames": self.env_frames, "max_episode": self.max_episode,
                          "optim_steps": self.optim_steps, "elapsed": self.elapsed},
             "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()},
             "config": _jsonable(self.cfg),
@@ -362,21 +367,18 @@ class UVPNTrainer:
         self.graph_rb.writer.load_state_dict(sd["graph_writer"])
         self.replay.load_state_dict(sd["replay"])
         self.policy.load_state_dict(sd["policy"])
-        if self.cfg.algo.collect == "planner" and self.iteration_from(sd) > 0:
-            self.plan_policy.policy = self.plan_following(self.cfg.env.num_envs)
         cnt = sd["counters"]
         self.iteration, self.env_frames = int(cnt["iteration"]), int(cnt["env_frames"])
         self.optim_steps, self.elapsed = int(cnt["optim_steps"]), float(cnt["elapsed"])
+        self.max_episode = int(cnt.get("max_episode", -1))
+        if self.cfg.algo.collect == "planner" and self.iteration > 0:
+            self.plan_policy.policy = self.plan_following(self.cfg.env.num_envs)
         torch.set_rng_state(sd["rng"]["torch"])
         np.random.set_state(sd["rng"]["numpy"])
         random.setstate(sd["rng"]["python"])
 
-    @staticmethod
-    def iteration_from(sd: dict) -> int:
-        return int(sd["counters"]["iteration"])
-
     def save(self, run_dir: str | Path) -> Path:
-        """Atomically write ``run_dir/checkpoint.pt`` (the previous one is kept as ``checkpoint.prev.pt``)."""
+        """Atomically write ``run_dir/checkpoint.pt`` (the previous one is kept as ``checkpoint.pt.prev``)."""
         return ckpt.save_atomic(self.state_dict(), Path(run_dir) / ckpt.CHECKPOINT_NAME)
 
     def load(self, run_dir: str | Path) -> None:

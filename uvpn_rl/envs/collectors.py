@@ -33,6 +33,8 @@ import torch
 from torchrl.collectors import BaseCollector, Collector, MultiAsyncCollector, MultiSyncCollector
 from torchrl.envs.utils import ExplorationType
 
+from .._config import as_config
+
 __all__ = ["CollectorConfig", "KINDS", "make_collector", "shutdown"]
 
 #: Accepted values of :attr:`CollectorConfig.kind`.
@@ -123,20 +125,16 @@ class CollectorConfig:
 
     @classmethod
     def from_mapping(cls, cfg: Mapping[str, Any]) -> "CollectorConfig":
-        """Builds a config from a mapping (dict, OmegaConf DictConfig); unknown keys raise ValueError."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        keys = [str(k) for k in cfg.keys()]
-        unknown = sorted(k for k in keys if k not in names and k != "_target_")
-        if unknown:
-            raise ValueError(f"Unknown collector config keys {unknown}; known keys: {sorted(names)}.")
-        return cls(**{k: cfg[k] for k in keys if k in names})
+        """Builds a config from a mapping (dict, OmegaConf DictConfig); unknown keys raise ValueError and
+        wrong types TypeError, both naming the key (:func:`uvpn_rl._config.as_config`)."""
+        return as_config(cfg, cls)
 
 
 def _as_config(cfg: CollectorConfig | Mapping[str, Any]) -> CollectorConfig:
     if isinstance(cfg, CollectorConfig):
         cfg.__post_init__()  # fields may have been edited after construction
         return cfg
-    if isinstance(cfg, Mapping):
+    if isinstance(cfg, Mapping) or hasattr(cfg, "keys"):
         return CollectorConfig.from_mapping(cfg)
     raise TypeError(f"cfg must be a CollectorConfig or a mapping, got {type(cfg).__name__}.")
 

@@ -636,6 +636,16 @@ class EpisodicMemoryGraph(LazyTensorStorage):
                     a["wgt"][u, k + M] = w.double().numpy()
         self._bump_edges()
 
+    def path_edge_weights(self, path) -> np.ndarray:
+        """Weight of each edge ``path[k] -> path[k + 1]`` of a vertex path: the lightest enabled edge between the two
+        (a metric and a trajectory edge may join the same pair), ``inf`` where none is left."""
+        p = np.asarray(path, np.int64)
+        if p.shape[0] < 2:
+            return np.zeros(0)
+        a = self._arrays
+        m = (a["nbr"][p[:-1]] == p[1:, None]) & ~a["dis"][p[:-1]]
+        return np.where(m, a["wgt"][p[:-1]], np.inf).min(-1)
+
     def neighbors(self, i, include_disabled: bool = False):
         """Out-edges of vertex ``i``: ``(dst, weight, action, kind)`` tensors."""
         i = _search._as_index(i, "i")

@@ -366,7 +366,6 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         wp = np.empty(n, np.int64)
         target = np.empty(n, np.int64)
         hops_out = np.zeros(n, np.int64)
-        a = graph._arrays
         for b in range(n):
             p = paths[b]
             self._paths[b] = p
@@ -377,9 +376,7 @@ class PlanFollowingPolicy(TensorDictModuleBase):
             hops_out[b] = len(p) - 1
             wp[b] = target[b] = p[1] if len(p) > 1 else p[0]
             if len(p) > 1:
-                rows = a["nbr"][p[:-1]] == p[1:, None]
-                w = np.where(rows, a["wgt"][p[:-1]], 0.0).sum(-1)  # weight of each path edge
-                cum = np.cumsum(w)
+                cum = np.cumsum(graph.path_edge_weights(p))
                 length[b] = float(cum[-1])
                 if self.horizon > 0:
                     k = int(np.searchsorted(cum, self.horizon, side="right"))  # edges within the horizon

@@ -285,15 +285,13 @@ class UVPNTrainer:
     def _thin_paths(self, path: torch.Tensor, spacing: float) -> torch.Tensor:
         """Keep the vertices of each path where its length crosses a multiple of ``spacing`` (and both ends), so
         that the inverse-model teacher of GRED sees successive vertices about one step apart."""
-        a = self.graph._arrays
         out = torch.full_like(path, -1)
         for r, row in enumerate(path.numpy()):
             p = row[row >= 0]
             if len(p) < 2:
                 out[r, : len(p)] = torch.as_tensor(p)
                 continue
-            w = np.where(a["nbr"][p[:-1]] == p[1:, None], a["wgt"][p[:-1]], 0.0).sum(-1)
-            cum = np.concatenate([[0.0], np.cumsum(w)])
+            cum = np.concatenate([[0.0], np.cumsum(self.graph.path_edge_weights(p))])
             keep = np.flatnonzero(np.diff(np.floor(cum / spacing), prepend=-1.0) > 0)
             if keep[-1] != len(p) - 1:
                 keep = np.append(keep, len(p) - 1)

@@ -169,3 +169,12 @@ def test_cached_plan_is_dropped_when_its_edge_is_marked_visited():
     out = pol(td.clone())
     assert not bool(out["plan_reused"])  # the search skips visited edges, so the cache must not reuse it
     assert int(out["waypoint_index"]) != int(path[1])
+
+
+def test_path_edge_weights_take_the_lightest_enabled_parallel_edge():
+    env, g, pts = grid_graph("open")
+    u, v = 0, int(g.neighbors(0)[0][0])
+    metric_w = float(g.neighbors(0)[1][0])
+    g.add_edges([u], [v], [metric_w + 5.0], kind="user")  # a second, heavier edge between the same pair
+    assert g.path_edge_weights([u, v]).tolist() == pytest.approx([metric_w])
+    assert g.path_edge_weights([u]).size == 0

@@ -93,7 +93,7 @@ def bench_queries(g, rng, n_queries):
     from uvpn_rl.graph import PRIORITIES
 
     live = g.live_indices().numpy()
-    emb = g._storage["embedding"]
+    emb = g.vertex_data("embedding")
     s = live[rng.integers(0, live.size, n_queries)]
     t = live[rng.integers(0, live.size, n_queries)]
     # per-vertex heuristic toward the goal (the Euclidean embedding distance: consistent for L2 weights);
@@ -166,7 +166,7 @@ def main():
     res["targets_per_s"] = bench_targets(rb10k.storage, 3 if q else 20)
     res.update(bench_grid(rng, 50 if q else 300))
     res["wall_s"] = time.perf_counter() - t_all
-    res["graph_10k_mean_out_degree"] = float((rb10k.storage._arrays["nbr"] >= 0).sum(1).mean())
+    res["graph_10k_mean_out_degree"] = rb10k.storage.num_edges() / rb10k.storage.capacity
     res["threads_torch"] = torch.get_num_threads()
     import numba
 

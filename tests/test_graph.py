@@ -235,7 +235,7 @@ def test_novelty_writer():
     idx = rb.extend(td)
     g = rb.storage
     assert idx.shape == (150,) and (idx == -1).any() and (idx >= 0).any()
-    e = g._storage["embedding"][g.live_indices()]
+    e = g.vertex_data("embedding", g.live_indices())
     d = torch.cdist(e, e) + torch.eye(len(e)) * 10
     assert d.min() >= 0.2 - 1e-5  # uniform: no two vertices closer than r_min
     assert (rb.extend(td[idx >= 0]) == -1).all()  # nothing novel the second time
@@ -311,7 +311,7 @@ def test_plain_replay_buffer_composition():
     assert idx.shape == (70,) and len(rb) == 50 and rb.storage.num_vertices == 50
     data, info = rb.sample(return_info=True)
     assert data.batch_size == (8,) and set(info) >= {"goal_index", "target_length", "target_hops", "index"}
-    assert torch.equal(data["embedding"], rb.storage._storage["embedding"][info["index"]])
+    assert torch.equal(data["embedding"], rb.storage.vertex_data("embedding", info["index"]))
     # a TorchRL round-robin writer also works with the graph (set() links edges at the given slots)
     from torchrl.data import RoundRobinWriter
 
@@ -385,3 +385,203 @@ def test_bad_input_leaves_graph_unchanged():
         g.plan(live[:1], live[1:2], "dijkstra")
     with pytest.raises(IndexError, match="not a live vertex"):
         g.remove_vertex(live[:1])
+
+
+# ---------------------------------------------------------------------------------------------- public read API
+def small_graph(**kw):
+    kw = {"max_degree": 2, "trajectory_degree": 1, "r_max": 1.5, "num_masks": 2, **kw}
+    g = EpisodicMemoryGraph(6, **kw)
+    x = torch.tensor([[0.0], [1.0], [2.0], [3.0]])
+    g.set(torch.arange(4), TensorDict(embedding=x, observation=x * 10, episode=torch.zeros(4, dtype=torch.long),
+                                      step=torch.arange(4), batch_size=[4]))
+    return g
+
+
+def test_vertex_data_keys_and_errors():
+    empty = EpisodicMemoryGraph(3)
+    assert empty.vertex_keys() == [] and not empty.has_vertex_key("embedding")
+    with pytest.raises(RuntimeError, match="empty graph"):
+        empty.vertex_data("embedding")
+    g = small_graph()
+    assert set(g.vertex_keys()) == {"embedding", "observation", "episode", "step"}
+    assert g.has_vertex_key("observation") and not g.has_vertex_key("pixels")
+    obs = g.vertex_data("observation")
+    assert obs.shape == (6, 1) and obs is g._storage.get("observation")
+    assert torch.equal(g.vertex_data("observation", torch.tensor([2, 0])), torch.tensor([[20.0], [0.0]]))
+    assert torch.equal(g.vertex_data("observation", np.array([1])), torch.tensor([[10.0]]))
+    assert g.vertex_data("observation", 3).item() == 30.0
+    with pytest.raises(KeyError, match=r"pixels.*observation"):
+        g.vertex_data("pixels")
+
+
+def test_live_mask_is_live_and_counts():
+    g = small_graph()
+    m = g.live_mask()
+    assert m.tolist() == [True] * 4 + [False] * 2
+    m[0] = False  # a copy
+    assert g.live_mask()[0]
+    g.remove_vertex([1])
+    assert g.is_live(torch.tensor([0, 1, 5])).tolist() == [True, False, False]
+    assert g.is_live(np.array([[0, 2]])).shape == (1, 2) and bool(g.is_live(0)) and not bool(g.is_live(1))
+    with pytest.raises(IndexError, match="6"):
+        g.is_live([0, 6])
+    with pytest.raises(IndexError, match="-1"):
+        g.is_live(-1)
+    assert g.live_indices().tolist() == [0, 2, 3] and g.num_vertices == 3
+
+
+def test_vertex_version_bumps():
+    rng = np.random.default_rng(0)
+    g = small_graph()
+    seen = [g.vertex_version]
+
+    def bumped():
+        assert g.vertex_version > seen[-1]
+        seen.append(g.vertex_version)
+
+    ev = g.edge_version
+    g.prune([0], [1])
+    g.add_edges([0], [2], [0.5])
+    g.mark_visited([1], [2])
+    g.rebuild_metric_edges()
+    assert g.vertex_version == seen[-1] and g.edge_version > ev  # edges only
+    g.set([4], TensorDict(embedding=torch.tensor([[4.0]]), observation=torch.tensor([[40.0]]),
+                          episode=torch.zeros(1, dtype=torch.long), step=torch.tensor([4]), batch_size=[1]))
+    bumped()
+    g.remove_vertex([4])
+    bumped()
+    g.update_embeddings([0], torch.tensor([[0.5]]))
+    bumped()
+    g.rebuild_metric_edges(torch.tensor([[0.0], [1.0], [2.0], [3.0]]))
+    bumped()
+    g.load_state_dict(g.state_dict())
+    bumped()
+    rb = make_rb(20)
+    v = rb.storage.vertex_version
+    rb.extend(make_td(rng, 30))  # writer inserts (with evictions)
+    assert rb.storage.vertex_version > v
+    v = rb.storage.vertex_version
+    rb.add(make_td(rng, 1)[0])
+    assert rb.storage.vertex_version > v
+    b = make_rb(20)
+    v = b.storage.vertex_version
+    b.storage.bulk_load(make_td(rng, 5))
+    assert b.storage.vertex_version > v
+    nov = make_rb(20, writer=NoveltyWriter(0.5))
+    nov.extend(make_td(rng, 3))
+    v = nov.storage.vertex_version
+    again = nov.storage.vertex_data("embedding", nov.storage.live_indices()[:1]).clone()
+    assert (nov.extend(TensorDict(embedding=again, batch_size=[1])) == -1).all()
+    assert nov.storage.vertex_version == v  # nothing novel: nothing written
+
+
+def test_num_edges_edge_list_kinds():
+    from uvpn_rl.graph import KIND_METRIC, KIND_TRAJECTORY, KIND_USER
+
+    assert (KIND_METRIC, KIND_TRAJECTORY, KIND_USER) == (0, 1, 2)
+    g = small_graph(fail_threshold=1)
+    nbr, dis, kind = g._arrays["nbr"], g._arrays["dis"], g._arrays["kind"]
+    assert g.num_edges() == int((nbr >= 0).sum()) == 9  # 6 metric (a path of 4) + 3 trajectory
+    assert g.num_edges(kind="metric") == 6 and g.num_edges(kind="trajectory") == 3 and g.num_edges(kind="user") == 0
+    g.prune([0], [1], soft=True)  # disabled (threshold 1): the metric and the trajectory edge 0 -> 1
+    assert g.num_edges() == 9 and g.num_edges(include_disabled=False) == 7
+    assert g.num_edges(include_disabled=False, kind="trajectory") == 2
+    s, d, w, a = g.edge_list()
+    assert s.numel() == 7 and not ((s == 0) & (d == 1)).any()
+    s, d, w, a, k = g.edge_list(include_disabled=True, return_kind=True)
+    m = nbr >= 0
+    assert torch.equal(k, torch.from_numpy(kind[m])) and k.dtype == torch.int8 and s.numel() == 9
+    s, d, w, a, k = g.edge_list(kind="trajectory", return_kind=True)
+    assert (k == KIND_TRAJECTORY).all() and sorted(zip(s.tolist(), d.tolist())) == [(1, 2), (2, 3)]
+    with pytest.raises(ValueError, match="kind 'wall'"):
+        g.edge_list(kind="wall")
+    with pytest.raises(ValueError, match="kind"):
+        g.num_edges(kind="wall")
+
+
+def test_edge_usable_matches_the_arrays():
+    g = small_graph(fail_threshold=1, trajectory_edges=False)
+    u, v = np.array([0, 1, 1, 0, 2, 5]), np.array([1, 0, 2, 2, 3, 0])
+    assert g.edge_usable(u, v).tolist() == [True, True, True, False, True, False]
+    g.prune([1], [0], soft=True)
+    g.mark_visited([1], [2], mask_id=1)
+    assert g.edge_usable(u, v).tolist() == [True, False, True, False, True, False]
+    assert g.edge_usable(torch.from_numpy(u), torch.from_numpy(v), mask_id=1).tolist() == [
+        True, False, False, False, True, False]
+    assert g.edge_usable(u, v, mask_id=0).tolist() == g.edge_usable(u, v).tolist()
+    a = g._arrays  # the reference expression it replaces
+    for mid in (None, 1):
+        usable = (a["nbr"][u] == v[:, None]) & ~a["dis"][u] & np.isfinite(a["wgt"][u])
+        if mid is not None:
+            usable &= ~a["visited"][mid][u]
+        np.testing.assert_array_equal(g.edge_usable(u, v, mask_id=mid), usable.any(-1))
+    with pytest.raises(IndexError, match="6"):
+        g.edge_usable([0], [6])
+    with pytest.raises(ValueError, match="mask_id 2"):
+        g.edge_usable([0], [1], mask_id=2)
+    with pytest.raises(ValueError, match="same length"):
+        g.edge_usable([0, 1], [1])
+
+
+def test_set_num_masks():
+    g = small_graph()
+    g.mark_visited([0], [1], mask_id=1)
+    g.set_num_masks(5)
+    assert g.num_masks == 5 and g._arrays["visited"].shape == (5, 6, 3) and not g._arrays["visited"].any()
+    g.mark_visited([0], [1], mask_id=4)
+    assert not g.edge_usable([0], [1], mask_id=4)[0] and g.edge_usable([0], [1], mask_id=3)[0]
+    sd = g.state_dict()
+    assert sd["graph_meta"]["num_masks"] == 5 and sd["graph"]["visited"].shape[0] == 5
+    other = small_graph()
+    with pytest.raises(ValueError, match="num_masks=5.*set_num_masks"):
+        other.load_state_dict(sd)
+    other.set_num_masks(5)
+    other.load_state_dict(sd)
+    assert other._arrays["visited"][4, 0].any()
+    for bad in (0, -1, 2.0, True):
+        with pytest.raises(ValueError, match=f"n={bad!r}"):
+            g.set_num_masks(bad)
+    g._empty()  # emptying keeps the mask count
+    assert g._arrays["visited"].shape[0] == 5
+
+
+def test_embed_vertices_equals_the_chunked_expression():
+    rng = np.random.default_rng(3)
+    rb = make_rb(40)
+    rb.extend(make_td(rng, 35))
+    g = rb.storage
+    lin = torch.nn.Linear(D, 3)
+    obs = g.vertex_data("observation")
+    for cs in (4096, 7, 1):
+        want = torch.cat([lin(obs[i:i + cs]) for i in range(0, obs.shape[0], cs)]).detach()
+        got = g.embed_vertices(lin, "observation", chunk_size=cs)
+        assert torch.equal(got, want) and not got.requires_grad
+    live = g.live_indices()
+    sub = obs[live]
+    want = torch.cat([lin(sub[i:i + 4]) for i in range(0, sub.shape[0], 4)]).detach()
+    assert torch.equal(g.embed_vertices(lin, "observation", chunk_size=4, index=live), want)
+    assert g.embed_vertices(lin, "observation", index=torch.zeros(0, dtype=torch.long)).shape == (0, 3)
+    with pytest.raises(ValueError, match="chunk_size"):
+        g.embed_vertices(lin, "observation", chunk_size=0)
+    with pytest.raises(KeyError, match="pixels"):
+        g.embed_vertices(lin, "pixels")
+
+
+def test_writer_and_sampler_json_state(tmp_path):
+    import json
+
+    w = DensityEvictionWriter(p=3.0, r_min=0.1)
+    s = GoalPairSampler(min_distance=0.2, sources_per_batch=3, return_path=True)
+    rb = make_rb(20, writer=w, sampler=s)
+    rb.extend(make_td(np.random.default_rng(0), 25))
+    w.dumps(tmp_path)
+    s.dumps(tmp_path)
+    assert json.loads((tmp_path / "writer.json").read_text()) == {
+        "_cursor": w._cursor, "_write_count": w._write_count, "p": 3.0, "r_min": 0.1}
+    assert json.loads((tmp_path / "sampler.json").read_text()) == {
+        "min_distance": 0.2, "sources_per_batch": 3, "all_pairs_max_vertices": 2000, "return_path": True,
+        "include_self": False}
+    w2, s2 = DensityEvictionWriter(p=3.0), GoalPairSampler()
+    w2.loads(tmp_path)
+    s2.loads(tmp_path)
+    assert (w2._cursor, w2._write_count) == (w._cursor, w._write_count) and s2.state_dict() == s.state_dict()

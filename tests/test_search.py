@@ -286,3 +286,28 @@ def test_search_bad_input():
     with pytest.raises(ValueError, match="mask_id"):
         g.plan([live[0]], [live[1]], "bfs", mask_id=5)
     assert plan(g, live[:1], live[1:2], "bfs").batch_size == torch.Size([1])
+
+
+def test_priority_registry_and_plan_accepts_enum():
+    from uvpn_rl.graph import Priority
+    from uvpn_rl.graph import kernels as K
+
+    assert PRIORITIES == tuple(p.value for p in Priority) == ("bfs", "dijkstra", "greedy", "astar", "uvpn", "uvpn_star")
+    codes = {"bfs": K.P_BFS, "dijkstra": K.P_DIJKSTRA, "greedy": K.P_GREEDY, "astar": K.P_ASTAR, "uvpn": K.P_GREEDY,
+             "uvpn_star": K.P_ASTAR}
+    heur = {"bfs": None, "dijkstra": None, "greedy": "metric", "astar": "metric", "uvpn": "value",
+            "uvpn_star": "value"}
+    for p in Priority:
+        assert p.code == codes[p.value] and p.heuristic == heur[p.value] and p.needs_heuristic == (heur[p] is not None)
+        assert Priority.parse(p) is p and Priority.parse(p.value) is p and p == p.value and str(p) == p.value
+    with pytest.raises(ValueError, match=r"'a\*'.*uvpn_star"):
+        Priority.parse("a*")
+    with pytest.raises(ValueError, match="3"):
+        Priority.parse(3)
+    g = random_graph(np.random.default_rng(4), 8, 30)
+    live = g.live_indices().numpy()
+    h = np.random.default_rng(0).uniform(0, 1, g.capacity)
+    for p in Priority:
+        a = g.plan(live[:2], live[2:4], p, heuristic=h)
+        b = g.plan(live[:2], live[2:4], p.value, heuristic=h)
+        assert all(torch.equal(a[k], b[k]) for k in a.keys())

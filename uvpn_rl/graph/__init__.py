@@ -3,13 +3,16 @@
 - :class:`EpisodicMemoryGraph` (a ``LazyTensorStorage``): vertices + fixed-degree edge arrays.
 - :class:`DensityEvictionWriter`, :class:`NoveltyWriter`: constant-space and novelty insertion.
 - :class:`GoalPairSampler`: (start, goal, shortest-path length) pairs for value distillation.
-- :func:`plan` / :data:`PRIORITIES`: batched numba priority search (bfs, dijkstra, greedy, astar, uvpn, uvpn_star).
+- :func:`plan` / :class:`Priority` / :data:`PRIORITIES`: batched numba priority search (bfs, dijkstra, greedy,
+  astar, uvpn, uvpn_star).
+- :data:`KIND_METRIC`, :data:`KIND_TRAJECTORY`, :data:`KIND_USER`: edge kind codes.
 """
 
+from .priorities import PRIORITIES, Priority
 from .samplers import GoalPairSampler
-from .search import PRIORITIES, plan, shortest_lengths_from
-from .storage import EpisodicMemoryGraph
+from .search import plan, shortest_lengths_from
+from .storage import KIND_METRIC, KIND_TRAJECTORY, KIND_USER, EpisodicMemoryGraph
 from .writers import DensityEvictionWriter, NoveltyWriter
 
-__all__ = ["EpisodicMemoryGraph", "DensityEvictionWriter", "NoveltyWriter", "GoalPairSampler", "PRIORITIES", "plan",
-           "shortest_lengths_from"]
+__all__ = ["EpisodicMemoryGraph", "DensityEvictionWriter", "NoveltyWriter", "GoalPairSampler", "PRIORITIES",
+           "Priority", "plan", "shortest_lengths_from", "KIND_METRIC", "KIND_TRAJECTORY", "KIND_USER"]

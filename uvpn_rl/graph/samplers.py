@@ -2,19 +2,18 @@
 
 from __future__ import annotations
 
-import json
 import math
-from pathlib import Path
 
 import numpy as np
 import torch
 from torchrl.data.replay_buffers.samplers import Sampler
 
-from . import _kernels as K
+from . import kernels as K
+from ._jsonstate import JsonStateMixin
 from .storage import EpisodicMemoryGraph
 
 
-class GoalPairSampler(Sampler):
+class GoalPairSampler(JsonStateMixin, Sampler):
     """Samples reachable (start, goal) vertex pairs with graph shortest-path targets (value distillation).
 
     The cheap route (paper 2.4): per batch, ``sources_per_batch`` random live sources with one full Dijkstra
@@ -30,6 +29,7 @@ class GoalPairSampler(Sampler):
     """
 
     requires_shared_state = False
+    _state_file = "sampler.json"  # dumps / loads
 
     def __init__(self, min_distance: float = 0.0, sources_per_batch: int = 8, all_pairs_max_vertices: int = 2000,
                  return_path: bool = False, include_self: bool = False):
@@ -76,7 +76,7 @@ class GoalPairSampler(Sampler):
     def sample(self, storage, batch_size: int):
         if not isinstance(storage, EpisodicMemoryGraph):
             raise TypeError(f"GoalPairSampler needs an EpisodicMemoryGraph storage, got {type(storage).__name__}")
-        live = np.nonzero(storage._arrays["live"])[0]
+        live = storage.live_indices().numpy()
         if live.size == 0:
             raise RuntimeError("GoalPairSampler: the graph has no vertex")
         if live.size <= self.all_pairs_max_vertices:
@@ -123,16 +123,6 @@ class GoalPairSampler(Sampler):
         for k, v in state_dict.items():
             setattr(self, k, type(getattr(self, k))(v))
         self._cache = None
-
-    def dumps(self, path):
-        path = Path(path)
-        path.mkdir(parents=True, exist_ok=True)
-        with open(path / "sampler.json", "w") as f:
-            json.dump(self.state_dict(), f)
-
-    def loads(self, path):
-        with open(Path(path) / "sampler.json") as f:
-            self.load_state_dict(json.load(f))
 
     def __repr__(self):
         return (f"{type(self).__name__}(min_distance={self.min_distance}, sources_per_batch="

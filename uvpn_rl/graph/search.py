@@ -23,12 +23,10 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from . import _kernels as K
+from . import kernels as K
+from .priorities import PRIORITIES, Priority
 
-PRIORITIES = ("bfs", "dijkstra", "greedy", "astar", "uvpn", "uvpn_star")
-_CODE = {"bfs": K.P_BFS, "dijkstra": K.P_DIJKSTRA, "greedy": K.P_GREEDY, "astar": K.P_ASTAR,
-         "uvpn": K.P_GREEDY, "uvpn_star": K.P_ASTAR}
-_NEEDS_HEURISTIC = ("greedy", "astar", "uvpn", "uvpn_star")
+__all__ = ["PRIORITIES", "Priority", "plan", "shortest_lengths_from"]
 
 
 def _as_index(x, name):
@@ -43,13 +41,13 @@ def _as_index(x, name):
     return np.ascontiguousarray(a.reshape(-1).astype(np.int64))
 
 
-def plan(graph, start, goal, priority: str = "dijkstra", heuristic=None, heuristic_weight: float = 1.0,
+def plan(graph, start, goal, priority: Priority | str = "dijkstra", heuristic=None, heuristic_weight: float = 1.0,
          mask_id=None, max_expansions: int | None = None, path_capacity: int = 256) -> TensorDict:
     """Batched planning on ``graph`` (an :class:`~uvpn_rl.graph.EpisodicMemoryGraph`).
 
     Args:
         start, goal: int64 vertex indices ``[Q]`` (or scalars).
-        priority: one of :data:`PRIORITIES`.
+        priority: a :class:`Priority` or its name (one of :data:`PRIORITIES`); unknown names raise ``ValueError``.
         heuristic: float ``[N]`` or ``[Q, N]`` (``N`` = capacity): per-vertex estimate toward each query's goal.
             Required by greedy/astar/uvpn/uvpn_star.
         heuristic_weight: ``w`` in ``D + w * H`` (weighted A*).
@@ -61,8 +59,7 @@ def plan(graph, start, goal, priority: str = "dijkstra", heuristic=None, heurist
         ``"path_length"`` float64 (sum of weights; inf when unreachable), ``"reachable"`` bool,
         ``"nodes_expanded"`` and ``"nodes_generated"`` int64.
     """
-    if priority not in _CODE:
-        raise ValueError(f"unknown priority {priority!r}; expected one of {PRIORITIES}")
+    prio = Priority.parse(priority)
     N = graph.capacity
     s = _as_index(start, "start")
     g = _as_index(goal, "goal")
@@ -74,9 +71,9 @@ def plan(graph, start, goal, priority: str = "dijkstra", heuristic=None, heurist
     hw = float(heuristic_weight)
     if not np.isfinite(hw) or hw < 0:
         raise ValueError(f"heuristic_weight must be finite and >= 0, got {heuristic_weight!r}")
-    if priority in _NEEDS_HEURISTIC:
+    if prio.needs_heuristic:
         if heuristic is None:
-            raise ValueError(f"priority {priority!r} needs a heuristic of shape [N] or [Q, N]")
+            raise ValueError(f"priority {prio.value!r} needs a heuristic of shape [N] or [Q, N]")
         h = heuristic.detach().cpu().numpy() if isinstance(heuristic, torch.Tensor) else np.asarray(heuristic)
         if h.dtype.kind != "f":
             raise TypeError(f"heuristic must be a float array, got dtype {h.dtype}")
@@ -103,10 +100,10 @@ def plan(graph, start, goal, priority: str = "dijkstra", heuristic=None, heurist
     if max_expansions is not None and me < 0:
         raise ValueError(f"max_expansions must be >= 0, got {max_expansions!r}")
     lcap = max(2, min(int(path_capacity), N))
-    paths, lengths, res = _run(graph, s, g, _CODE[priority], h, hw, me, m, lcap)
+    paths, lengths, res = _run(graph, s, g, prio.code, h, hw, me, m, lcap)
     over = np.nonzero(res[:, 4])[0]
     if over.size:  # rerun the queries whose path did not fit
-        p2, l2, r2 = _run(graph, s[over], g[over], _CODE[priority], h[over] if h.shape[0] == Q and Q > 1 else h,
+        p2, l2, r2 = _run(graph, s[over], g[over], prio.code, h[over] if h.shape[0] == Q and Q > 1 else h,
                           hw, me, m[over], N)
         paths = np.concatenate([paths, np.full((Q, N - lcap), -1, np.int64)], 1)
         paths[over] = p2

@@ -11,12 +11,16 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyTensorStorage
 
-from . import _kernels as K
+from . import kernels as K
 from . import search as _search
+from .knn import knn_table
+from .priorities import Priority
 
 _ARRAY_NAMES = ("nbr", "wgt", "act", "kind", "fail", "dis", "visited", "in_head", "in_next", "in_prev", "live",
                 "density", "free_stack", "free_top", "in_stack", "vert_action", "episode", "step")
+# edge kind codes (``edge_list(return_kind=True)``, ``neighbors``): metric, trajectory, user (``add_edges``)
 KIND_METRIC, KIND_TRAJECTORY, KIND_USER = 0, 1, 2
+EDGE_KINDS = {"metric": KIND_METRIC, "trajectory": KIND_TRAJECTORY, "user": KIND_USER}
 
 
 class EpisodicMemoryGraph(LazyTensorStorage):
@@ -25,7 +29,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
     Vertices are rows of a lazily allocated TensorDict (any per-vertex keys: ``"observation"``,
     ``"embedding"`` (float32 ``[D]``, the cached local-metric embedding), optional ``"position"``, ``"episode"``,
     ``"step"``, ``"action"``). Edges are directed, kept in fixed-degree numpy arrays (see
-    :mod:`uvpn_rl.graph._kernels`): ``max_degree`` metric slots plus ``trajectory_degree`` slots reserved for
+    :mod:`uvpn_rl.graph.kernels`): ``max_degree`` metric slots plus ``trajectory_degree`` slots reserved for
     trajectory / user edges (so a trajectory edge is never dropped for a metric one), with reverse links so that
     removing a vertex costs O(its degree).
 
@@ -85,6 +89,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         self._set_p(density_p)
         self.density_eps = float(density_eps)
         self.edge_version = 0
+        self._vertex_version = 0
         self._alloc()
 
     # ------------------------------------------------------------------------------------------------ internals
@@ -111,6 +116,9 @@ class EpisodicMemoryGraph(LazyTensorStorage):
 
     def _bump_edges(self):
         self.edge_version += 1
+
+    def _bump_vertices(self):
+        self._vertex_version += 1
 
     def _kargs(self):
         a = self._arrays
@@ -290,6 +298,8 @@ class EpisodicMemoryGraph(LazyTensorStorage):
             if link_traj:
                 for r in rows:
                     self._traj_index[(int(ep[r]), int(st[r]))] = int(out[r])
+        if rows.size or (evicted >= 0).any():
+            self._bump_vertices()
         self._bump_edges()
         self._last_evicted = torch.from_numpy(evicted)
         return torch.from_numpy(out)
@@ -321,6 +331,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
             for s_, e_, t_ in zip(slots.tolist(), ep.tolist(), stp.tolist()):
                 self._traj_index[(e_, t_)] = s_
         self._len = max(self._len, int(slots.max()) + 1)
+        self._bump_vertices()
         self.rebuild_metric_edges()
         return st
 
@@ -337,6 +348,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
     def _empty(self):
         super()._empty()
         self._alloc()
+        self._bump_vertices()
         self._bump_edges()
 
     def state_dict(self):
@@ -353,7 +365,9 @@ class EpisodicMemoryGraph(LazyTensorStorage):
     def _load_meta_arrays(self, meta, arrays):
         for k in ("capacity", "max_degree", "trajectory_degree", "num_masks"):
             if int(meta[k]) != getattr(self, k):
-                raise ValueError(f"cannot load a graph with {k}={meta[k]} into one with {k}={getattr(self, k)}")
+                hint = " (resize the masks with set_num_masks first)" if k == "num_masks" else ""
+                raise ValueError(f"cannot load a graph with {k}={meta[k]} into one with {k}={getattr(self, k)}"
+                                 f"{hint}")
         new = {}
         for k in _ARRAY_NAMES:
             v = arrays[k]
@@ -364,6 +378,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         self._arrays = new
         self.density_p, self.density_eps = float(meta["density_p"]), float(meta["density_eps"])
         self.edge_version = int(meta["edge_version"]) + 1
+        self._bump_vertices()
         self._traj_index = {}
         ep, st, live = new["episode"], new["step"], new["live"]
         for s in np.nonzero(live & (ep >= 0))[0]:
@@ -407,12 +422,70 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         """Number of live vertices (``len(storage)`` is TorchRL's high-water mark)."""
         return int(self._arrays["live"].sum())
 
-    def valid_mask(self) -> torch.Tensor:
-        """bool ``[capacity]``: live vertex slots."""
+    def live_mask(self) -> torch.Tensor:
+        """bool ``[capacity]``: live vertex slots (a copy)."""
         return torch.from_numpy(self._arrays["live"].copy())
 
     def live_indices(self) -> torch.Tensor:
+        """int64 slots of the live vertices, ascending."""
         return torch.from_numpy(np.nonzero(self._arrays["live"])[0])
+
+    def is_live(self, index) -> torch.Tensor:
+        """bool per entry of ``index`` (an int, or an array / tensor of ints; the result has its shape): the
+        slot holds a live vertex. Dead (empty or evicted) slots give ``False``; an index outside
+        ``[0, capacity)`` raises ``IndexError`` naming it."""
+        shape = tuple(index.shape) if isinstance(index, (torch.Tensor, np.ndarray)) else np.shape(index)
+        idx = _search._as_index(index, "index")
+        bad = (idx < 0) | (idx >= self.capacity)
+        if bad.any():
+            raise IndexError(f"index {int(idx[bad][0])} out of range [0, {self.capacity})")
+        return torch.from_numpy(self._arrays["live"][idx].reshape(shape))
+
+    @property
+    def vertex_version(self) -> int:
+        """A counter bumped by every change of the vertex data: vertex writes (``set``, writer inserts and
+        evictions, ``bulk_load``), ``remove_vertex``, ``update_embeddings``, ``rebuild_metric_edges`` with new
+        embeddings, ``load_state_dict`` / ``loads`` and emptying. Key caches of per-vertex data on it (edge
+        changes bump :attr:`edge_version` instead)."""
+        return self._vertex_version
+
+    def vertex_keys(self) -> list:
+        """The keys stored per vertex (nested keys as tuples); ``[]`` before the first write."""
+        if not self.initialized or self._storage is None:
+            return []
+        return list(self._storage.keys(include_nested=True, leaves_only=True))
+
+    def has_vertex_key(self, key) -> bool:
+        """Whether ``key`` is stored per vertex."""
+        return self.initialized and self._storage is not None and key in self._storage.keys(include_nested=True)
+
+    def vertex_data(self, key, index=None) -> torch.Tensor:
+        """The stored per-vertex entry ``key``: the tensor of all ``capacity`` slots (the storage's own tensor,
+        not a copy: do not write into it, use :meth:`update_embeddings`; dead slots hold stale rows), or its rows
+        ``[index]`` (any torch index: an int, a slice, an int array / tensor). Raises ``KeyError`` (naming the key
+        and the stored keys) for a missing key and ``RuntimeError`` on a graph nothing was written to yet."""
+        if not self.initialized or self._storage is None:
+            raise RuntimeError(f"vertex_data({key!r}) on an empty graph: no vertex was written yet")
+        if key not in self._storage.keys(include_nested=True):
+            raise KeyError(f"no per-vertex key {key!r}; stored keys: {self.vertex_keys()}")
+        v = self._storage.get(key)
+        if index is None:
+            return v
+        if isinstance(index, (np.ndarray, list, tuple)):
+            index = torch.as_tensor(index)
+        return v[index]
+
+    def embed_vertices(self, fn: Callable, key, chunk_size: int = 4096, index=None) -> torch.Tensor:
+        """``fn`` (a batch of the stored ``key`` entries -> embeddings) applied to all slots (or ``index``, as in
+        :meth:`vertex_data`) in chunks of ``chunk_size`` rows, under ``torch.no_grad``; the chunks' results
+        concatenated (exactly ``torch.cat([fn(x[i:i + chunk_size]) for i in range(0, len(x), chunk_size)])``)."""
+        if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
+            raise ValueError(f"chunk_size must be an int >= 1, got {chunk_size!r}")
+        x = self.vertex_data(key, index)
+        with torch.no_grad():
+            if x.shape[0] == 0:
+                return fn(x)
+            return torch.cat([fn(x[i:i + chunk_size]) for i in range(0, x.shape[0], chunk_size)])
 
     @property
     def density(self) -> np.ndarray:
@@ -444,6 +517,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
                           a["free_stack"], a["free_top"], a["in_stack"], idx)
         a["episode"][idx] = -1
         a["step"][idx] = -1
+        self._bump_vertices()
         self._bump_edges()
 
     def update_embeddings(self, index, emb) -> None:
@@ -459,6 +533,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         if not torch.isfinite(emb).all():
             raise ValueError("embeddings contain NaN or inf")
         ref[torch.from_numpy(idx)] = emb
+        self._bump_vertices()
 
     def nearest(self, query_emb, k: int = 1):
         """``k`` nearest live vertices of each query embedding ``[Q, D]`` (or ``[D]``): ``(index, distance)``
@@ -508,7 +583,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
             a_ = np.repeat(a_, s.shape[0])
         if a_.shape != s.shape:
             raise ValueError(f"action must have {s.shape[0]} entries, got {a_.shape[0]}")
-        kinds = {"metric": KIND_METRIC, "trajectory": KIND_TRAJECTORY, "user": KIND_USER}
+        kinds = EDGE_KINDS
         if kind not in kinds:
             raise ValueError(f"unknown edge kind {kind!r}; expected one of {tuple(kinds)}")
         M, Kt = self.max_degree, self.max_degree + self.trajectory_degree
@@ -586,40 +661,11 @@ class EpisodicMemoryGraph(LazyTensorStorage):
             if not torch.isfinite(e[live] if e.shape[0] == self.capacity else e).all():
                 raise ValueError("embeddings contain NaN or inf")
             ref[live] = e[live] if e.shape[0] == self.capacity else e
+            self._bump_vertices()
         a = self._arrays
         M = self.max_degree
-        tab = ref[live]
-        idx_all = np.full((live.numel(), M), -1, np.int64)
-        d_all = np.full((live.numel(), M), np.inf)
-        kk = min(M + 1, live.numel())
-        l2 = self.metric == "l2"
-        lo, hi = (self.r_min ** 2, self.r_max ** 2) if l2 else (self.r_min, self.r_max)
-        tn = (tab * tab).sum(-1) if l2 else None
-        for c in range(0, live.numel(), batch_size):
-            x = tab[c:c + batch_size]
-            with torch.no_grad():
-                if l2:  # rank by |t|^2 - 2 x.t (squared distance minus a row constant), added back after top-k
-                    d = torch.addmm(tn, x, tab.T, alpha=-2.0)
-                else:
-                    d = self._distances(x, tab).float()
-            r = torch.arange(c, min(c + batch_size, live.numel()))
-            d[r - c, r] = math.inf
-            if lo > 0:  # r_min must be masked before the top-k; r_max is applied to the (ascending) result
-                if l2:
-                    d.add_(tn[c:c + batch_size, None])
-                d.masked_fill_(d <= lo, math.inf)
-                if l2:
-                    d.sub_(tn[c:c + batch_size, None])
-            dv, di = torch.topk(d, kk, dim=-1, largest=False)
-            dv, di = dv[:, :M].double(), di[:, :M]
-            if l2:
-                dv = (dv + tn[c:c + batch_size, None].double()).clamp_min_(0)
-            dv = torch.where(dv < hi, dv, math.inf)
-            if l2:
-                dv = dv.sqrt()
-            di = torch.where(torch.isfinite(dv), live[di], torch.full_like(di, -1))
-            idx_all[c:c + batch_size, :di.shape[1]] = di.numpy()
-            d_all[c:c + batch_size, :dv.shape[1]] = dv.numpy()
+        idx_all, d_all = knn_table(ref[live], live, M, self.r_min, self.r_max, batch_size,
+                                   None if self.metric == "l2" else self._distances)
         K.clear_region(*self._kargs(), 0, M)
         K.link_knn(*self._kargs(), a["live"], a["density"], M, self.density_p, self.density_eps,
                    live.numpy().astype(np.int64), idx_all, d_all, ref.numpy(), self.metric == "l2",
@@ -660,23 +706,55 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         return (torch.from_numpy(a["nbr"][u][m]), torch.from_numpy(a["wgt"][u][m]),
                 torch.from_numpy(a["act"][u][m]), torch.from_numpy(a["kind"][u][m]))
 
-    def edge_list(self, include_disabled: bool = False):
-        """All edges: ``(src, dst, weight, action)`` tensors (disabled edges left out unless asked)."""
+    def _edge_mask(self, include_disabled: bool, kind) -> np.ndarray:
         a = self._arrays
         m = a["nbr"] >= 0
         if not include_disabled:
             m &= ~a["dis"]
-        u, k = np.nonzero(m)
-        return (torch.from_numpy(u.astype(np.int64)), torch.from_numpy(a["nbr"][u, k]),
-                torch.from_numpy(a["wgt"][u, k]), torch.from_numpy(a["act"][u, k]))
+        if kind is not None:
+            if kind not in EDGE_KINDS:
+                raise ValueError(f"unknown edge kind {kind!r}; expected one of {tuple(EDGE_KINDS)}")
+            m &= a["kind"] == EDGE_KINDS[kind]
+        return m
 
-    def edge_kinds(self, include_disabled: bool = False) -> torch.Tensor:
-        """Kinds (0 metric, 1 trajectory, 2 user) aligned with :meth:`edge_list`."""
+    def num_edges(self, include_disabled: bool = True, kind: str | None = None) -> int:
+        """Number of stored directed edges (soft-disabled ones included unless ``include_disabled=False``), of
+        one ``kind`` (``"metric"``, ``"trajectory"``, ``"user"``) or all."""
+        return int(self._edge_mask(include_disabled, kind).sum())
+
+    def edge_list(self, include_disabled: bool = False, kind: str | None = None, return_kind: bool = False):
+        """All edges (row-major slot order): ``(src, dst, weight, action)`` tensors, plus with ``return_kind`` a
+        5th int8 tensor of kind codes (:data:`KIND_METRIC` = 0, :data:`KIND_TRAJECTORY` = 1, :data:`KIND_USER` =
+        2). Disabled edges are left out unless ``include_disabled``; ``kind`` (``"metric"``, ``"trajectory"``,
+        ``"user"``) keeps that kind only."""
         a = self._arrays
-        m = a["nbr"] >= 0
-        if not include_disabled:
-            m &= ~a["dis"]
-        return torch.from_numpy(a["kind"][m])
+        u, k = np.nonzero(self._edge_mask(include_disabled, kind))
+        out = (torch.from_numpy(u.astype(np.int64)), torch.from_numpy(a["nbr"][u, k]),
+               torch.from_numpy(a["wgt"][u, k]), torch.from_numpy(a["act"][u, k]))
+        return out + (torch.from_numpy(a["kind"][u, k]),) if return_kind else out
+
+    def edge_usable(self, src, dst, mask_id: int | None = None) -> np.ndarray:
+        """bool ``[E]`` per pair ``src[e] -> dst[e]``: such an edge is present, enabled (not soft-disabled), has a
+        finite weight and, with ``mask_id`` (an int), is not visited in that mask. Cheap (meant per env step): the
+        indices are range-checked (``IndexError``), not checked for being live (a dead slot has no edge)."""
+        u = _search._as_index(src, "src")
+        v = _search._as_index(dst, "dst")
+        if u.shape != v.shape:
+            raise ValueError(f"src and dst must have the same length, got {u.shape[0]} and {v.shape[0]}")
+        for name, x in (("src", u), ("dst", v)):
+            bad = (x < 0) | (x >= self.capacity)
+            if bad.any():
+                raise IndexError(f"{name} {int(x[bad][0])} out of range [0, {self.capacity})")
+        a = self._arrays
+        rows = a["nbr"][u] == v[:, None]
+        usable = rows & ~a["dis"][u] & np.isfinite(a["wgt"][u])
+        if mask_id is not None:
+            if isinstance(mask_id, bool) or not isinstance(mask_id, (int, np.integer)):
+                raise TypeError(f"mask_id must be an int, got {mask_id!r}")
+            if not 0 <= mask_id < self.num_masks:
+                raise ValueError(f"mask_id {mask_id} out of range [0, {self.num_masks})")
+            usable &= ~a["visited"][mask_id][u]
+        return usable.any(-1)
 
     # ----------------------------------------------------------------------------------------- visited masks
     def _mask_ids(self, mask_ids):
@@ -687,6 +765,14 @@ class EpisodicMemoryGraph(LazyTensorStorage):
             raise ValueError(f"mask_id {int(m[(m < 0) | (m >= self.num_masks)][0])} out of range "
                              f"[0, {self.num_masks})")
         return m
+
+    def set_num_masks(self, n: int) -> None:
+        """Resize the visited-edge masks to ``n`` (an int >= 1, else ``ValueError``); all masks are cleared.
+        ``state_dict`` / ``dumps`` record the new count (a graph loads only a state with its own count)."""
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"num_masks must be an int >= 1, got n={n!r}")
+        self._arrays["visited"] = np.zeros((int(n), *self._arrays["nbr"].shape), bool)
+        self.num_masks = int(n)
 
     def reset_visited(self, mask_ids=None) -> None:
         """Clear visited-edge masks (all, or the given ids): call when the goal is reset."""
@@ -705,7 +791,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
             a["visited"][m[e], i[e], a["nbr"][i[e]] == j[e]] = True
 
     # ------------------------------------------------------------------------------------------------ search
-    def plan(self, start, goal, priority: str = "dijkstra", heuristic=None, heuristic_weight: float = 1.0,
+    def plan(self, start, goal, priority: Priority | str = "dijkstra", heuristic=None, heuristic_weight: float = 1.0,
              mask_id=None, max_expansions: int | None = None) -> TensorDict:
         """Batched planning; see :func:`uvpn_rl.graph.search.plan`."""
         return _search.plan(self, start, goal, priority=priority, heuristic=heuristic,
@@ -717,4 +803,4 @@ class EpisodicMemoryGraph(LazyTensorStorage):
 
     def __repr__(self):
         return (f"{type(self).__name__}(capacity={self.capacity}, vertices={self.num_vertices}, "
-                f"edges={int((self._arrays['nbr'] >= 0).sum())}, max_degree={self.max_degree})")
+                f"edges={self.num_edges()}, max_degree={self.max_degree})")

@@ -2,17 +2,17 @@
 
 from __future__ import annotations
 
-import json
 import math
-from pathlib import Path
 
 import torch
 from torchrl.data.replay_buffers.writers import Writer
 
+from . import kernels as K
+from ._jsonstate import JsonStateMixin
 from .storage import EpisodicMemoryGraph
 
 
-class DensityEvictionWriter(Writer):
+class DensityEvictionWriter(JsonStateMixin, Writer):
     """Inserts vertices into an :class:`EpisodicMemoryGraph`; when the graph is full each insertion first evicts
     the live vertex of highest density ``w_i = sum_j 1 / e_ij^p`` (paper section 2.4).
 
@@ -37,14 +37,13 @@ class DensityEvictionWriter(Writer):
         self._cursor = 0
 
     _evict = True
+    _state_file = "writer.json"  # dumps / loads
 
     def register_storage(self, storage) -> None:
         if not isinstance(storage, EpisodicMemoryGraph):
             raise TypeError(f"{type(self).__name__} needs an EpisodicMemoryGraph storage, got {type(storage).__name__}")
         super().register_storage(storage)
         if storage.density_p != self.p:
-            from . import _kernels as K
-
             storage._set_p(self.p)
             a = storage._arrays
             K.recompute_all_densities(a["nbr"], a["wgt"], storage.max_degree, a["live"], a["density"],
@@ -76,16 +75,6 @@ class DensityEvictionWriter(Writer):
     def load_state_dict(self, state_dict):
         self._cursor = int(state_dict["_cursor"])
         self._write_count = int(state_dict["_write_count"])
-
-    def dumps(self, path):
-        path = Path(path)
-        path.mkdir(parents=True, exist_ok=True)
-        with open(path / "writer.json", "w") as f:
-            json.dump(self.state_dict(), f)
-
-    def loads(self, path):
-        with open(Path(path) / "writer.json") as f:
-            self.load_state_dict(json.load(f))
 
     def __repr__(self):
         return f"{type(self).__name__}(p={self.p}, r_min={self.r_min})"

@@ -1,0 +1,260 @@
+"""Insertion kernels: candidate scans (``_l2`` / ``_sq32`` / ``_offer`` / ``_argmax_density``), sequential batch
+insertion, kNN linking of a rebuild and trajectory-edge reweighing."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .edges import _add_edge, _link, _remove_vertex, _row_density, recompute_all_densities
+
+INF = np.inf
+
+
+@njit(cache=True, nogil=True)
+def _l2(x, table, t):
+    s = 0.0
+    for j in range(x.shape[0]):
+        d = np.float64(x[j]) - np.float64(table[t, j])
+        s += d * d
+    return np.sqrt(s)
+
+
+@njit(cache=True, nogil=True, fastmath=True)
+def _sq32(x, table, t):
+    """Squared L2 in float32 (vectorised; used to rank candidates, weights use the exact ``_l2``)."""
+    s = np.float32(0.0)
+    for j in range(x.shape[0]):
+        d = x[j] - table[t, j]
+        s += d * d
+    return s
+
+
+@njit(cache=True, nogil=True)
+def _argmax_density(live, density):
+    best = -1
+    bw = -1.0
+    for u in range(live.shape[0]):
+        if live[u] and density[u] > bw:
+            bw = density[u]
+            best = u
+    return best
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _offer(cand, cand_d, nc, cap, d, t):
+    """Offer candidate ``t`` at distance ``d`` to the ascending top-``cap`` list ``cand_d[:nc]``; returns its new
+    length (insertion sort: the list is short)."""
+    if nc < cap:
+        j = nc
+        nc += 1
+    elif d < cand_d[nc - 1]:
+        j = nc - 1
+    else:
+        return nc
+    while j > 0 and cand_d[j - 1] > d:
+        cand_d[j] = cand_d[j - 1]
+        cand[j] = cand[j - 1]
+        j -= 1
+    cand_d[j] = d
+    cand[j] = t
+    return nc
+
+
+@njit(cache=True, nogil=True)
+def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, density,
+                 n_metric, p, eps, free_stack, free_top, in_stack, table, vert_action,
+                 new_emb, new_action, forced, prev_ref, dmat, dbat, use_pre, exact_l2,
+                 r_min, r_max, novelty_r, evict, link_traj, out, evicted, topi, topd, use_top):
+    """Insert ``B`` vertices one after the other (exact sequential semantics).
+
+    ``forced[b] >= 0`` writes row b at that slot (replacing its vertex); otherwise the slot is a free one, or,
+    when the graph is full and ``evict``, the live vertex of highest density (evicted first). ``novelty_r > 0``
+    skips rows closer than it to a live vertex. ``prev_ref[b]`` is the previous step of the same episode:
+    ``>= 0`` an existing slot, ``<= -2`` batch row ``-2-prev_ref``, ``-1`` none. Distances come from ``dmat``
+    [B, N] / ``dbat`` [B, B] when ``use_pre`` (for slots overwritten in this batch ``dbat`` is used), else are
+    the exact L2 between ``new_emb`` and ``table`` (computed here). With ``use_top`` (no novelty test), the
+    candidates come from ``topi``/``topd`` [B, k] (the snapshot's k nearest, ascending, inf-padded) plus the rows inserted earlier in the batch; a row falls back to the full scan when too many of
+    its snapshot candidates were evicted meanwhile. With ``exact_l2`` the chosen edges'
+    weights are recomputed exactly. ``out[b]``: final slot of row b, ``-1`` if skipped or evicted later in
+    the batch. ``evicted[b]``: slot whose vertex row b evicted (``-1`` none). Returns the high-water slot."""
+    N = nbr.shape[0]
+    B = new_emb.shape[0]
+    M = n_metric
+    K = nbr.shape[1]
+    slot_row = np.full(N, -1, np.int64)
+    cand = np.empty(M + 1, np.int64)
+    cand_d = np.empty(M + 1, np.float64)
+    hiwater = -1
+    for b in range(B):
+        out[b] = -1
+        evicted[b] = -1
+        x = new_emb[b]
+        # ---- scan: M+1 nearest live vertices within (r_min, r_max), and the nearest overall
+        nc = 0
+        dmin = INF
+        fs = forced[b]
+        full = True
+        if use_top:
+            valid = 0
+            kk = topi.shape[1]
+            exhausted = kk >= N
+            for c in range(kk):
+                d = topd[b, c]
+                if not (d < INF):
+                    exhausted = True
+                    break
+                if d >= r_max:  # ascending: nothing further is in range
+                    exhausted = True
+                    break
+                t = topi[b, c]
+                if not live[t] or slot_row[t] >= 0 or t == fs or d <= r_min:
+                    continue
+                valid += 1
+                nc = _offer(cand, cand_d, nc, M + 1, d, t)
+            if valid >= M + 1 or exhausted:
+                full = False
+                for r in range(b):
+                    t = out[r]
+                    if t < 0 or t == fs or slot_row[t] != r or not live[t]:
+                        continue
+                    d = dbat[b, r]
+                    if d <= r_min or d >= r_max:
+                        continue
+                    nc = _offer(cand, cand_d, nc, M + 1, d, t)
+            else:
+                nc = 0
+        sq = full and not use_pre  # the scan ranks squared float32 distances
+        rlo = r_min * r_min if sq else r_min
+        rhi = r_max * r_max if sq else r_max
+        for t in range(N if full else 0):
+            if not live[t] or t == fs:
+                continue
+            if use_pre:
+                r = slot_row[t]
+                d = dmat[b, t] if r < 0 else dbat[b, r]
+            else:
+                d = _sq32(x, table, t)
+            if d < dmin:
+                dmin = d
+            if d <= rlo or d >= rhi:
+                continue
+            nc = _offer(cand, cand_d, nc, M + 1, d, t)
+        if sq:
+            dmin = np.sqrt(dmin)
+            for c in range(nc):
+                cand_d[c] = np.sqrt(cand_d[c])
+        if novelty_r > 0.0 and dmin < novelty_r:
+            continue
+        # ---- choose the slot
+        s = -1
+        if fs >= 0:
+            s = fs
+            if live[s]:
+                _remove_vertex(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, density,
+                               M, p, eps, s)
+                evicted[b] = s
+                r = slot_row[s]
+                if r >= 0:
+                    out[r] = -1
+        else:
+            while free_top[0] > 0:
+                c = free_stack[free_top[0] - 1]
+                free_top[0] -= 1
+                in_stack[c] = False
+                if not live[c]:
+                    s = c
+                    break
+            if s < 0:
+                if not evict:
+                    continue
+                s = _argmax_density(live, density)
+                if s < 0:
+                    continue
+                _remove_vertex(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, density,
+                               M, p, eps, s)
+                evicted[b] = s
+                r = slot_row[s]
+                if r >= 0:
+                    out[r] = -1
+        # ---- write the vertex
+        live[s] = True
+        slot_row[s] = b
+        for j in range(x.shape[0]):
+            table[s, j] = x[j]
+        vert_action[s] = new_action[b]
+        out[b] = s
+        if s > hiwater:
+            hiwater = s
+        # ---- metric edges, both directions
+        m = 0
+        for c in range(nc):
+            t = cand[c]
+            if t == s or not live[t]:
+                continue
+            if m >= M:
+                break
+            d = cand_d[c]
+            if exact_l2:
+                d = _l2(x, table, t)
+                if d <= r_min or d >= r_max:
+                    continue
+            _link(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, s, m, t, d, -1, 0)
+            m += 1
+            _add_edge(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, t, s, d, -1, 0, 0, M)
+            density[t] = _row_density(nbr, wgt, M, t, p, eps)
+        density[s] = _row_density(nbr, wgt, M, s, p, eps)
+        # ---- trajectory edge prev -> s, carrying the previous step's action
+        if link_traj and K > M:
+            pr = prev_ref[b]
+            pv = -1
+            d = 0.0
+            if pr >= 0:
+                if live[pr] and slot_row[pr] < 0 and pr != s:
+                    pv = pr
+                    if use_pre and not exact_l2:
+                        d = dmat[b, pr]
+                    else:
+                        d = _l2(x, table, pr)
+            elif pr <= -2:
+                bb = -2 - pr
+                q = out[bb]
+                if q >= 0 and q != s and live[q] and slot_row[q] == bb:
+                    pv = q
+                    if use_pre and not exact_l2:
+                        d = dbat[b, bb]
+                    else:
+                        d = _l2(x, table, q)
+            if pv >= 0:
+                _add_edge(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, pv, s, d,
+                          vert_action[pv], 1, M, K)
+    return hiwater
+
+
+@njit(cache=True, nogil=True)
+def link_knn(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, density, n_metric, p, eps,
+             verts, knn_idx, knn_d, table, exact_l2, r_min, r_max):
+    """Rebuild: metric out-edges of ``verts[i]`` = the valid entries of ``knn_idx[i]`` (slot ids, -1 = none)."""
+    for i in range(verts.shape[0]):
+        u = verts[i]
+        m = 0
+        for c in range(knn_idx.shape[1]):
+            t = knn_idx[i, c]
+            if t < 0 or t == u or m >= n_metric:
+                continue
+            d = knn_d[i, c]
+            if exact_l2:
+                d = _l2(table[u], table, t)
+                if d <= r_min or d >= r_max:
+                    continue
+            _link(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, u, m, t, d, -1, 0)
+            m += 1
+    recompute_all_densities(nbr, wgt, n_metric, live, density, p, eps)
+
+
+@njit(cache=True, nogil=True)
+def reweigh_trajectory(nbr, wgt, kind, table, lo, hi):
+    for u in range(nbr.shape[0]):
+        for k in range(lo, hi):
+            if nbr[u, k] >= 0 and kind[u, k] == 1:
+                wgt[u, k] = _l2(table[u], table, nbr[u, k])

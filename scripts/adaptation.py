@@ -62,7 +62,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0, help="seed of the start/goal pairs")
     args = ap.parse_args()
 
-    from uvpn_rl.trainers.adaptation import adaptation_pairs, plot_adaptation, run_adaptation
+    from uvpn_rl.experiments.adaptation import adaptation_pairs, plot_adaptation, run_adaptation
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -78,7 +78,7 @@ def main() -> None:
     for name, kw in (("with_pruning", dict(prune=True)), ("without_pruning", dict(prune=False)),
                      ("control_no_switch", dict(prune=True, after="c_maze"))):
         t0 = time.perf_counter()
-        runs[name] = run_adaptation(trainer, starts=starts, goals=goals, **common, **kw)
+        runs[name] = run_adaptation(trainer.parts, starts=starts, goals=goals, **common, **kw)
         runs[name]["wall_s"] = time.perf_counter() - t0
 
     scalar = lambda r: {k: v for k, v in r.items() if isinstance(v, (int, float, bool, str)) or v is None}  # noqa
@@ -93,7 +93,7 @@ def main() -> None:
                    prune_radius=args.prune_radius,
                    reach_radius=w["reach_radius"], priority=trainer.cfg.planner.priority, seed=args.seed,
                    geodesic_before_mean=w["geodesic_before_mean"], geodesic_after_mean=w["geodesic_after_mean"],
-                   graph_size=trainer.graph.num_vertices, run_dir=str(args.run_dir or out / "train"))
+                   graph_size=trainer.parts.graph.num_vertices, run_dir=str(args.run_dir or out / "train"))
     if train_summary is not None:
         summary.update({f"train_{k}": train_summary[k] for k in ("success_planner", "value_pearson_r",
                                                                  "train_wall_s") if k in train_summary})

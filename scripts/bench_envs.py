@@ -22,7 +22,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import torch  # noqa: E402
 
 from uvpn_rl.envs import MazeEnv  # noqa: E402
-from uvpn_rl.envs.collectors import CollectorConfig, make_collector, shutdown  # noqa: E402
+from uvpn_rl.collectors import CollectorConfig, make_collector, shutdown  # noqa: E402
 from uvpn_rl.envs.factory import EnvFactory  # noqa: E402
 
 

@@ -9,7 +9,7 @@ import torch
 
 from uvpn_rl.envs.geodesic import GeodesicOracle
 from uvpn_rl.envs.layout import load_layout
-from uvpn_rl.trainers.adaptation import SUMMARY_KEYS, adaptation_pairs, plot_adaptation, run_adaptation
+from uvpn_rl.experiments.adaptation import SUMMARY_KEYS, adaptation_pairs, plot_adaptation, run_adaptation
 
 from test_planners import Embed, TowardTarget, grid_graph
 
@@ -102,7 +102,7 @@ def test_bad_input(memory):
         run_adaptation(**pieces, num_episodes=0)
     with pytest.raises(ValueError, match="record_plans_of"):
         run_adaptation(**pieces, num_episodes=4, record_plans_of=4)
-    with pytest.raises(ValueError, match="needs a trainer or the pieces"):
+    with pytest.raises(ValueError, match="needs a run.s parts or the pieces"):
         run_adaptation(graph=memory)
     with pytest.raises(ValueError, match="env.kind='maze'"):
         run_adaptation(**pieces, env={"kind": "dmc"})

@@ -17,7 +17,7 @@ from torchrl.collectors import Collector, MultiAsyncCollector, MultiSyncCollecto
 from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from uvpn_rl.envs.collectors import CollectorConfig, make_collector, shutdown
+from uvpn_rl.collectors import CollectorConfig, make_collector, shutdown
 from uvpn_rl.envs.dmc import make_dmc_env
 
 

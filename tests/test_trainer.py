@@ -23,7 +23,7 @@ def tiny(run_dir, **over):
     cfg = {
         "run_dir": str(run_dir), "iterations": 2, "progress": False, "plots": False, "threads": 1,
         "env": {"num_envs": 4, "max_steps": 50},
-        "collector": {"kind": "single", "frames_per_batch": 400, "total_frames": -1},
+        "collector": {"kind": "single", "frames_per_batch": 400},
         "graph": {"capacity": 300},
         "algo": {"hidden": 64, "metric_steps": 20, "value_steps": 20, "uvpn_steps": 10, "inverse_steps": 10,
                  "gred_steps": 5, "gred_paths": 4, "batch_size": 64},
@@ -70,23 +70,24 @@ def test_smoke_dmc_point_mass(tmp_path):
 def test_resume_continues_counters_and_graph(tmp_path):
     first = UVPNTrainer(tiny(tmp_path, iterations=3, stop_after=1))
     assert first.train() == {"stopped_at": 1}
-    graph_before = first.graph.state_dict()["graph"]
+    graph_before = first.parts.graph.state_dict()["graph"]
     resumed = UVPNTrainer(tiny(tmp_path, iterations=3, resume=True))
-    assert resumed.iteration == 1 and resumed.env_frames == 400
-    for k, v in resumed.graph.state_dict()["graph"].items():
+    assert resumed.counters.iteration == 1 and resumed.counters.env_frames == 400
+    for k, v in resumed.parts.graph.state_dict()["graph"].items():
         assert torch.equal(v, graph_before[k]), k
-    assert len(resumed.replay) == 400
-    for p0, p1 in zip(first.value.parameters(), resumed.value.parameters()):
+    assert len(resumed.parts.memory.replay) == 400
+    for p0, p1 in zip(first.parts.nets.value.parameters(), resumed.parts.nets.value.parameters()):
         assert torch.equal(p0, p1)
     summary = resumed.train()
     assert summary["iterations"] == 3 and summary["env_frames"] == 1200
     # trajectory edges join consecutive steps of one episode, across the resume too (ids do not restart at 0)
-    a = resumed.graph._arrays
-    src, dst = np.nonzero((a["nbr"] >= 0) & (a["kind"] == 1))
-    dst = a["nbr"][src, dst]
+    g = resumed.parts.graph
+    src, dst, _, _ = g.edge_list(include_disabled=True, kind="trajectory")
+    episode, step = g.vertex_data("episode"), g.vertex_data("step")
     assert len(src) > 0
-    assert (a["episode"][src] == a["episode"][dst]).all() and (a["step"][dst] == a["step"][src] + 1).all()
-    assert a["episode"].max() > resumed.graph._arrays["episode"][a["live"]].min()
+    assert (episode[src] == episode[dst]).all() and (step[dst] == step[src] + 1).all()
+    live = g.live_indices()
+    assert episode[live].max() > episode[live].min()
 
 
 def test_sigkill_mid_training_resumes_and_finishes(tmp_path):
@@ -110,14 +111,18 @@ def test_sigkill_mid_training_resumes_and_finishes(tmp_path):
 
 
 def test_bad_config_and_checkpoints(tmp_path):
-    with pytest.raises(ValueError, match=r"unknown GraphConfig keys \['capacty'\]"):
+    with pytest.raises(ValueError, match=r"unknown TrainConfig key 'graph.capacty'"):
         load_config({"graph": {"capacty": 10}})
-    with pytest.raises(TypeError, match="AlgoConfig.lr must be float, got 'fast'"):
+    with pytest.raises(TypeError, match="TrainConfig.algo.lr must be float, got 'fast'"):
         load_config({"algo": {"lr": "fast"}})
     with pytest.raises(ValueError, match="planner.priority 'dfs'"):
         load_config({"planner": {"priority": "dfs"}})
     with pytest.raises(ValueError, match="needs a value net"):
         load_config({"planner": {"priority": "uvpn"}, "algo": {"value_steps": 0}})
+    with pytest.raises(ValueError, match="iterations rules"):  # never silently overwritten by the trainer
+        load_config({"collector": {"total_frames": 1000}})
+    with pytest.raises(ValueError, match="graph.r_min"):
+        load_config({"graph": {"r_min": 2.0, "r_max": 1.0}})
     with pytest.raises(FileNotFoundError, match="no checkpoint to resume from"):
         UVPNTrainer(tiny(tmp_path / "empty", resume=True))
     # a corrupt checkpoint: a clear error; saving never replaces the last good one with a bad write
@@ -132,22 +137,69 @@ def test_bad_config_and_checkpoints(tmp_path):
     assert (tmp_path / "run" / "checkpoint.pt.prev").read_bytes() == good
 
 
-def test_hydra_app_composes_and_rejects_unknown_options(tmp_path):
-    from hydra import compose, initialize_config_dir
+def _compose(overrides):
+    from hydra import compose, initialize_config_module
+    from omegaconf import OmegaConf
 
-    from uvpn_rl.trainers.app import CONFIG_DIR
+    from uvpn_rl.trainers.config import register_configs
 
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        for overrides in ([], ["env=dmc_point_mass", "algo=gred", "planner=astar", "collector=ray"],
-                          ["env=maze_four_rooms_pixels", "algo.encoder=conv", "logger=tensorboard"]):
-            cfg = compose(config_name="config", overrides=overrides)
-            from omegaconf import OmegaConf
+    register_configs()
+    with initialize_config_module(config_module="uvpn_rl.conf", version_base="1.3"):
+        cfg = compose(config_name="config", overrides=overrides)
+    c = OmegaConf.to_container(cfg, resolve=True)
+    c.pop("hydra", None)
+    return c
 
-            c = OmegaConf.to_container(cfg, resolve=True)
-            c.pop("hydra", None)
-            load_config(c)
-        with pytest.raises(Exception, match="Could not find 'env/maze_nope'"):
-            compose(config_name="config", overrides=["env=maze_nope"])
+
+def _group_options():
+    from hydra import initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
+
+    from uvpn_rl.trainers.config import register_configs
+
+    register_configs()
+    with initialize_config_module(config_module="uvpn_rl.conf", version_base="1.3"):
+        loader = GlobalHydra.instance().config_loader()
+        return {g: loader.get_group_options(g) for g in ("env", "collector", "planner", "algo", "logger")}
+
+
+OPTIONS = [(g, o) for g, opts in _group_options().items() for o in opts]
+
+
+@pytest.mark.parametrize("group,option", OPTIONS, ids=[f"{g}={o}" for g, o in OPTIONS])
+def test_every_group_option_composes_and_validates(group, option):
+    cfg = load_config(_compose([f"{group}={option}"]))
+    picked = {"planner": cfg.planner.priority, "algo": cfg.algo.name, "collector": cfg.collector.kind,
+              "logger": cfg.logger.backend}
+    if group in picked:
+        assert picked[group] == option  # each option is its registry's member of the same name
+    if group == "env":
+        assert cfg.env.obs_mode == ("pixels" if option.endswith("_pixels") else "state")
+
+
+def test_registries_define_the_groups():
+    from uvpn_rl.collectors import CollectorKind
+    from uvpn_rl.graph import Priority
+    from uvpn_rl.trainers.config import Algo, LoggerBackend
+
+    opts = _group_options()
+    assert opts["planner"] == sorted(Priority.names()) and opts["algo"] == sorted(Algo.names())
+    assert opts["collector"] == sorted(CollectorKind.names()) and opts["logger"] == sorted(LoggerBackend.names())
+    # the defaults of the composed app are the dataclasses' defaults: one source of truth
+    from uvpn_rl.trainers import TrainConfig
+
+    assert load_config(_compose([])) == TrainConfig()
+
+
+def test_hydra_composition_rejects_bad_keys_types_and_options():
+    from hydra.errors import ConfigCompositionException
+
+    for bad, msg in ((["env=maze_nope"], "Could not find 'env/maze_nope'"),
+                     (["graph.capacty=3"], "capacty"),
+                     (["algo.lr=fast"], "lr"),
+                     (["planner.priority=dfs"], "dfs")):
+        with pytest.raises(ConfigCompositionException, match=msg):
+            _compose(bad)
 
 
 def test_hydra_multirun_one_dir_per_job(tmp_path):
@@ -171,24 +223,25 @@ def test_smoke_maze_pixels(tmp_path):
                      "inverse_steps": 3, "gred_steps": 2, "gred_paths": 2},
                eval={"num_pairs": 2, "value_pairs": 20, "max_steps": 5, "priorities": ["dijkstra", "uvpn_star"]})
     trainer = UVPNTrainer(cfg)
-    assert trainer.obs_key == "pixels" and trainer.obs_shape == (3, 32, 32)
+    assert trainer.parts.spec.obs_key == "pixels" and trainer.parts.spec.obs_shape == (3, 32, 32)
     summary = trainer.train()
-    assert summary["graph_size"] == 150 and trainer.graph._storage.get("pixels").dtype == torch.uint8
+    assert summary["graph_size"] == 150 and trainer.parts.graph.vertex_data("pixels").dtype == torch.uint8
     assert "value_pearson_r" in summary and "expanded_per_step_uvpn_star" in summary
 
 
 def test_planner_driven_collection(tmp_path):
     trainer = UVPNTrainer(tiny(tmp_path, algo={"collect": "planner"}))
-    assert trainer.collect_policy is trainer.plan_policy and trainer.plan_policy.policy is None
+    parts = trainer.parts
+    assert parts.collect_policy is parts.plan_policy and parts.plan_policy.policy is None
     summary = trainer.train()
-    follower = trainer.plan_policy.policy
+    follower = parts.plan_policy.policy
     assert follower is not None
     # reset after the last iteration's learning: run one more batch by hand to see it act through the collector
     from torchrl.collectors import Collector
 
     from uvpn_rl.envs.factory import EnvFactory
 
-    collector = Collector(EnvFactory(trainer.cfg.env), trainer.collect_policy, frames_per_batch=200, total_frames=200)
+    collector = Collector(EnvFactory(trainer.cfg.env), parts.collect_policy, frames_per_batch=200, total_frames=200)
     batch = next(iter(collector))
     collector.shutdown()
     assert follower.plans_made + follower.plans_reused > 0 and batch.numel() == 200

@@ -1,4 +1,4 @@
-"""Goal-conditioned environments: the batched point-mass Maze, dm-control tasks, and collector factories.
+"""Goal-conditioned environments: the batched point-mass Maze and dm-control tasks (collectors: :mod:`uvpn_rl.collectors`).
 
 Importing this package registers the gymnasium id ``uvpn_rl/PointMaze-v0``.
 """
@@ -6,12 +6,11 @@ Importing this package registers the gymnasium id ``uvpn_rl/PointMaze-v0``.
 from .geodesic import GeodesicOracle
 from .layout import Layout, available_layouts, load_layout
 from .gym_maze import GYM_ID, PointMazeGymEnv, register as _register_gym
-from .collectors import CollectorConfig, make_collector, shutdown
 from .dmc import GoalDMControlEnv, make_dmc_env
-from .factory import EnvConfig, EnvFactory, make_env
+from .factory import ActionMode, EnvConfig, EnvFactory, EnvKind, ObsMode, make_env
 from .maze import MazeEnv
 
 _register_gym()
 
 __all__ = ["MazeEnv", "PointMazeGymEnv", "GYM_ID", "GoalDMControlEnv", "make_dmc_env", "EnvConfig", "EnvFactory",
-           "make_env", "CollectorConfig", "make_collector", "shutdown", "Layout", "load_layout", "available_layouts", "GeodesicOracle"]
+           "make_env", "EnvKind", "ObsMode", "ActionMode", "Layout", "load_layout", "available_layouts", "GeodesicOracle"]

@@ -8,23 +8,47 @@ from typing import Any, Optional
 
 from torchrl.envs import EnvBase
 
+from .._config import Choice, check
 from .._config import as_config as _as_config
 
-__all__ = ["EnvConfig", "make_env", "EnvFactory", "as_config"]
+__all__ = ["EnvConfig", "EnvKind", "ObsMode", "ActionMode", "make_env", "EnvFactory", "as_config"]
 
-ENV_KINDS = ("maze", "dmc")
+
+class EnvKind(Choice):
+    """Environment families (``env.kind``)."""
+
+    maze = "maze"  # the paper's point-mass Maze (uvpn_rl.envs.maze)
+    dmc = "dmc"  # dm-control (uvpn_rl.envs.dmc)
+
+
+class ObsMode(Choice):
+    """Observation kinds (``env.obs_mode``)."""
+
+    state = "state"
+    pixels = "pixels"
+    both = "both"  # the maze only
+
+
+class ActionMode(Choice):
+    """Action sets (``env.action_mode``)."""
+
+    discrete = "discrete"
+    continuous = "continuous"
+
+
+ENV_KINDS = EnvKind.names()
 
 
 @dataclass
 class EnvConfig:
-    """Environment config; the keys of ``conf/env/*.yaml``."""
+    """Environment config (the ``env`` group); option files hold only what differs from these defaults."""
 
-    kind: str = "maze"  # "maze" (the paper's point-mass Maze) or "dmc" (dm-control)
+    kind: EnvKind = EnvKind.maze  # maze (the paper's point-mass Maze) | dmc (dm-control)
     layout: Any = "c_maze"  # maze: layout name, YAML path or {"size", "walls"} mapping
     domain: str = "point_mass"  # dmc: domain name (point_mass, reacher)
     task: str = "easy"  # dmc: task name
-    obs_mode: str = "state"  # "state", "pixels" (or "both" for the maze)
-    action_mode: str = "discrete"  # "discrete" (a fixed direction set) or "continuous"
+    obs_mode: ObsMode = ObsMode.state  # state | pixels | both (the maze only)
+    action_mode: ActionMode = ActionMode.discrete  # discrete (a fixed direction set) | continuous
     num_directions: int = 8  # size of the discrete action set
     step_size: float = 0.1  # maze: length of one move (arena is [-1, 1]^2)
     success_radius: Optional[float] = None  # arrival radius (maze default: step_size; dmc: task default)
@@ -32,6 +56,16 @@ class EnvConfig:
     image_size: int = 64  # side of pixel observations
     num_envs: int = 8  # maze: episodes batched in one env (dmc envs are single)
     seed: int = 0  # env seed (collectors offset it per worker)
+
+    def __post_init__(self) -> None:
+        self.kind, self.obs_mode = EnvKind.parse(self.kind, "env.kind"), ObsMode.parse(self.obs_mode, "env.obs_mode")
+        self.action_mode = ActionMode.parse(self.action_mode, "env.action_mode")
+        check(self.num_directions >= 1, f"env.num_directions must be >= 1, got {self.num_directions}")
+        check(self.max_steps >= 1, f"env.max_steps must be >= 1, got {self.max_steps}")
+        check(self.num_envs >= 1, f"env.num_envs must be >= 1, got {self.num_envs}")
+        check(self.step_size > 0, f"env.step_size must be > 0, got {self.step_size}")
+        check(self.kind != EnvKind.dmc or self.obs_mode != ObsMode.both,
+              f"dm-control obs_mode must be 'state' or 'pixels', got {self.obs_mode!r}")
 
 
 def as_config(cfg: Any, cls=EnvConfig):
@@ -53,8 +87,6 @@ def make_env(cfg: Any = None, *, seed: int | None = None, device: Any = "cpu") -
     if cfg.kind == "dmc":
         from .dmc import make_dmc_env
 
-        if cfg.obs_mode not in ("state", "pixels"):
-            raise ValueError(f"dm-control obs_mode must be 'state' or 'pixels', got {cfg.obs_mode!r}")
         kwargs = {} if cfg.success_radius is None else {"success_radius": cfg.success_radius}
         return make_dmc_env(cfg.domain, cfg.task, from_pixels=cfg.obs_mode == "pixels", image_size=cfg.image_size,
                             max_steps=cfg.max_steps, num_directions=cfg.num_directions,
@@ -66,7 +98,7 @@ class EnvFactory:
     """A picklable ``create_env_fn`` for (spawned) collector workers: ``EnvFactory(cfg)()`` builds the env."""
 
     def __init__(self, cfg: Any = None, seed: int | None = None) -> None:
-        self.cfg = dataclasses.asdict(as_config(cfg))
+        self.cfg = as_config(cfg)
         self.seed = seed
 
     def __call__(self, **kwargs) -> EnvBase:

@@ -12,7 +12,7 @@ from .priorities import PRIORITIES, Priority
 from .samplers import GoalPairSampler
 from .search import plan, shortest_lengths_from
 from .storage import KIND_METRIC, KIND_TRAJECTORY, KIND_USER, EpisodicMemoryGraph
-from .writers import DensityEvictionWriter, NoveltyWriter
+from .writers import DensityEvictionWriter, NoveltyWriter, WriterKind
 
-__all__ = ["EpisodicMemoryGraph", "DensityEvictionWriter", "NoveltyWriter", "GoalPairSampler", "PRIORITIES",
+__all__ = ["EpisodicMemoryGraph", "DensityEvictionWriter", "NoveltyWriter", "WriterKind", "GoalPairSampler", "PRIORITIES",
            "Priority", "plan", "shortest_lengths_from", "KIND_METRIC", "KIND_TRAJECTORY", "KIND_USER"]

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-from enum import Enum
-
+from .._config import Choice
 from .kernels import P_ASTAR, P_BFS, P_DIJKSTRA, P_GREEDY
 
 
-class Priority(str, Enum):
+class Priority(Choice):
     """A search priority (see :mod:`uvpn_rl.graph.search`). A ``str`` enum: ``Priority.astar == "astar"``.
 
     Properties:
@@ -43,22 +42,6 @@ class Priority(str, Enum):
     @property
     def needs_heuristic(self) -> bool:
         return self.heuristic is not None
-
-    @classmethod
-    def parse(cls, name) -> Priority:
-        """``name`` (a :class:`Priority` or its string value) as a :class:`Priority`; an unknown name raises
-        ``ValueError`` naming it and the valid ones."""
-        if isinstance(name, cls):
-            return name
-        if isinstance(name, str):
-            try:
-                return cls(name)
-            except ValueError:
-                pass
-        raise ValueError(f"unknown priority {name!r}; expected one of {PRIORITIES}")
-
-    def __str__(self) -> str:
-        return self.value
 
 
 PRIORITIES = tuple(p.value for p in Priority)

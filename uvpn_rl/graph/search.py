@@ -59,7 +59,7 @@ def plan(graph, start, goal, priority: Priority | str = "dijkstra", heuristic=No
         ``"path_length"`` float64 (sum of weights; inf when unreachable), ``"reachable"`` bool,
         ``"nodes_expanded"`` and ``"nodes_generated"`` int64.
     """
-    prio = Priority.parse(priority)
+    prio = Priority.parse(priority, "priority")
     N = graph.capacity
     s = _as_index(start, "start")
     g = _as_index(goal, "goal")

@@ -7,6 +7,7 @@ import math
 import torch
 from torchrl.data.replay_buffers.writers import Writer
 
+from .._config import Choice
 from . import kernels as K
 from ._jsonstate import JsonStateMixin
 from .storage import EpisodicMemoryGraph
@@ -93,3 +94,14 @@ class NoveltyWriter(DensityEvictionWriter):
         super().__init__(p=p, r_min=r_min)
         self.when_full = when_full
         self._evict = when_full == "evict"
+
+
+class WriterKind(Choice):
+    """The graph writers (``graph.writer``): constant size by density eviction, optionally skipping near-duplicates."""
+
+    density = "density"  # DensityEvictionWriter: evict the densest vertex when full
+    novelty = "novelty"  # NoveltyWriter: also skip rows closer than r_min to a live vertex
+
+    def make(self, *, p: float = 2.0, r_min: float = 0.0) -> DensityEvictionWriter:
+        """The writer of this kind with density exponent ``p`` (and, for ``novelty``, radius ``r_min``)."""
+        return DensityEvictionWriter(p=p) if self is WriterKind.density else NoveltyWriter(r_min, p=p)

@@ -3,10 +3,11 @@
 Sign convention: values are distances (``V(o, g) = ||phi(o) - phi(g)||_p >= 0``); the paper's value is the negative.
 """
 
-from uvpn_rl.modules.encoders import ENCODER_KINDS, AddCoords, ConvEncoder, MLPEncoder, ResNet18Encoder, make_encoder
+from uvpn_rl.modules.encoders import ENCODER_KINDS, Encoder, AddCoords, ConvEncoder, MLPEncoder, ResNet18Encoder, make_encoder
 from uvpn_rl.modules.networks import (
     AdvantageHead,
     DistanceValue,
+    EmbeddingDistance,
     GoalPolicy,
     InverseModel,
     LocalMetric,
@@ -17,7 +18,7 @@ from uvpn_rl.modules.networks import (
 )
 
 __all__ = [
-    "ENCODER_KINDS", "AddCoords", "ConvEncoder", "MLPEncoder", "ResNet18Encoder", "make_encoder",
+    "ENCODER_KINDS", "Encoder", "EmbeddingDistance", "AddCoords", "ConvEncoder", "MLPEncoder", "ResNet18Encoder", "make_encoder",
     "AdvantageHead", "DistanceValue", "GoalPolicy", "InverseModel", "LocalMetric", "PairHead", "UVPNPolicy",
     "check_same_shape", "make_categorical_policy",
 ]

@@ -11,7 +11,9 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-__all__ = ["MLPEncoder", "ConvEncoder", "ResNet18Encoder", "AddCoords", "make_encoder", "ENCODER_KINDS"]
+from .._config import Choice
+
+__all__ = ["Encoder", "MLPEncoder", "ConvEncoder", "ResNet18Encoder", "AddCoords", "make_encoder", "ENCODER_KINDS"]
 
 
 def _check_trailing(x: torch.Tensor, shape: tuple[int, ...], name: str) -> None:
@@ -169,10 +171,18 @@ class ResNet18Encoder(_ImageEncoder):
         return self.head(y.mean(dim=(-2, -1)))
 
 
-ENCODER_KINDS = ("mlp", "conv", "resnet18")
+class Encoder(Choice):
+    """The encoders :func:`make_encoder` builds (``algo.encoder``)."""
+
+    mlp = "mlp"  # flat (state) observations
+    conv = "conv"  # small conv net, images (the CPU default for pixels)
+    resnet18 = "resnet18"  # the paper's ResNet-18 + CoordConv, images
 
 
-def make_encoder(kind: str, obs_shape: Sequence[int], out_dim: int, **kwargs) -> nn.Module:
+ENCODER_KINDS = Encoder.names()
+
+
+def make_encoder(kind: str | Encoder, obs_shape: Sequence[int], out_dim: int, **kwargs) -> nn.Module:
     """Builds an encoder by name.
 
     Args:
@@ -182,6 +192,7 @@ def make_encoder(kind: str, obs_shape: Sequence[int], out_dim: int, **kwargs) ->
         **kwargs: forwarded to the encoder class (e.g. ``hidden=(128, 128)``, ``coord_conv=False``).
     """
     obs_shape = tuple(int(s) for s in obs_shape)
+    kind = Encoder.parse(kind, "encoder kind")
     if kind == "mlp":
         if len(obs_shape) != 1:
             raise ValueError(f"make_encoder('mlp') needs a flat obs_shape (obs_dim,), got {obs_shape}")
@@ -194,4 +205,3 @@ def make_encoder(kind: str, obs_shape: Sequence[int], out_dim: int, **kwargs) ->
                 raise ValueError(f"ConvEncoder needs square images, got obs_shape {obs_shape}")
             return ConvEncoder(out_dim, in_channels=obs_shape[0], image_size=obs_shape[1], **kwargs)
         return ResNet18Encoder(out_dim, in_channels=obs_shape[0], **kwargs)
-    raise ValueError(f"unknown encoder kind {kind!r}; expected one of {ENCODER_KINDS}")

@@ -28,6 +28,7 @@ from torch import nn
 from uvpn_rl.modules.encoders import MLPEncoder
 
 __all__ = [
+    "EmbeddingDistance",
     "LocalMetric",
     "DistanceValue",
     "PairHead",
@@ -57,13 +58,52 @@ def _pdist(za: torch.Tensor, zb: torch.Tensor, p: float) -> torch.Tensor:
     return torch.linalg.vector_norm(za - zb, ord=p, dim=-1)
 
 
-class LocalMetric(TensorDictModuleBase):
+class EmbeddingDistance(TensorDictModuleBase):
+    """A Siamese distance ``d(x, y) = ||f(x) - f(y)||_p`` between two same-shaped inputs.
+
+    The one implementation behind :class:`LocalMetric` and :class:`DistanceValue` (they differ only in their
+    keys and in what their embedding is used for). ``embed(x) -> f(x)`` ``[*B, D]``;
+    ``distance_from_embeddings(za, zb)`` gives the same distance from cached embeddings (broadcasting allowed,
+    e.g. ``[1, D]`` against ``[N, D]``); ``distance(x, y)`` encodes both in one encoder call.
+
+    In keys: ``[first_key, second_key]``; out keys: ``[out_key]``, float ``[*B]`` >= 0.
+    """
+
+    _names = ("observation", "other observation")
+
+    def __init__(self, encoder: nn.Module, p: float, first_key: NestedKey, second_key: NestedKey,
+                 out_key: NestedKey) -> None:
+        super().__init__()
+        if not p > 0:
+            raise ValueError(f"{type(self).__name__} needs p > 0, got p={p}")
+        self.encoder = encoder
+        self.p = float(p)
+        self.in_keys = [first_key, second_key]
+        self.out_keys = [out_key]
+
+    def embed(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.encoder(obs)
+
+    def distance_from_embeddings(self, za: torch.Tensor, zb: torch.Tensor) -> torch.Tensor:
+        return _pdist(za, zb, self.p)
+
+    def distance(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        check_same_shape(a, b, *self._names)
+        za, zb = _embed_pair(self.encoder, a, b)
+        return _pdist(za, zb, self.p)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        a, b = (tensordict.get(k) for k in self.in_keys)
+        tensordict.set(self.out_keys[0], self.distance(a, b))
+        return tensordict
+
+
+class LocalMetric(EmbeddingDistance):
     """Siamese local metric ``d_local(o, o') = ||psi(o) - psi(o')||_p`` (paper 2, SPTM/plan2vec style).
 
     In keys: ``[observation_key, other_key]`` (same shape ``[*B, *obs]``).
     Out keys: ``[out_key]``, float ``[*B]`` (default ``"local_distance"``).
-    ``embed(obs) -> psi`` ``[*B, D]`` is what the graph caches per vertex (``"embedding"``) to scan neighbours;
-    ``distance_from_embeddings(psi_a, psi_b)`` gives the same distance from cached embeddings.
+    ``embed(obs) -> psi`` ``[*B, D]`` is what the graph caches per vertex (``"embedding"``) to scan neighbours.
 
     Args:
         encoder: network mapping observations to ``psi``.
@@ -74,38 +114,16 @@ class LocalMetric(TensorDictModuleBase):
 
     def __init__(self, encoder: nn.Module, *, p: float = 2.0, observation_key: NestedKey = "observation",
                  other_key: NestedKey = ("next", "observation"), out_key: NestedKey = "local_distance"):
-        super().__init__()
-        self.encoder = encoder
-        self.p = float(p)
-        self.in_keys = [observation_key, other_key]
-        self.out_keys = [out_key]
-
-    def embed(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.encoder(obs)
-
-    def distance_from_embeddings(self, psi_a: torch.Tensor, psi_b: torch.Tensor) -> torch.Tensor:
-        return _pdist(psi_a, psi_b, self.p)
-
-    def distance(self, obs: torch.Tensor, other: torch.Tensor) -> torch.Tensor:
-        check_same_shape(obs, other, "observation", "other observation")
-        za, zb = _embed_pair(self.encoder, obs, other)
-        return _pdist(za, zb, self.p)
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        obs, other = (tensordict.get(k) for k in self.in_keys)
-        tensordict.set(self.out_keys[0], self.distance(obs, other))
-        return tensordict
+        super().__init__(encoder, p, observation_key, other_key, out_key)
 
 
-class DistanceValue(TensorDictModuleBase):
+class DistanceValue(EmbeddingDistance):
     """Factored goal-conditioned value as a distance: ``V(o, g) = ||phi(o) - phi(g)||_p`` (paper Eq. 1).
 
     In keys: ``[observation_key, goal_key]`` (defaults ``"observation"``, ``"goal"``), same shape.
     Out keys: ``[out_key]`` float ``[*B]``, >= 0 (default ``"value"``). Sign: the paper's value is the negative
-    of this distance.
-    ``embed(obs) -> phi`` ``[*B, latent_dim]`` can be cached per graph vertex for heuristic search;
-    ``distance_from_embeddings(phi_a, phi_b)`` evaluates V from cached embeddings (broadcasting allowed, e.g.
-    ``[1, D]`` against ``[N, D]``).
+    of this distance. ``embed(obs) -> phi`` ``[*B, latent_dim]`` can be cached per graph vertex for heuristic
+    search.
 
     Args:
         encoder: network mapping observations to ``phi`` (its output size is the latent dimension, e.g. 2 or 3
@@ -113,31 +131,11 @@ class DistanceValue(TensorDictModuleBase):
         p: norm order (default 2).
     """
 
+    _names = ("observation", "goal")
+
     def __init__(self, encoder: nn.Module, p: float = 2.0, *, observation_key: NestedKey = "observation",
                  goal_key: NestedKey = "goal", out_key: NestedKey = "value"):
-        super().__init__()
-        if not p > 0:
-            raise ValueError(f"DistanceValue needs p > 0, got p={p}")
-        self.encoder = encoder
-        self.p = float(p)
-        self.in_keys = [observation_key, goal_key]
-        self.out_keys = [out_key]
-
-    def embed(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.encoder(obs)
-
-    def distance_from_embeddings(self, phi_a: torch.Tensor, phi_b: torch.Tensor) -> torch.Tensor:
-        return _pdist(phi_a, phi_b, self.p)
-
-    def distance(self, obs: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        check_same_shape(obs, goal, "observation", "goal")
-        za, zb = _embed_pair(self.encoder, obs, goal)
-        return _pdist(za, zb, self.p)
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        obs, goal = (tensordict.get(k) for k in self.in_keys)
-        tensordict.set(self.out_keys[0], self.distance(obs, goal))
-        return tensordict
+        super().__init__(encoder, p, observation_key, goal_key, out_key)
 
 
 class PairHead(TensorDictModuleBase):

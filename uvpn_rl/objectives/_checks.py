@@ -53,12 +53,3 @@ def check_reduction(reduction: str) -> str:
     if reduction not in ("mean", "sum"):
         raise ValueError(f"reduction must be 'mean' or 'sum', got {reduction!r}")
     return reduction
-
-
-def pearson(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    a, b = a.detach().flatten().double(), b.detach().flatten().double()
-    if a.numel() < 2:
-        return torch.tensor(float("nan"))
-    a, b = a - a.mean(), b - b.mean()
-    den = a.norm() * b.norm()
-    return (a @ b / den).float() if den > 0 else torch.tensor(float("nan"))

@@ -26,6 +26,7 @@ from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
 
+from uvpn_rl._stats import pearson
 from uvpn_rl.modules.networks import DistanceValue, LocalMetric, PairHead, check_same_shape
 from uvpn_rl.objectives._checks import (
     check_actions,
@@ -33,7 +34,6 @@ from uvpn_rl.objectives._checks import (
     check_finite,
     check_reduction,
     get_key,
-    pearson,
     reduce,
 )
 
@@ -298,7 +298,7 @@ class ValueDistillationLoss(_UVPNLossBase):
         v, t = value.detach()[keep], target[keep]
         return TensorDict(
             loss_value=reduce(err, self.reduction, keep),
-            pearson_r=pearson(v, t),
+            pearson_r=torch.tensor(pearson(v, t), dtype=torch.float32),
             mae=(v - t).abs().mean() if v.numel() else torch.tensor(float("nan")),
             value_mean=v.mean() if v.numel() else torch.tensor(float("nan")),
             target_mean=t.mean() if t.numel() else torch.tensor(float("nan")),

@@ -1,43 +1,51 @@
-"""Planning on the episodic memory graph as TensorDict modules (paper sections 2.3, 3.1, 6.3).
+"""Planning on the episodic memory graph as a TensorDict module (paper sections 3.1, 6.3).
 
 :class:`GraphPlanner` localises an observation and a goal on the graph and plans between them with one of the
-unified priorities; :class:`PlanFollowingPolicy` turns the plan into actions, re-plans every step, prunes the
-edges the agent fails to traverse, marks traversed edges visited, and resets the visited mask with the goal.
+priorities of :class:`~uvpn_rl.graph.Priority`. Acting on the plan (re-planning, pruning, visited masks) is
+:class:`~uvpn_rl.planners.PlanFollowingPolicy`'s job.
 """
 
 from __future__ import annotations
 
-from typing import Callable
-
-import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
+from torch import nn
 
-from ..graph import PRIORITIES, EpisodicMemoryGraph
+from ..graph import EpisodicMemoryGraph, Priority
 
-__all__ = ["GraphPlanner", "PlanFollowingPolicy", "PLAN_KEYS"]
+__all__ = ["GraphPlanner", "PLAN_KEYS"]
 
 #: Keys a planner writes (besides the waypoint observation).
 PLAN_KEYS = ("waypoint_index", "start_index", "goal_index", "plan_hops", "plan_length", "reachable",
              "nodes_expanded", "nodes_generated")
 
-_VALUE_PRIORITIES = ("uvpn", "uvpn_star")
-_METRIC_PRIORITIES = ("greedy", "astar")
+
+class _Embed(nn.Module):
+    """Wraps a plain callable ``obs -> psi`` so that the planner always holds a module with ``embed``."""
+
+    def __init__(self, fn) -> None:
+        super().__init__()
+        self.fn = fn
+
+    def embed(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.fn(obs)
 
 
 class GraphPlanner(TensorDictModuleBase):
     """Plan from the observation to the goal on an :class:`~uvpn_rl.graph.EpisodicMemoryGraph`.
 
     Both are localised on the nearest vertex by the local metric (its embedding ``psi``, cached per vertex in the
-    graph's ``embedding_key``). The heuristic toward the goal vertex is, per priority:
+    graph's ``embedding_key``). The heuristic toward the goal vertex (:attr:`Priority.heuristic`):
 
     * ``bfs``, ``dijkstra``: none;
     * ``greedy``, ``astar``: the local-metric distance ``||psi_v - psi_goal||``;
     * ``uvpn``, ``uvpn_star``: the learned value ``V(v, goal) = ||phi_v - phi_goal||`` of a
       :class:`~uvpn_rl.modules.DistanceValue`, from value embeddings ``phi`` cached for all vertices in one batched
-      pass (recomputed when the graph changes, or on :meth:`refresh`).
+      pass (recomputed when the graph's vertices change, or on :meth:`refresh`).
+
+    The networks are sub-modules (``metric``, ``value``), so ``state_dict()``, ``.to()`` and weight sync reach them.
 
     In keys: ``[observation_key, goal_key]`` (``[*B, *obs]``). Out keys: ``waypoint_key`` (the next vertex's
     observation, ``[*B, *obs]``), ``"waypoint_index"``, ``"start_index"``, ``"goal_index"``, ``"plan_hops"`` (int64),
@@ -49,66 +57,72 @@ class GraphPlanner(TensorDictModuleBase):
         graph: the graph (vertex data must hold ``vertex_observation_key`` and the local-metric embedding).
         embed: the local metric (a module with ``embed``) or a callable ``obs -> psi``.
         value: a value network with ``embed`` and ``distance_from_embeddings``; needed by ``uvpn``/``uvpn_star``.
-        priority: one of :data:`~uvpn_rl.graph.PRIORITIES`.
+        priority: a :class:`~uvpn_rl.graph.Priority` or its name.
         heuristic_weight: ``w`` in ``D + w * H``.
         mask_key: optional key of an int64 ``[*B]`` entry choosing the visited-edge mask of each row.
+        chunk_size: vertices per value-network call when caching ``phi``.
     """
 
-    def __init__(self, graph: EpisodicMemoryGraph, embed, *, value=None, priority: str = "uvpn_star",
+    def __init__(self, graph: EpisodicMemoryGraph, embed, *, value=None, priority: str | Priority = "uvpn_star",
                  heuristic_weight: float = 1.0, observation_key: NestedKey = "observation",
                  goal_key: NestedKey = "goal", waypoint_key: NestedKey = "waypoint",
-                 vertex_observation_key: NestedKey = "observation", mask_key: NestedKey | None = None) -> None:
+                 vertex_observation_key: NestedKey = "observation", mask_key: NestedKey | None = None,
+                 chunk_size: int = 4096) -> None:
         super().__init__()
-        if priority not in PRIORITIES:
-            raise ValueError(f"unknown planner priority {priority!r}; expected one of {PRIORITIES}")
-        if priority in _VALUE_PRIORITIES and value is None:
+        priority = Priority.parse(priority, "planner priority")
+        if priority.heuristic == "value" and value is None:
             raise ValueError(f"planner priority {priority!r} needs a trained value network (value=None given); "
-                             f"use one of {tuple(p for p in PRIORITIES if p not in _VALUE_PRIORITIES)} without it")
+                             f"use one of {[p.value for p in Priority if p.heuristic != 'value']} without it")
         self.graph = graph
-        self._embed: Callable = embed.embed if hasattr(embed, "embed") else embed
+        self.metric = embed if isinstance(embed, nn.Module) and hasattr(embed, "embed") else _Embed(
+            embed.embed if hasattr(embed, "embed") else embed)
         self.value = value
         self.priority = priority
         self.heuristic_weight = float(heuristic_weight)
         self.vertex_observation_key = vertex_observation_key
         self.mask_key = mask_key
+        self.chunk_size = int(chunk_size)
         self.in_keys = [observation_key, goal_key] + ([mask_key] if mask_key is not None else [])
         self.out_keys = [waypoint_key, *PLAN_KEYS]
         self._phi: torch.Tensor | None = None
         self._phi_version = None
 
     # ---------------------------------------------------------------------------------------------- helpers
+    def embed(self, obs: torch.Tensor) -> torch.Tensor:
+        """The local-metric embedding ``psi`` of observations (what the graph caches per vertex)."""
+        return self.metric.embed(obs)
+
     def refresh(self) -> None:
         """Forget cached value embeddings (call after the value network was trained)."""
         self._phi, self._phi_version = None, None
 
-    def _vertex_data(self, key) -> torch.Tensor:
-        return self.graph._storage.get(key)
+    def vertex_observations(self, index: torch.Tensor | None = None) -> torch.Tensor:
+        """Observations stored at the vertex slots (all, or ``index``)."""
+        return self.graph.vertex_data(self.vertex_observation_key, index)
 
     def value_embeddings(self) -> torch.Tensor:
         """``phi`` of every vertex slot ``[capacity, D]`` (dead slots hold stale values and are never reached)."""
-        version = self.graph._mutation_revision  # bumped by every vertex write
+        version = self.graph.vertex_version
         if self._phi is None or self._phi_version != version:
-            obs = self._vertex_data(self.vertex_observation_key)
-            with torch.no_grad():
-                self._phi = torch.cat([self.value.embed(obs[i:i + 4096]) for i in range(0, obs.shape[0], 4096)])
+            self._phi = self.graph.embed_vertices(self.value.embed, self.vertex_observation_key, self.chunk_size)
             self._phi_version = version
         return self._phi
 
     def localize(self, obs: torch.Tensor) -> torch.Tensor:
         """Nearest vertex ``[Q]`` of each observation ``[Q, *obs]`` by the local metric."""
         with torch.no_grad():
-            idx, _ = self.graph.nearest(self._embed(obs))
+            idx, _ = self.graph.nearest(self.embed(obs))
         return idx[:, 0]
 
     def heuristic(self, goal_index: torch.Tensor, goal_obs: torch.Tensor) -> torch.Tensor | None:
         """Per-vertex heuristic toward each query's goal ``[Q, capacity]`` (None for bfs/dijkstra)."""
-        if self.priority in _VALUE_PRIORITIES:
+        if self.priority.heuristic == "value":
             phi = self.value_embeddings()
             with torch.no_grad():
                 phi_g = self.value.embed(goal_obs)
             return self.value.distance_from_embeddings(phi.unsqueeze(0), phi_g.unsqueeze(1)).float()
-        if self.priority in _METRIC_PRIORITIES:
-            psi = self._vertex_data(self.graph.embedding_key)
+        if self.priority.heuristic == "metric":
+            psi = self.graph.vertex_data(self.graph.embedding_key)
             return torch.cdist(psi[goal_index].float(), psi.float())
         return None
 
@@ -116,7 +130,7 @@ class GraphPlanner(TensorDictModuleBase):
                      mask_id=None) -> TensorDictBase:
         """Plan between vertex indices ``[Q]``; ``goal_obs`` defaults to the goal vertices' observations."""
         if goal_obs is None:
-            goal_obs = self._vertex_data(self.vertex_observation_key)[goal]
+            goal_obs = self.vertex_observations(goal)
         h = self.heuristic(goal, goal_obs)
         return self.graph.plan(start, goal, priority=self.priority, heuristic=h,
                                heuristic_weight=self.heuristic_weight, mask_id=mask_id)
@@ -131,287 +145,15 @@ class GraphPlanner(TensorDictModuleBase):
         mask = tensordict.get(self.mask_key).reshape(-1) if self.mask_key is not None else None
         s, g = self.localize(flat_obs), self.localize(flat_goal)
         res = self.plan_indices(s, g, flat_goal, mask_id=mask)
-        self._write(tensordict, batch, s, g, res)
-        return tensordict
-
-    def _write(self, tensordict, batch, s, g, res) -> None:
         hops = res["path_hops"]
         path = res["path"]
         nxt = torch.where(hops >= 1, path[:, 1] if path.shape[1] > 1 else g, g)
         nxt = torch.where(res["reachable"], nxt, g)
-        wp_obs = self._vertex_data(self.vertex_observation_key)[nxt]
+        wp_obs = self.vertex_observations(nxt)
         tensordict.set(self.out_keys[0], wp_obs.reshape(*batch, *wp_obs.shape[1:]))
         values = {"waypoint_index": nxt, "start_index": s, "goal_index": g, "plan_hops": hops,
                   "plan_length": res["path_length"].float(), "reachable": res["reachable"],
                   "nodes_expanded": res["nodes_expanded"], "nodes_generated": res["nodes_generated"]}
         for k, v in values.items():
             tensordict.set(k, v.reshape(batch))
-
-
-class PlanFollowingPolicy(TensorDictModuleBase):
-    """Re-plan every step, act toward the next waypoint, and repair the graph when an edge fails.
-
-    Per env row ``b`` (``num_envs`` rows, one visited-edge mask each):
-
-    1. localise on the graph and plan to the goal (a cached plan is reused when the agent is on it and none of
-       its remaining edges changed: this *repair* skips the search; a pruned edge on the path forces a re-plan);
-    2. if the agent was heading for waypoint ``w`` from vertex ``u`` for ``fail_steps`` steps without reaching it
-       (its nearest vertex is not ``w``, and it is still localised at ``u`` or farther than ``reach_radius`` from
-       ``w`` in the local metric), the
-       edge ``u -> w`` is pruned in the shared graph at once (``soft_prune``: counted, disabled after the graph's
-       ``fail_threshold`` failures) and the row re-plans;
-       With ``stall_steps > 0``, a row whose remaining plan length has not shortened for that many steps (the
-       agent oscillates between vertices, e.g. stale ones inside a new wall) also prunes its plan's first edge:
-       the "no progress" test. With ``prune_radius > 0`` a failure also prunes the other out-edges of ``u``
-       ending within that local-metric distance of ``w``. With ``evict_after = k > 0`` a vertex that the agent
-       failed to reach from ``k`` different vertices is removed from the graph (a memory of a place that a new
-       wall now covers; the agent would otherwise keep localising onto it).
-    3. an edge reached in time is marked visited in the row's mask (so plans do not cycle) and, in soft mode,
-       recorded as a success;
-    4. the action comes from ``low_level(observation, target)`` (an inverse model or an advantage head: the
-       argmax of its scores); with no path, toward the goal itself. The target is the waypoint ``w`` (the next
-       vertex) or, with ``horizon > 0``, the farthest vertex of the plan within that path length (local-metric
-       units) from the agent's vertex: a target about one step away suits an inverse model trained on one-step
-       transitions better than a vertex a fraction of a step away. Failure then means not reaching the target,
-       and the edge pruned is still the plan's first edge ``u -> w``.
-
-    Cached plans are dropped when vertices are written; after ``rebuild_metric_edges`` call :meth:`reset_state`.
-    The mask of a row is reset when its goal changes. In keys: the planner's. Out keys: the planner's plus
-    ``action_key`` (int64 ``[B]``), ``"edges_pruned"`` (int64 ``[B]``: pruned at this step) and
-    ``"plan_reused"`` (bool ``[B]``); :attr:`last_pruned` lists the ``(u, w)`` pruned at the last step. Counters: :attr:`total_pruned`, :attr:`total_expanded`,
-    :attr:`total_generated`, :attr:`plans_reused`, :attr:`plans_made`.
-    """
-
-    def __init__(self, planner: GraphPlanner, low_level: TensorDictModuleBase, *, num_envs: int,
-                 fail_steps: int = 4, reach_radius: float = 0.5, horizon: float = 0.0, stall_steps: int = 0,
-                 prune: bool = True, prune_radius: float = 0.0, evict_after: int = 0,
-                 soft_prune: bool = False, cache_plans: bool = True, mark_visited: bool = True,
-                 action_key: NestedKey = "action") -> None:
-        super().__init__()
-        if planner.graph.num_masks < num_envs:
-            raise ValueError(f"the graph has {planner.graph.num_masks} visited-edge masks, fewer than "
-                             f"num_envs={num_envs}: build it with num_masks >= num_envs")
-        if fail_steps < 1:
-            raise ValueError(f"fail_steps must be >= 1, got {fail_steps!r}")
-        self.planner, self.low_level = planner, low_level
-        self.num_envs = int(num_envs)
-        self.fail_steps, self.reach_radius, self.horizon = int(fail_steps), float(reach_radius), float(horizon)
-        self.stall_steps, self.prune_radius = int(stall_steps), float(prune_radius)
-        self.evict_after = int(evict_after)
-        self.prune, self.soft_prune = bool(prune), bool(soft_prune)
-        self.cache_plans, self.mark_visited = bool(cache_plans), bool(mark_visited)
-        self.in_keys = list(planner.in_keys)
-        self.out_keys = list(planner.out_keys) + [action_key, "edges_pruned", "plan_reused"]
-        self.action_key = action_key
-        self.reset_state()
-
-    def reset_state(self) -> None:
-        """Forget every row's goal, target edge and cached plan (and the counters)."""
-        n = self.num_envs
-        self._goal: torch.Tensor | None = None
-        self._src = np.full(n, -1, np.int64)
-        self._wp = np.full(n, -1, np.int64)
-        self._target = np.full(n, -1, np.int64)
-        self._best = np.full(n, np.inf)
-        self._stall = np.zeros(n, np.int64)
-        self._since = np.zeros(n, np.int64)
-        self._paths: list[np.ndarray | None] = [None] * n
-        self._cache_version = None
-        self.total_pruned = self.total_expanded = self.total_generated = 0
-        self.plans_made = self.plans_reused = 0
-        self.vertices_evicted = 0
-        self._vertex_failures = {}
-        self.last_pruned = []
-
-    def _prune(self, u: int, w: int) -> int:
-        """Prune ``u -> w`` and, with ``prune_radius``, every other out-edge of ``u`` whose end lies within that
-        local-metric distance of ``w`` (behind the same obstacle, most likely). Returns the number pruned."""
-        graph = self.planner.graph
-        targets = [w]
-        if self.prune_radius > 0:
-            dst = graph.neighbors(u)[0]
-            if len(dst):
-                emb = graph._storage.get(graph.embedding_key)
-                near = (emb[dst] - emb[w]).norm(dim=-1) <= self.prune_radius
-                targets += [int(x) for x in dst[near] if int(x) != w]
-        n = 0
-        for x in targets:
-            if self._edge_ok(np.array([u]), np.array([x]))[0]:
-                graph.prune(u, x, soft=self.soft_prune)
-                self.last_pruned.append((u, x))
-                n += 1
-        if self.evict_after > 0:  # unreachable from several places: most likely a stale memory inside a wall
-            sources = self._vertex_failures.setdefault(w, set())
-            sources.add(u)
-            if len(sources) >= self.evict_after and graph.num_vertices > 2 and bool(graph._arrays["live"][w]):
-                graph.remove_vertex(w)
-                self.vertices_evicted += 1
-                del self._vertex_failures[w]
-        return n
-
-    def current_plan(self, row: int) -> np.ndarray | None:
-        """The vertex path row ``row`` is following (from its vertex to the goal vertex), or None."""
-        return self._paths[row]
-
-    # ------------------------------------------------------------------------------------------- internals
-    def _edge_ok(self, u: np.ndarray, v: np.ndarray, mask_id: int | None = None) -> np.ndarray:
-        """Bool per edge ``u -> v``: present, enabled, finite, and (with ``mask_id``) not visited in that mask."""
-        a = self.planner.graph._arrays
-        rows = a["nbr"][u] == v[:, None]
-        usable = rows & ~a["dis"][u] & np.isfinite(a["wgt"][u])
-        if mask_id is not None:
-            usable &= ~a["visited"][mask_id][u]
-        return usable.any(-1)
-
-    def _reusable(self, b: int, s: int) -> np.ndarray | None:
-        path = self._paths[b]
-        if path is None:
-            return None
-        hit = np.nonzero(path == s)[0]
-        if len(hit) == 0:
-            return None
-        rest = path[hit[0]:]
-        # the search skips pruned and visited edges: a reused plan must too, or the agent cycles on an edge
-        if len(rest) > 1 and not self._edge_ok(rest[:-1], rest[1:], mask_id=b if self.mark_visited else None).all():
-            return None
-        return rest
-
-    @torch.no_grad()
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        planner, graph = self.planner, self.planner.graph
-        obs, goal = tensordict.get(planner.in_keys[0]), tensordict.get(planner.in_keys[1])
-        n = obs.shape[0]
-        if n != self.num_envs or tensordict.batch_dims != 1:
-            raise ValueError(f"PlanFollowingPolicy expects a batch [{self.num_envs}], got {list(tensordict.batch_size)}")
-        # 0. goal changed -> reset the row (visited mask, target edge, plan)
-        if self._goal is None:
-            new_goal = np.ones(n, bool)
-        else:
-            new_goal = ~(goal.reshape(n, -1) == self._goal.reshape(n, -1)).all(-1).numpy()
-        self._goal = goal.clone()
-        if new_goal.any():
-            rows = np.nonzero(new_goal)[0]
-            graph.reset_visited(rows)
-            self._src[rows], self._wp[rows], self._target[rows], self._since[rows] = -1, -1, -1, 0
-            self._best[rows], self._stall[rows] = np.inf, 0
-            for b in rows:
-                self._paths[b] = None
-        version = graph._mutation_revision
-        if self._cache_version != version:  # vertices written: cached plans and failure records are stale
-            self._paths = [None] * n
-            self._vertex_failures = {}
-            self._cache_version = version
-        s = planner.localize(obs).numpy()
-        g = planner.localize(goal).numpy()
-        psi = planner._embed(obs)
-        emb = graph._storage.get(graph.embedding_key)
-        pruned = np.zeros(n, np.int64)
-        self.last_pruned: list[tuple[int, int]] = []  # (u, w) pruned at this step
-        evicted_before = self.vertices_evicted
-        # 1-3. progress on the current target edge
-        has = self._wp >= 0
-        if has.any():
-            rows = np.nonzero(has)[0]
-            tgt = self._target[rows]
-            d_wp = (psi[rows] - emb[tgt]).norm(dim=-1).numpy()
-            # Near the target only counts once the agent has left u: a stale vertex inside a new wall is "near"
-            # an agent pressed against that wall, which would otherwise never fail (and never prune) the edge.
-            left = s[rows] != self._src[rows]
-            reached = (s[rows] == tgt) | (s[rows] == self._wp[rows]) | ((d_wp <= self.reach_radius) & left)
-            for b, ok in zip(rows, reached):
-                u, w = int(self._src[b]), int(self._wp[b])
-                if ok:
-                    if self.mark_visited and u >= 0 and u != w and self._edge_ok(np.array([u]), np.array([w]))[0]:
-                        graph.mark_visited(u, w, mask_id=int(b))
-                        if self.soft_prune:
-                            graph.record_success(u, w)
-                    self._wp[b], self._since[b] = -1, 0
-                else:
-                    self._since[b] += 1
-                    if self._since[b] >= self.fail_steps:
-                        if self.prune and u >= 0 and u != w:
-                            pruned[b] += self._prune(u, w)
-                        self._wp[b], self._since[b], self._paths[b] = -1, 0, None
-        if self.vertices_evicted != evicted_before:  # a vertex was removed: localise again
-            s = planner.localize(obs).numpy()
-            g = planner.localize(goal).numpy()
-            self._paths = [None] * n
-        # 1. plans: reuse where possible, search the rest in one batched call
-        paths: list[np.ndarray | None] = [None] * n
-        need = []
-        for b in range(n):
-            rest = self._reusable(b, int(s[b])) if self.cache_plans else None
-            if rest is not None and rest[-1] == g[b]:
-                paths[b] = rest
-            else:
-                need.append(b)
-        reused = np.array([paths[b] is not None for b in range(n)])
-        expanded = np.zeros(n, np.int64)
-        generated = np.zeros(n, np.int64)
-        reachable = np.ones(n, bool)
-        length = np.zeros(n, np.float32)
-        if need:
-            idx = torch.as_tensor(need)
-            res = planner.plan_indices(torch.as_tensor(s[need]), torch.as_tensor(g[need]),
-                                       goal.reshape(n, *goal.shape[1:])[idx], mask_id=idx)
-            self.plans_made += len(need)
-            for k, b in enumerate(need):
-                expanded[b] = int(res["nodes_expanded"][k])
-                generated[b] = int(res["nodes_generated"][k])
-                reachable[b] = bool(res["reachable"][k])
-                if reachable[b]:
-                    hops = int(res["path_hops"][k])
-                    paths[b] = res["path"][k, :hops + 1].numpy()
-        self.plans_reused += int(reused.sum())
-        wp = np.empty(n, np.int64)
-        target = np.empty(n, np.int64)
-        hops_out = np.zeros(n, np.int64)
-        for b in range(n):
-            p = paths[b]
-            self._paths[b] = p
-            if p is None:
-                wp[b] = target[b] = g[b]
-                length[b] = np.inf
-                continue
-            hops_out[b] = len(p) - 1
-            wp[b] = target[b] = p[1] if len(p) > 1 else p[0]
-            if len(p) > 1:
-                cum = np.cumsum(graph.path_edge_weights(p))
-                length[b] = float(cum[-1])
-                if self.horizon > 0:
-                    k = int(np.searchsorted(cum, self.horizon, side="right"))  # edges within the horizon
-                    target[b] = p[max(k, 1)]
-                if self.stall_steps:  # no progress along the plan: its first edge is pruned
-                    if length[b] < self._best[b] - 1e-6:
-                        self._best[b], self._stall[b] = length[b], 0
-                    else:
-                        self._stall[b] += 1
-                        if self._stall[b] >= self.stall_steps:
-                            if self.prune:
-                                pruned[b] += self._prune(int(p[0]), int(p[1]))
-                            self._best[b], self._stall[b], self._paths[b] = np.inf, 0, None
-            # a new first edge starts its clock
-            if wp[b] != self._wp[b]:
-                self._src[b], self._wp[b], self._since[b] = int(s[b]), int(wp[b]), 0
-            self._target[b] = target[b]
-        self.total_pruned += int(pruned.sum())
-        self.total_expanded += int(expanded.sum())
-        self.total_generated += int(generated.sum())
-        # 4. low-level action toward the waypoint (toward the goal when no path)
-        verts = graph._storage.get(planner.vertex_observation_key)
-        wp_t = torch.as_tensor(wp)
-        wp_obs = verts[wp_t].to(obs.dtype)
-        tgt_obs = verts[torch.as_tensor(target)].to(obs.dtype)
-        tgt_obs = torch.where(torch.as_tensor(reachable).reshape(n, *[1] * (obs.ndim - 1)), tgt_obs, goal)
-        ll_in = tensordict.empty().set(self.low_level.in_keys[0], obs).set(self.low_level.in_keys[1], tgt_obs)
-        scores = self.low_level(ll_in).get(self.low_level.out_keys[0])
-        tensordict.set(planner.out_keys[0], wp_obs)
-        out = {"waypoint_index": wp_t, "start_index": torch.as_tensor(s), "goal_index": torch.as_tensor(g),
-               "plan_hops": torch.as_tensor(hops_out), "plan_length": torch.as_tensor(length),
-               "reachable": torch.as_tensor(reachable), "nodes_expanded": torch.as_tensor(expanded),
-               "nodes_generated": torch.as_tensor(generated), "edges_pruned": torch.as_tensor(pruned),
-               "plan_reused": torch.as_tensor(reused)}
-        for k, v in out.items():
-            tensordict.set(k, v)
-        tensordict.set(self.action_key, scores.argmax(-1))
         return tensordict

@@ -8,9 +8,26 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
-__all__ = ["GoalReachingPolicy", "ExploringPlanPolicy", "make_baseline_policy", "BASELINES"]
+from .._config import Choice
 
-BASELINES = ("uvpn", "gred", "inverse", "random")
+__all__ = ["GoalReachingPolicy", "ExploringPlanPolicy", "Baseline", "make_baseline_policy", "BASELINES"]
+
+
+class Baseline(Choice):
+    """Policies that act without the planner (evaluation reports ``success_<label>`` for each)."""
+
+    uvpn = "uvpn"  # softmax(beta A) of the UVPN advantage head
+    gred = "gred"  # the GRED goal policy
+    inverse = "inverse"  # the inverse model pointed at the goal (SPTM-style, no planner)
+    random = "random"  # uniform actions
+
+    @property
+    def label(self) -> str:
+        """The name in evaluation metrics (``success_uvpn_policy``, ``success_inverse_only``, ...)."""
+        return {"uvpn": "uvpn_policy", "gred": "gred_policy", "inverse": "inverse_only", "random": "random"}[self.value]
+
+
+BASELINES = Baseline.names()
 
 
 class GoalReachingPolicy(TensorDictModuleBase):
@@ -69,12 +86,11 @@ class GoalReachingPolicy(TensorDictModuleBase):
 def make_baseline_policy(name: str, *, advantage=None, goal_policy=None, inverse=None, num_actions: int,
                          **kwargs) -> GoalReachingPolicy:
     """``uvpn`` (advantage head), ``gred`` (goal policy), ``inverse`` (inverse model toward the goal), ``random``."""
+    name = Baseline.parse(name, "baseline policy")
     heads = {"uvpn": advantage, "gred": goal_policy, "inverse": inverse, "random": None}
-    if name not in heads:
-        raise ValueError(f"unknown policy {name!r}; expected one of {BASELINES}")
     if name != "random" and heads[name] is None:
         raise ValueError(f"policy {name!r} needs its network, which was not given")
-    return GoalReachingPolicy(heads[name], num_actions, **kwargs)
+    return GoalReachingPolicy(heads[name.value], num_actions, **kwargs)
 
 
 class ExploringPlanPolicy(TensorDictModuleBase):

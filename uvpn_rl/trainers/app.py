@@ -1,7 +1,9 @@
 """The Hydra app of the trainer: ``uvpn-train`` (console script) and ``scripts/train.py``.
 
-Hydra stays here: the composed config is turned into plain containers and handed to :class:`UVPNTrainer`,
-which validates it against the structured configs (:mod:`uvpn_rl.trainers.config`). Examples::
+Hydra stays here. The config is the package's ``conf/config.yaml`` composed over the structured configs
+registered in Hydra's ConfigStore (:func:`uvpn_rl.trainers.config.register_configs`), so a bad key or type stops
+the app at composition; the composed config is validated once more (ranges) and handed to :class:`UVPNTrainer`.
+Examples::
 
     uvpn-train                                   # the default c_maze state run
     uvpn-train env=dmc_point_mass iterations=4   # dm-control point mass
@@ -12,16 +14,17 @@ which validates it against the structured configs (:mod:`uvpn_rl.trainers.config
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-CONFIG_DIR = str(Path(__file__).resolve().parents[2] / "conf")
+#: Where Hydra finds the package's config (package data, so it works from an installed wheel too).
+CONFIG_PATH = "pkg://uvpn_rl.conf"
 
-__all__ = ["main", "CONFIG_DIR"]
+__all__ = ["main", "run", "CONFIG_PATH"]
 
 
 def run(cfg) -> dict:
+    """Train from a composed Hydra config (``run_dir`` defaults to Hydra's output directory)."""
     from hydra.core.hydra_config import HydraConfig
     from omegaconf import OmegaConf
 
@@ -37,7 +40,11 @@ def run(cfg) -> dict:
 def main() -> None:
     import hydra
 
-    @hydra.main(config_path=CONFIG_DIR, config_name="config", version_base="1.3")
+    from .config import register_configs
+
+    register_configs()
+
+    @hydra.main(config_path=CONFIG_PATH, config_name="config", version_base="1.3")
     def _main(cfg) -> None:
         run(cfg)
 

@@ -1,74 +1,129 @@
-"""Structured configs of the think-act-learn trainer: one dataclass per ``conf/`` group, validated at start."""
+"""Structured configs of the think-act-learn trainer: the one source of every default.
+
+One dataclass per concern (``env``, ``collector``, ``graph``, ``replay``, ``planner``, ``algo``, ``logger``,
+``eval``), nested in :class:`TrainConfig`. :func:`register_configs` puts them in Hydra's ConfigStore, so the app
+composes YAML over typed nodes: a bad key or type fails at composition. Option files of a group hold only what
+differs from these defaults; the groups whose options are one named choice (``planner``, ``algo``, ``logger``)
+are generated from their registries (:class:`~uvpn_rl.graph.Priority`, :class:`Algo`, :class:`LoggerBackend`).
+Range checks live in ``__post_init__``.
+
+Who rules the number of frames: ``iterations``. The trainer collects exactly one batch of
+``collector.frames_per_batch`` frames per iteration, so ``collector.total_frames`` must stay ``null`` here (a
+value raises at start rather than being overwritten). Worker seeds derive from ``collector.seed`` (``null``: the
+run's ``seed``) plus ``1000 x`` the iteration at which collection starts, so a resumed run draws new episodes.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any, List, Optional
 
-from .._config import as_config
-from ..envs.collectors import CollectorConfig
-from ..envs.factory import EnvConfig
+from .._config import Choice, as_config, check
+from ..collectors import CollectorConfig, CollectorKind
+from ..envs.factory import ActionMode, EnvConfig, EnvKind
+from ..graph import Priority, WriterKind
+from ..modules import Encoder
+from ..objectives import GREDLoss, LocalMetricLoss
+from ..planners.factory import LowLevel, PlannerConfig
 
-__all__ = ["GraphConfig", "PlannerConfig", "AlgoConfig", "LoggerConfig", "EvalConfig", "TrainConfig", "load_config"]
+__all__ = ["Algo", "Collect", "LowLevel", "LoggerBackend", "EvalPairs", "GraphConfig", "ReplayConfig",
+           "PlannerConfig", "AlgoConfig", "LoggerConfig", "EvalConfig", "TrainConfig", "load_config",
+           "register_configs"]
+
+
+class Algo(Choice):
+    """Which learned policy collects the data (``algo.name``; also the ``algo`` group's options)."""
+
+    uvpn = "uvpn"  # softmax(beta A) of the UVPN advantage head (Eq. 2-4)
+    gred = "gred"  # the GRED goal policy (goal-relabelled expert distillation, paper 2.5)
+
+
+class Collect(Choice):
+    """Who acts while collecting (``algo.collect``)."""
+
+    learned = "learned"  # the algo's policy, synced to the collector's workers
+    planner = "planner"  # plan following on the live graph (in-process collector)
+
+
+class LoggerBackend(Choice):
+    """TorchRL logger backends (``logger.backend``; also the ``logger`` group's options)."""
+
+    csv = "csv"
+    tensorboard = "tensorboard"  # pip install "uvpn_rl[tensorboard]"
+    wandb = "wandb"  # pip install "uvpn_rl[wandb]"
+
+
+class EvalPairs(Choice):
+    """Evaluation start/goal pairs (``eval.pairs``)."""
+
+    hard = "hard"  # geodesic >= 1.3 x straight line (for c_maze: across the wall)
+    random = "random"
+
+
+MetricObjective = Choice("MetricObjective", {o: o for o in LocalMetricLoss.OBJECTIVES})
+GREDRelabel = Choice("GREDRelabel", {r: r for r in GREDLoss.RELABEL})
 
 
 @dataclass
 class GraphConfig:
-    """The episodic memory graph (``conf/graph``)."""
+    """The episodic memory graph (``graph``)."""
 
     capacity: int = 1500  # vertices kept (constant size through density eviction)
-    writer: str = "density"  # "density" (evict the densest vertex when full) | "novelty" (skip near-duplicates too)
+    writer: WriterKind = WriterKind.density  # density (evict the densest when full) | novelty (skip near-duplicates)
     density_p: float = 2.0  # p in w_i = sum_j 1 / e_ij^p
     r_min: float = 0.0  # metric edges only above this local distance (novelty writer: skip closer vertices)
     r_max: float = 1.5  # metric edges only below this local distance (in steps of the local metric)
     max_degree: int = 16  # metric out-edges per vertex
-    trajectory_degree: int = 2  # reserved slots for trajectory edges
+    trajectory_degree: int = 2  # reserved slots for trajectory edges (carry the action taken)
     fail_threshold: int = 1  # soft pruning: failures before an edge is disabled
     min_target_distance: float = 0.0  # value distillation: drop pairs closer than this (let the graph supervise)
     insert_per_iteration: int = 4000  # at most this many new transitions are offered to the graph per iteration
+    embed_batch_size: int = 4096  # vertices embedded per network call (metric refresh, planner value cache)
+
+    def __post_init__(self) -> None:
+        self.writer = WriterKind.parse(self.writer, "graph.writer")
+        check(self.capacity >= 1, f"graph.capacity must be >= 1, got {self.capacity}")
+        check(self.r_max >= 0, f"graph.r_max must be >= 0, got {self.r_max}")
+        check(0 <= self.r_min <= self.r_max, f"graph.r_min must be in [0, r_max={self.r_max}], got {self.r_min}")
+        check(self.max_degree >= 1, f"graph.max_degree must be >= 1, got {self.max_degree}")
+        check(self.trajectory_degree >= 0, f"graph.trajectory_degree must be >= 0, got {self.trajectory_degree}")
+        check(self.fail_threshold >= 1, f"graph.fail_threshold must be >= 1, got {self.fail_threshold}")
+        check(self.insert_per_iteration >= 1,
+              f"graph.insert_per_iteration must be >= 1, got {self.insert_per_iteration}")
+        check(self.embed_batch_size >= 1, f"graph.embed_batch_size must be >= 1, got {self.embed_batch_size}")
 
 
 @dataclass
-class PlannerConfig:
-    """Planning and plan following (``conf/planner``)."""
+class ReplayConfig:
+    """The trajectory replay buffer of transitions (``replay``): local metric, UVPN and inverse-model batches."""
 
-    priority: str = "uvpn_star"  # bfs | dijkstra | greedy | astar | uvpn | uvpn_star
-    heuristic_weight: float = 1.0  # w in D + w * H
-    low_level: str = "inverse"  # waypoint -> action: "inverse" (inverse model) | "advantage" (UVPN head)
-    fail_steps: int = 4  # a waypoint not reached within this many steps: the edge is pruned
-    reach_radius: float = 0.5  # local-metric distance that counts as reaching a waypoint
-    prune_radius: float = 0.0  # a failure also prunes u's other out-edges ending this close to w (0: only u->w)
-    evict_after: int = 2  # a vertex the agent failed to reach from this many vertices is removed (0: never);
-    #                       evaluation restores the graph afterwards, planner-driven collection keeps the change
-    stall_steps: int = 6  # no shorter remaining plan for this many steps: prune its first edge (0: off)
-    horizon: float = 1.0  # low-level target: the farthest plan vertex within this path length (0: next vertex)
-    prune: bool = True  # prune failed edges in the shared graph
-    soft_prune: bool = False  # count failures, disable after graph.fail_threshold, restore on success
-    cache_plans: bool = True  # reuse the cached plan while the agent follows it (repair instead of re-plan)
-    mark_visited: bool = True  # mark traversed edges visited (mask reset with the goal)
+    capacity: int = 200_000  # transitions kept (FIFO)
+
+    def __post_init__(self) -> None:
+        check(self.capacity >= 1, f"replay.capacity must be >= 1, got {self.capacity}")
 
 
 @dataclass
 class AlgoConfig:
-    """Networks, losses and optimisation (``conf/algo``)."""
+    """Networks, losses and optimisation (``algo``; its options are the algorithms)."""
 
-    name: str = "uvpn"  # "uvpn" (collect with softmax(beta A)) | "gred" (collect with the GRED policy)
-    collect: str = "learned"  # "learned" (the algo's policy, synced to workers) | "planner" (plan following;
-    #                           the graph lives in this process, so it needs collector.kind=single)
-    encoder: str = "mlp"  # mlp | conv | resnet18 (pixel observations)
+    name: Algo = Algo.uvpn  # uvpn (collect with softmax(beta A)) | gred (collect with the GRED policy)
+    collect: Collect = Collect.learned  # learned (the algo's policy, synced to workers) | planner (plan following;
+    #                                     the graph lives in this process, so it needs collector.kind=single)
+    encoder: Encoder = Encoder.mlp  # mlp | conv | resnet18 (pixel observations; state observations use mlp)
     hidden: int = 256  # width of the MLP encoders
     metric_dim: int = 32  # local-metric embedding size (cached per vertex)
     latent_dim: int = 3  # value embedding size (2 or 3 for the paper's embedding plots)
     feature_dim: int = 128  # encoder features of the advantage / inverse / GRED heads
     lr: float = 3e-4  # Adam learning rate of every network
     batch_size: int = 256  # minibatch of every loss
-    metric_objective: str = "regression"  # "regression" (L1 to the step + hinge) | "contrastive"
+    metric_objective: MetricObjective = MetricObjective.regression  # regression (L1 to the step + hinge) | contrastive
     metric_steps: int = 150  # local-metric steps per iteration
     value_steps: int = 400  # value distillation steps per iteration
     uvpn_steps: int = 300  # advantage + inverse (Eq. 3-4) steps per iteration
     inverse_steps: int = 150  # stand-alone inverse model steps per iteration
     gred_steps: int = 400  # GRED steps per iteration (0: off)
-    gred_relabel: str = "backward"  # GRED relabelling: forward | backward
+    gred_relabel: GREDRelabel = GREDRelabel.backward  # GRED relabelling: forward | backward
     gred_paths: int = 16  # planned paths per GRED step (each gives one student pair per vertex)
     gred_spacing: float = 1.0  # thin paths to vertices about this far apart (local-metric units; 0: keep all)
     beta: float = 1.0  # inverse temperature of softmax(beta A)
@@ -78,43 +133,68 @@ class AlgoConfig:
     target_value: bool = False  # use a soft-updated target value network in the UVPN loss
     target_tau: float = 0.01  # soft-update rate of the target network
 
+    def __post_init__(self) -> None:
+        self.name, self.collect = Algo.parse(self.name, "algo.name"), Collect.parse(self.collect, "algo.collect")
+        self.encoder = Encoder.parse(self.encoder, "algo.encoder")
+        self.metric_objective = MetricObjective.parse(self.metric_objective, "algo.metric_objective")
+        self.gred_relabel = GREDRelabel.parse(self.gred_relabel, "algo.gred_relabel")
+        for k in ("hidden", "metric_dim", "latent_dim", "feature_dim", "batch_size", "gred_paths"):
+            check(getattr(self, k) >= 1, f"algo.{k} must be >= 1, got {getattr(self, k)}")
+        for k in ("metric_steps", "value_steps", "uvpn_steps", "inverse_steps", "gred_steps"):
+            check(getattr(self, k) >= 0, f"algo.{k} must be >= 0, got {getattr(self, k)}")
+        check(self.lr > 0, f"algo.lr must be > 0, got {self.lr}")
+        check(self.beta > 0, f"algo.beta must be > 0, got {self.beta}")
+        check(0.0 <= self.explore_epsilon <= 1.0, f"algo.explore_epsilon must be in [0, 1], got {self.explore_epsilon}")
+        check(0.0 < self.target_tau <= 1.0, f"algo.target_tau must be in (0, 1], got {self.target_tau}")
+
 
 @dataclass
 class LoggerConfig:
-    """Metrics logging through TorchRL loggers (``conf/logger``)."""
+    """Metrics logging through TorchRL loggers (``logger``; its options are the backends)."""
 
-    backend: str = "csv"  # csv | tensorboard | wandb (the latter two need the extras)
+    backend: LoggerBackend = LoggerBackend.csv  # csv | tensorboard | wandb (the latter two need the extras)
     exp_name: str = "uvpn"  # experiment name (folder under the run directory)
     project: str = "uvpn_rl"  # wandb project
+
+    def __post_init__(self) -> None:
+        self.backend = LoggerBackend.parse(self.backend, "logger.backend")
 
 
 @dataclass
 class EvalConfig:
-    """Evaluation on fixed, seeded start/goal pairs."""
+    """Evaluation on fixed, seeded start/goal pairs (``eval``)."""
 
     num_pairs: int = 50  # start/goal pairs (episodes) per policy
-    pairs: str = "hard"  # "hard": geodesic >= 1.3 x straight line (across the wall) | "random"
+    pairs: EvalPairs = EvalPairs.hard  # hard: geodesic >= 1.3 x straight line (across the wall) | random
     max_steps: int = 100  # steps per evaluation episode
     seed: int = 1234  # seed of the pairs
     value_pairs: int = 1000  # held-out pairs scoring V against the geodesic oracle
-    priorities: list = field(default_factory=lambda: ["bfs", "dijkstra", "greedy", "astar", "uvpn", "uvpn_star"])
+    priorities: List[Priority] = field(default_factory=lambda: list(Priority))  # planning cost measured for these
     every: int = 0  # evaluate every k iterations (0: only at the end)
+
+    def __post_init__(self) -> None:
+        self.pairs = EvalPairs.parse(self.pairs, "eval.pairs")
+        self.priorities = [Priority.parse(p, "eval.priorities") for p in self.priorities]
+        check(self.num_pairs >= 1, f"eval.num_pairs must be >= 1, got {self.num_pairs}")
+        check(self.max_steps >= 1, f"eval.max_steps must be >= 1, got {self.max_steps}")
+        check(self.value_pairs >= 2, f"eval.value_pairs must be >= 2, got {self.value_pairs}")
+        check(self.every >= 0, f"eval.every must be >= 0, got {self.every}")
 
 
 @dataclass
 class TrainConfig:
-    """The whole run (``conf/config.yaml``)."""
+    """The whole run (``uvpn-train``; ``config.yaml`` only picks the groups' options)."""
 
     env: EnvConfig = field(default_factory=EnvConfig)
-    collector: CollectorConfig = field(default_factory=lambda: CollectorConfig(frames_per_batch=1600,
-                                                                               total_frames=-1))
+    collector: CollectorConfig = field(default_factory=CollectorConfig)
     graph: GraphConfig = field(default_factory=GraphConfig)
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     algo: AlgoConfig = field(default_factory=AlgoConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     seed: int = 0  # global seed
-    iterations: int = 10  # think-act-learn iterations (one collected batch each)
+    iterations: int = 10  # think-act-learn iterations: one collected batch of collector.frames_per_batch each
     run_dir: Optional[str] = None  # where outputs go (the Hydra app sets it to Hydra's run dir)
     checkpoint_every: int = 1  # iterations between checkpoints (0: only at the end)
     resume: Any = False  # true: continue the run in run_dir; a path: continue that run directory
@@ -123,42 +203,49 @@ class TrainConfig:
     plots: bool = True  # write the PNG figures
     stop_after: int = 0  # testing aid: stop (as if killed) after this many iterations (0: never)
 
+    def __post_init__(self) -> None:
+        check(self.iterations >= 1, f"iterations must be >= 1, got {self.iterations}")
+        check(self.checkpoint_every >= 0, f"checkpoint_every must be >= 0, got {self.checkpoint_every}")
+        check(self.collector.total_frames is None,
+              f"collector.total_frames={self.collector.total_frames} is not used by the trainer: iterations rules "
+              f"(iterations x collector.frames_per_batch frames); leave collector.total_frames null")
+        check(self.algo.collect != Collect.planner or self.collector.kind == CollectorKind.single,
+              f"algo.collect='planner' acts on the trainer's live graph, so it needs collector.kind='single' (got "
+              f"{self.collector.kind!r}); worker processes collect with algo.collect='learned'")
+        check(self.algo.collect != Collect.planner or self.env.kind == EnvKind.maze,
+              f"algo.collect='planner' follows plans for a batch of episodes, which needs the batched Maze (env.kind="
+              f"{self.env.kind!r})")
+        check(self.env.action_mode == ActionMode.discrete,
+              f"the trainer needs a discrete action set (env.action_mode={self.env.action_mode!r})")
+        check(not (self.algo.value_steps == 0 and self.planner.priority.heuristic == "value"),
+              f"planner.priority {self.planner.priority!r} needs a value net, but algo.value_steps=0 trains none")
+
 
 def load_config(cfg: Any) -> TrainConfig:
-    """A validated :class:`TrainConfig` from a mapping / DictConfig (unknown keys and wrong types raise)."""
-    cfg = as_config(cfg, TrainConfig)
-    from ..graph import PRIORITIES
+    """A validated :class:`TrainConfig` from a mapping / DictConfig / instance (bad keys, types and values raise,
+    naming the key)."""
+    return as_config(cfg, TrainConfig)
 
-    checks = [
-        (cfg.graph.writer in ("density", "novelty"), f"graph.writer must be 'density' or 'novelty', got "
-                                                     f"{cfg.graph.writer!r}"),
-        (cfg.planner.priority in PRIORITIES, f"planner.priority {cfg.planner.priority!r} is not one of {PRIORITIES}"),
-        (cfg.planner.low_level in ("inverse", "advantage"), f"planner.low_level must be 'inverse' or 'advantage', "
-                                                            f"got {cfg.planner.low_level!r}"),
-        (cfg.algo.name in ("uvpn", "gred"), f"algo.name must be 'uvpn' or 'gred', got {cfg.algo.name!r}"),
-        (cfg.algo.collect in ("learned", "planner"), f"algo.collect must be 'learned' or 'planner', got "
-                                                     f"{cfg.algo.collect!r}"),
-        (cfg.algo.collect != "planner" or cfg.collector.kind == "single",
-         f"algo.collect='planner' acts on the trainer's live graph, so it needs collector.kind='single' (got "
-         f"{cfg.collector.kind!r}); worker processes collect with algo.collect='learned'"),
-        (cfg.algo.collect != "planner" or cfg.env.kind == "maze",
-         f"algo.collect='planner' follows plans for a batch of episodes, which needs the batched Maze (env.kind="
-         f"{cfg.env.kind!r})"),
-        (cfg.algo.gred_relabel in ("forward", "backward"), f"algo.gred_relabel must be 'forward' or 'backward', "
-                                                           f"got {cfg.algo.gred_relabel!r}"),
-        (cfg.logger.backend in ("csv", "tensorboard", "wandb"), f"logger.backend must be csv, tensorboard or wandb, "
-                                                                f"got {cfg.logger.backend!r}"),
-        (cfg.eval.pairs in ("hard", "random"), f"eval.pairs must be 'hard' or 'random', got {cfg.eval.pairs!r}"),
-        (cfg.iterations >= 1, f"iterations must be >= 1, got {cfg.iterations}"),
-        (all(p in PRIORITIES for p in cfg.eval.priorities), f"eval.priorities {cfg.eval.priorities} has an unknown "
-                                                            f"priority; expected names from {PRIORITIES}"),
-        (cfg.env.action_mode == "discrete", f"the trainer needs a discrete action set (env.action_mode="
-                                            f"{cfg.env.action_mode!r})"),
-    ]
-    for ok, msg in checks:
-        if not ok:
-            raise ValueError(msg)
-    if cfg.algo.value_steps == 0 and cfg.planner.priority in ("uvpn", "uvpn_star"):
-        raise ValueError(f"planner.priority {cfg.planner.priority!r} needs a value net, but algo.value_steps=0 "
-                         f"trains none")
-    return cfg
+
+_REGISTERED = False
+
+
+def register_configs() -> None:
+    """Register the schemas and the generated group options in Hydra's ConfigStore (idempotent)."""
+    global _REGISTERED
+    if _REGISTERED:
+        return
+    from hydra.core.config_store import ConfigStore
+
+    cs = ConfigStore.instance()
+    cs.store(name="train_schema", node=TrainConfig)
+    for p in Priority:
+        cs.store(group="planner", name=p.value, node={"priority": p.value})
+    for a in Algo:
+        cs.store(group="algo", name=a.value, node={"name": a.value})
+    for b in LoggerBackend:
+        cs.store(group="logger", name=b.value, node={"backend": b.value})
+    from ..experiments.explore import ExploreConfig
+
+    cs.store(name="explore_schema", node=ExploreConfig)
+    _REGISTERED = True

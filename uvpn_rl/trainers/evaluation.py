@@ -1,4 +1,4 @@
-"""Evaluation of a trainer on fixed, seeded start/goal pairs.
+"""Evaluation of a run's parts on fixed, seeded start/goal pairs: ``evaluate(parts)``.
 
 * success rate (and steps) of: the planner + low-level policy, UVPN's policy alone, GRED's policy alone, and the
   inverse model pointed at the goal (SPTM-style);
@@ -9,32 +9,27 @@
 * planning cost per priority on the evaluation pairs: nodes expanded / generated per step of the returned path,
   and the path length relative to Dijkstra's.
 
-Evaluation does not change the trainer's graph: edges pruned by the planner during evaluation are restored.
+Evaluation does not change the run's graph: edges pruned by the planner during evaluation are restored.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 from tensordict import TensorDict
 
-from ..envs.factory import make_env
-from ..planners import GoalReachingPolicy
+from .._stats import pearson
+from ..envs.factory import EnvKind, make_env
+from ..planners import Baseline, make_baseline_policy
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .trainer import UVPNTrainer
+    from .parts import Parts
 
-__all__ = ["evaluate", "maze_eval_pairs", "run_episodes", "pearson"]
-
-
-def pearson(a: np.ndarray, b: np.ndarray) -> float:
-    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
-    if a.size < 2 or a.std() == 0 or b.std() == 0:
-        return float("nan")
-    return float(np.corrcoef(a, b)[0, 1])
+__all__ = ["evaluate", "maze_eval_pairs", "run_episodes", "planning_cost"]
 
 
 def maze_eval_pairs(env, n: int, kind: str, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -78,10 +73,10 @@ def run_episodes(env, policy, reset_td: TensorDict | None, max_steps: int) -> di
             "success_mask": success}
 
 
-def _eval_env(trainer: "UVPNTrainer", n: int):
-    c = trainer.cfg
+def _eval_env(parts: "Parts", n: int):
+    c = parts.cfg
     env_cfg = dataclasses.replace(c.env, num_envs=n, max_steps=max(c.env.max_steps, c.eval.max_steps))
-    if c.env.kind == "maze":
+    if c.env.kind == EnvKind.maze:
         return make_env(env_cfg, seed=c.eval.seed)
     from torchrl.envs import SerialEnv
 
@@ -92,35 +87,31 @@ def _eval_env(trainer: "UVPNTrainer", n: int):
     return env
 
 
-def evaluate(trainer: "UVPNTrainer", plots: bool = False) -> dict:
-    c = trainer.cfg
+def evaluate(parts: "Parts", run_dir: str | Path | None = None) -> dict:
+    """Evaluate ``parts`` (see the module doc); with ``run_dir`` the figures are written there."""
+    c, spec, nets, graph = parts.cfg, parts.spec, parts.nets, parts.graph
     n = c.eval.num_pairs
     out: dict = {}
-    if trainer.graph.num_vertices < 2:
+    if graph.num_vertices < 2:
         return out
-    snapshot = trainer.graph.state_dict()
+    snapshot = graph.state_dict()
     try:
-        env = _eval_env(trainer, n)
-        is_maze = c.env.kind == "maze"
+        env = _eval_env(parts, n)
+        is_maze = c.env.kind == EnvKind.maze
         reset_td = None
         if is_maze:
             starts, goals = maze_eval_pairs(env, n, c.eval.pairs, c.eval.seed)
             reset_td = TensorDict(position=starts, goal_position=goals, batch_size=[n])
-        planner_policy = trainer.plan_following(n)
-        keys = dict(observation_key=trainer.obs_key, goal_key=trainer.goal_key)
-        policies = {
-            "planner": planner_policy,
-            "uvpn_policy": GoalReachingPolicy(trainer.advantage, trainer.num_actions, **keys),
-            "gred_policy": GoalReachingPolicy(trainer.goal_policy, trainer.num_actions, **keys),
-            "inverse_only": GoalReachingPolicy(trainer.inverse, trainer.num_actions, **keys),
-            "random": GoalReachingPolicy(None, trainer.num_actions, **keys),
-        }
-        episodes = {}
+        planner_policy = parts.plan_following(n)
+        keys = dict(observation_key=spec.obs_key, goal_key=spec.goal_key)
+        policies = {"planner": planner_policy}
+        for b in Baseline:
+            policies[b.label] = make_baseline_policy(b, advantage=nets.advantage, goal_policy=nets.goal_policy,
+                                                     inverse=nets.inverse, num_actions=spec.num_actions, **keys)
         for name, pol in policies.items():
             if not is_maze:
                 env.set_seed(c.eval.seed)  # same start/goal draws for every policy
             res = run_episodes(env, pol, reset_td.clone() if reset_td is not None else None, c.eval.max_steps)
-            episodes[name] = res
             out[f"success_{name}"] = res["success"]
             out[f"steps_{name}"] = res["steps"]
             if name == "planner":
@@ -129,47 +120,47 @@ def evaluate(trainer: "UVPNTrainer", plots: bool = False) -> dict:
                 out["planner_plans_made"] = planner_policy.plans_made
                 made = max(planner_policy.plans_made + planner_policy.plans_reused, 1)
                 out["planner_expanded_per_call"] = planner_policy.total_expanded / made
-        trainer.graph.load_state_dict(snapshot)  # undo the evaluation's pruning before measuring the rest
+        graph.load_state_dict(snapshot)  # undo the evaluation's pruning before measuring the rest
         # value accuracy
-        value = _value_accuracy(trainer, env if is_maze else None)
+        value = _value_accuracy(parts, env if is_maze else None)
         out.update({k: v for k, v in value.items() if not k.startswith("_")})
         # planning cost per priority on the evaluation pairs
         if is_maze:
-            s_obs, g_obs = _obs_at(trainer, env, starts), _obs_at(trainer, env, goals)
+            s_obs, g_obs = _obs_at(parts, env, starts), _obs_at(parts, env, goals)
         else:
-            idx, info = trainer.path_sampler.sample(trainer.graph, n)
-            verts = trainer.graph._storage.get(trainer.obs_key)
-            s_obs, g_obs = verts[idx], verts[info["goal_index"]]
-        cost = planning_cost(trainer, s_obs, g_obs, c.eval.priorities)
+            idx, info = parts.memory.path_sampler.sample(graph, n)
+            s_obs = graph.vertex_data(spec.obs_key, idx)
+            g_obs = graph.vertex_data(spec.obs_key, info["goal_index"])
+        cost = planning_cost(parts, s_obs, g_obs, c.eval.priorities)
         out.update(cost)
-        if plots:
+        if run_dir is not None:
             from . import plots as P
 
-            P.write_all(trainer, env if is_maze else None, value, cost, s_obs, g_obs)
+            P.write_all(parts, Path(run_dir), env if is_maze else None, value, cost, s_obs, g_obs)
         env.close()
     finally:
-        trainer.graph.load_state_dict(snapshot)
+        graph.load_state_dict(snapshot)
     return out
 
 
-def _obs_at(trainer, env, positions: torch.Tensor) -> torch.Tensor:
-    return env.render_points(positions) if trainer.pixels else positions
+def _obs_at(parts: "Parts", env, positions: torch.Tensor) -> torch.Tensor:
+    return env.render_points(positions) if parts.spec.pixels else positions
 
 
 @torch.no_grad()
-def _value_accuracy(trainer, maze_env) -> dict:
-    c = trainer.cfg
+def _value_accuracy(parts: "Parts", maze_env) -> dict:
+    c, value, graph = parts.cfg, parts.nets.value, parts.graph
     if maze_env is not None:
         gen = torch.Generator().manual_seed(c.eval.seed + 1)
         m = c.eval.value_pairs
         p, q = maze_env.sample_free(m, generator=gen), maze_env.sample_free(m, generator=gen)
         truth = maze_env.geodesic_oracle().distance(p.double().numpy(), q.double().numpy())
-        v = trainer.value.distance(_obs_at(trainer, maze_env, p), _obs_at(trainer, maze_env, q)).double().numpy()
-        unit = trainer.step_size
+        v = value.distance(_obs_at(parts, maze_env, p), _obs_at(parts, maze_env, q)).double().numpy()
+        unit = parts.spec.step_size
     else:  # dm-control: against hop distance on the graph
-        idx, info = trainer.path_sampler.sample(trainer.graph, c.eval.value_pairs)
-        verts = trainer.graph._storage.get(trainer.obs_key)
-        v = trainer.value.distance(verts[idx], verts[info["goal_index"]]).double().numpy()
+        idx, info = parts.memory.path_sampler.sample(graph, c.eval.value_pairs)
+        key = parts.spec.obs_key
+        v = value.distance(graph.vertex_data(key, idx), graph.vertex_data(key, info["goal_index"])).double().numpy()
         truth = info["target_hops"].double().numpy()
         unit = 1.0
     ok = np.isfinite(truth)
@@ -182,14 +173,14 @@ def _value_accuracy(trainer, maze_env) -> dict:
 
 
 @torch.no_grad()
-def planning_cost(trainer, start_obs: torch.Tensor, goal_obs: torch.Tensor, priorities) -> dict:
+def planning_cost(parts: "Parts", start_obs: torch.Tensor, goal_obs: torch.Tensor, priorities) -> dict:
     """Nodes expanded / generated per path step and length relative to Dijkstra, per priority."""
-    base = trainer.planner("dijkstra")
+    base = parts.planner("dijkstra")
     s, g = base.localize(start_obs), base.localize(goal_obs)
     ref = base.plan_indices(s, g, goal_obs)
     out = {}
     for prio in priorities:
-        res = trainer.planner(prio).plan_indices(s, g, goal_obs)
+        res = parts.planner(prio).plan_indices(s, g, goal_obs)
         ok = res["reachable"] & ref["reachable"] & (ref["path_hops"] > 0)
         hops = res["path_hops"].clamp_min(1).double()
         if ok.any():

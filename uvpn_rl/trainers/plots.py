@@ -20,24 +20,31 @@ def _plt():
     return plt
 
 
-def write_all(trainer, maze_env, value: dict, cost: dict, start_obs, goal_obs) -> list[Path]:
-    d = Path(trainer.run_dir)
+def write_all(parts, run_dir: Path, maze_env, value: dict, cost: dict, start_obs, goal_obs) -> list[Path]:
+    """Every figure of an evaluation of ``parts`` into ``run_dir``."""
+    d = Path(run_dir)
     out = [plot_value(value["_v"] * value["value_scale"], value["_truth"], d / "value_vs_geodesic.png",
-                      xlabel="geodesic distance" if maze_env is not None else "hops on the graph")]
+                      xlabel="geodesic distance" if maze_env is not None else "hops on the graph",
+                      r=value["value_pearson_r"])]
     out.append(plot_planning_cost(cost, d / "planning_cost.png"))
     if maze_env is not None:
-        out.append(plot_embedding(trainer, maze_env, d / "embedding.png"))
-        out.append(plot_graph(trainer, maze_env, start_obs[:1], goal_obs[:1], d / "graph_plan.png"))
+        out.append(plot_embedding(parts.nets.value, parts.spec.pixels, maze_env, d / "embedding.png"))
+        out.append(plot_graph(parts.graph, parts.planner(), maze_env, start_obs[:1], goal_obs[:1],
+                              d / "graph_plan.png"))
     return out
 
 
-def plot_value(v: np.ndarray, truth: np.ndarray, path: Path, xlabel: str = "geodesic distance") -> Path:
+def plot_value(v: np.ndarray, truth: np.ndarray, path: Path, xlabel: str = "geodesic distance",
+               r: float | None = None) -> Path:
+    """Predicted distance against the truth (paper Fig. 8); ``r`` (Pearson) goes into the title."""
+    from .._stats import pearson
+
     plt = _plt()
     fig, ax = plt.subplots(figsize=(4.5, 4.5))
     ax.scatter(truth, v, s=3, alpha=0.4)
     m = float(np.nanmax(truth)) if len(truth) else 1.0
     ax.plot([0, m], [0, m], "k--", lw=1)
-    r = np.corrcoef(v, truth)[0, 1] if len(v) > 1 else float("nan")
+    r = pearson(v, truth) if r is None else r
     ax.set(xlabel=xlabel, ylabel="predicted distance (scaled V)", title=f"value vs truth (r = {r:.3f})")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
@@ -46,15 +53,15 @@ def plot_value(v: np.ndarray, truth: np.ndarray, path: Path, xlabel: str = "geod
 
 
 @torch.no_grad()
-def plot_embedding(trainer, env, path: Path, n: int = 40) -> Path:
+def plot_embedding(value, pixels: bool, env, path: Path, n: int = 40) -> Path:
     """The value embedding phi of a grid of free positions, coloured by position (x -> red, y -> green)."""
     plt = _plt()
     s = env.size
     xs = torch.linspace(-s * 0.98, s * 0.98, n)
     grid = torch.stack(torch.meshgrid(xs, xs, indexing="xy"), -1).reshape(-1, 2)
     grid = grid[env.in_free_space(grid)]
-    obs = env.render_points(grid) if trainer.pixels else grid
-    phi = trainer.value.embed(obs).numpy()
+    obs = env.render_points(grid) if pixels else grid
+    phi = value.embed(obs).numpy()
     col = np.stack([(grid[:, 0] + s) / (2 * s), (grid[:, 1] + s) / (2 * s), 0.5 * np.ones(len(grid))], -1)
     fig = plt.figure(figsize=(9, 4.5))
     ax0 = fig.add_subplot(1, 2, 1)
@@ -97,11 +104,10 @@ def plot_planning_cost(cost: dict, path: Path) -> Path:
 
 
 @torch.no_grad()
-def plot_graph(trainer, env, start_obs, goal_obs, path: Path) -> Path:
-    """Graph vertices and edges (by their ground-truth positions) over the maze, with one plan drawn."""
+def plot_graph(g, planner, env, start_obs, goal_obs, path: Path) -> Path:
+    """Graph vertices and edges (by their ground-truth positions) over the maze, with one plan of ``planner``."""
     plt = _plt()
-    g = trainer.graph
-    pos = g._storage.get("position").numpy()
+    pos = g.vertex_data("position").numpy()
     live = g.live_indices().numpy()
     src, dst, _, _ = g.edge_list()
     s = env.size
@@ -112,7 +118,6 @@ def plot_graph(trainer, env, start_obs, goal_obs, path: Path) -> Path:
 
     ax.add_collection(LineCollection(seg, colors="tab:gray", linewidths=0.3, alpha=0.4))
     ax.scatter(pos[live, 0], pos[live, 1], s=2, c="tab:blue")
-    planner = trainer.planner()
     sv, gv = planner.localize(start_obs), planner.localize(goal_obs)
     res = planner.plan_indices(sv, gv, goal_obs)
     if bool(res["reachable"][0]):

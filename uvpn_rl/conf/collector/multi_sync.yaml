@@ -1,0 +1,2 @@
+# Spawned worker processes; one batch gathers every worker (MultiSyncCollector).
+kind: multi_sync

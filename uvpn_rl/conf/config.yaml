@@ -1,0 +1,17 @@
+# The think-act-learn trainer (uvpn-train). Every key, its default and its comment live in the structured
+# configs (uvpn_rl.trainers.config.TrainConfig, registered as train_schema); this file only picks the options.
+defaults:
+  - train_schema
+  - env: maze_c            # env/: maze_c, maze_four_rooms, dmc_point_mass, dmc_reacher (+ _pixels)
+  - collector: multi_sync  # collector/: single, multi_sync, multi_async, ray
+  - planner: uvpn_star     # one option per search priority: bfs, dijkstra, greedy, astar, uvpn, uvpn_star
+  - algo: uvpn             # uvpn, gred
+  - logger: csv            # csv, tensorboard, wandb
+  - _self_
+
+hydra:
+  run:
+    dir: outputs/train/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}

@@ -1,0 +1,3 @@
+# The paper's Maze, pixel observations (3 x 64 x 64 top-down render).
+layout: c_maze
+obs_mode: pixels

@@ -1,0 +1,3 @@
+# Four rooms, pixel observations.
+layout: four_rooms
+obs_mode: pixels

@@ -1,0 +1,1 @@
+"""Experiments built from the parts: the adaptation to inserted walls (paper section 4) and random exploration."""

@@ -1,0 +1,76 @@
+"""Planner factories from the ``planner`` config slice: one place that turns :class:`PlannerConfig` into a
+:class:`GraphPlanner` or a :class:`PlanFollowingPolicy` (evaluation, planner-driven collection, experiments)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from .._config import Choice, as_config, check
+from ..graph import EpisodicMemoryGraph, Priority
+from .graph_planner import GraphPlanner
+from .plan_following import PlanFollowingPolicy
+
+__all__ = ["LowLevel", "PlannerConfig", "make_planner", "make_plan_following"]
+
+
+class LowLevel(Choice):
+    """Waypoint -> action network of plan following (``planner.low_level``)."""
+
+    inverse = "inverse"  # the inverse model
+    advantage = "advantage"  # the UVPN advantage head
+
+
+@dataclass
+class PlannerConfig:
+    """Planning and plan following (``planner``; its options are the priorities)."""
+
+    priority: Priority = Priority.uvpn_star  # bfs | dijkstra | greedy | astar | uvpn | uvpn_star
+    heuristic_weight: float = 1.0  # w in D + w * H
+    low_level: LowLevel = LowLevel.inverse  # waypoint -> action: inverse (inverse model) | advantage (UVPN head)
+    fail_steps: int = 4  # a waypoint not reached within this many steps: the edge is pruned
+    reach_radius: float = 0.5  # local-metric distance that counts as reaching a waypoint
+    prune_radius: float = 0.0  # a failure also prunes u's other out-edges ending this close to w (0: only u->w)
+    evict_after: int = 2  # a vertex the agent failed to reach from this many vertices is removed (0: never);
+    #                       evaluation restores the graph afterwards, planner-driven collection keeps the change
+    stall_steps: int = 6  # no shorter remaining plan for this many steps: prune its first edge (0: off)
+    horizon: float = 1.0  # low-level target: the farthest plan vertex within this path length (0: next vertex)
+    prune: bool = True  # prune failed edges in the shared graph
+    soft_prune: bool = False  # count failures, disable after graph.fail_threshold, restore on success
+    cache_plans: bool = True  # reuse the cached plan while the agent follows it (repair instead of re-plan)
+    mark_visited: bool = True  # mark traversed edges visited (mask reset with the goal)
+
+    def __post_init__(self) -> None:
+        self.priority = Priority.parse(self.priority, "planner.priority")
+        self.low_level = LowLevel.parse(self.low_level, "planner.low_level")
+        check(self.fail_steps >= 1, f"planner.fail_steps must be >= 1, got {self.fail_steps}")
+        check(self.heuristic_weight >= 0, f"planner.heuristic_weight must be >= 0, got {self.heuristic_weight}")
+        for k in ("reach_radius", "prune_radius", "horizon"):
+            check(getattr(self, k) >= 0, f"planner.{k} must be >= 0, got {getattr(self, k)}")
+        for k in ("evict_after", "stall_steps"):
+            check(getattr(self, k) >= 0, f"planner.{k} must be >= 0, got {getattr(self, k)}")
+
+
+def make_planner(cfg: Any, graph: EpisodicMemoryGraph, embed, *, value=None, priority: str | Priority | None = None,
+                 observation_key="observation", goal_key="goal", chunk_size: int = 4096) -> GraphPlanner:
+    """A :class:`GraphPlanner` on ``graph`` from the ``planner`` slice (``priority`` overrides ``cfg.priority``).
+    Vertices store the observations under ``observation_key``."""
+    p = as_config(cfg, PlannerConfig)
+    return GraphPlanner(graph, embed, value=value, priority=priority or p.priority,
+                        heuristic_weight=p.heuristic_weight, observation_key=observation_key, goal_key=goal_key,
+                        vertex_observation_key=observation_key, chunk_size=chunk_size)
+
+
+def make_plan_following(cfg: Any, planner: GraphPlanner, low_level, *, num_envs: int,
+                        **overrides) -> PlanFollowingPolicy:
+    """A :class:`PlanFollowingPolicy` over ``planner`` from the ``planner`` slice; ``overrides`` replace single
+    arguments (e.g. ``prune=False``). ``low_level``: the network :attr:`PlannerConfig.low_level` names."""
+    p = as_config(cfg, PlannerConfig)
+    kwargs = dict(fail_steps=p.fail_steps, reach_radius=p.reach_radius, horizon=p.horizon, stall_steps=p.stall_steps,
+                  prune=p.prune, prune_radius=p.prune_radius, evict_after=p.evict_after, soft_prune=p.soft_prune,
+                  cache_plans=p.cache_plans, mark_visited=p.mark_visited)
+    unknown = sorted(set(overrides) - set(kwargs))
+    if unknown:
+        raise ValueError(f"unknown plan-following arguments {unknown}; expected some of {sorted(kwargs)}")
+    kwargs.update(overrides)
+    return PlanFollowingPolicy(planner, low_level, num_envs=num_envs, **kwargs)

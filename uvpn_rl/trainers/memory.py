@@ -1,0 +1,154 @@
+"""The learner's memory: a trajectory replay buffer of transitions beside the episodic memory graph.
+
+:class:`Memory` stores collected batches in both, and builds the training batches of every loss from them:
+transitions (local metric, UVPN, inverse model), graph shortest-path pairs (value distillation, Eq. 1) and
+planned paths (GRED). It uses the graph's public API only.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+from ..graph import EpisodicMemoryGraph, GoalPairSampler
+
+__all__ = ["Memory"]
+
+
+class Memory:
+    """Replay buffer + graph of one learner.
+
+    Args:
+        graph_rb: a ``TensorDictReplayBuffer`` whose storage is an :class:`EpisodicMemoryGraph` (its sampler a
+            :class:`GoalPairSampler`: value-distillation pairs).
+        replay: the trajectory replay buffer of transitions.
+        path_sampler: a :class:`GoalPairSampler` with ``return_path=True`` (GRED paths).
+        observation_key, goal_key: the env's observation and goal keys.
+        insert_per_iteration: at most this many rows of each stored batch (the latest) enter the graph.
+        embed_batch_size: vertices per local-metric call when the graph is re-embedded.
+    """
+
+    def __init__(self, graph_rb: TensorDictReplayBuffer, replay: TensorDictReplayBuffer,
+                 path_sampler: GoalPairSampler, *, observation_key="observation", goal_key="goal",
+                 insert_per_iteration: int = 4000, embed_batch_size: int = 4096) -> None:
+        if not isinstance(graph_rb.storage, EpisodicMemoryGraph):
+            raise TypeError(f"graph_rb must store into an EpisodicMemoryGraph, got {type(graph_rb.storage).__name__}")
+        self.graph_rb, self.replay, self.path_sampler = graph_rb, replay, path_sampler
+        self.obs_key, self.goal_key = observation_key, goal_key
+        self.insert_per_iteration = int(insert_per_iteration)
+        self.embed_batch_size = int(embed_batch_size)
+
+    @classmethod
+    def from_config(cls, graph_cfg, replay_cfg, *, num_masks: int, batch_size: int, observation_key="observation",
+                    goal_key="goal") -> "Memory":
+        """Build the graph (with its writer and sampler) and the replay buffer from the ``graph`` and ``replay``
+        slices."""
+
+        g = graph_cfg
+        graph = EpisodicMemoryGraph(g.capacity, max_degree=g.max_degree, trajectory_degree=g.trajectory_degree,
+                                    r_max=g.r_max, r_min=g.r_min, fail_threshold=g.fail_threshold,
+                                    num_masks=num_masks, density_p=g.density_p)
+        writer = g.writer.make(p=g.density_p, r_min=g.r_min)
+        graph_rb = TensorDictReplayBuffer(storage=graph, writer=writer,
+                                          sampler=GoalPairSampler(min_distance=g.min_target_distance),
+                                          batch_size=batch_size)
+        path_sampler = GoalPairSampler(min_distance=max(g.min_target_distance, 1e-6), return_path=True)
+        replay = TensorDictReplayBuffer(storage=LazyTensorStorage(replay_cfg.capacity), batch_size=batch_size)
+        return cls(graph_rb, replay, path_sampler, observation_key=observation_key, goal_key=goal_key,
+                   insert_per_iteration=g.insert_per_iteration, embed_batch_size=g.embed_batch_size)
+
+    @property
+    def graph(self) -> EpisodicMemoryGraph:
+        return self.graph_rb.storage
+
+    @property
+    def ready(self) -> bool:
+        """Enough data for the losses: two transitions and two vertices."""
+        return len(self.replay) >= 2 and self.graph.num_vertices >= 2
+
+    # -------------------------------------------------------------------------------------------- storing
+    def store(self, batch: TensorDictBase, embed: Callable[[torch.Tensor], torch.Tensor],
+              episode_offset: int = 0) -> tuple[int, int]:
+        """Flatten a collected batch into transitions; extend the replay buffer; insert the latest
+        ``insert_per_iteration`` rows into the graph as vertices (embedded by ``embed``, trajectory ids shifted by
+        ``episode_offset``). Returns ``(frames, largest episode id stored or -1)``."""
+        flat = batch.reshape(-1)
+        nxt = ("next", self.obs_key)
+        keys = [self.obs_key, "action", nxt, "position", ("next", "position")]
+        self.replay.extend(flat.select(*keys, strict=False))
+        n = min(flat.numel(), self.insert_per_iteration)
+        rows = flat[-n:] if n < flat.numel() else flat
+        with torch.no_grad():
+            emb = embed(rows[self.obs_key])
+        episode = rows.get(("collector", "traj_ids"), None)
+        step = rows.get("step_count", None)
+        vertices = TensorDict({self.obs_key: rows[self.obs_key], "embedding": emb.float(),
+                               "action": rows["action"].long()}, batch_size=[rows.numel()])
+        if "position" in rows.keys():
+            vertices["position"] = rows["position"]
+        max_episode = -1
+        if episode is not None and step is not None:
+            vertices["episode"] = episode.reshape(-1).long() + episode_offset
+            vertices["step"] = step.reshape(-1).long()
+            max_episode = int(vertices["episode"].max())
+        self.graph_rb.extend(vertices)
+        return flat.numel(), max_episode
+
+    def refresh(self, embed: Callable[[torch.Tensor], torch.Tensor]) -> None:
+        """Re-embed every vertex with the retrained local metric and rebuild the metric edges."""
+        graph = self.graph
+        if graph.num_vertices == 0:
+            return
+        emb = graph.embed_vertices(embed, self.obs_key, self.embed_batch_size, index=graph.live_indices())
+        graph.rebuild_metric_edges(embeddings=emb.float())
+
+    # ------------------------------------------------------------------------------------------- batches
+    def transitions(self) -> TensorDictBase:
+        """A batch of stored transitions (local metric, UVPN, inverse model)."""
+        return self.replay.sample()
+
+    def value_batch(self) -> TensorDict:
+        """Start / goal observations with the graph shortest-path length between them (Eq. 1 targets)."""
+        td = self.graph_rb.sample()
+        goal_obs = self.graph.vertex_data(self.obs_key, td["goal_index"])
+        return TensorDict({self.obs_key: td[self.obs_key], self.goal_key: goal_obs,
+                           "target_length": td["target_length"].float()}, batch_size=td.batch_size)
+
+    def path_batch(self, num_paths: int, spacing: float) -> TensorDict:
+        """``num_paths`` planned paths as observation sequences (GRED), thinned to about ``spacing`` apart."""
+        idx, info = self.path_sampler.sample(self.graph, num_paths)
+        path = info["path"]
+        if spacing > 0:
+            path = self.thin_paths(path, spacing)
+        obs = self.graph.vertex_data(self.obs_key, path.clamp_min(0))
+        return TensorDict({"path_observations": obs, "path_mask": path >= 0}, batch_size=[path.shape[0]])
+
+    def thin_paths(self, path: torch.Tensor, spacing: float) -> torch.Tensor:
+        """Keep the vertices of each path where its length crosses a multiple of ``spacing`` (and both ends), so
+        that the inverse-model teacher of GRED sees successive vertices about one step apart."""
+        out = torch.full_like(path, -1)
+        for r, row in enumerate(path.numpy()):
+            p = row[row >= 0]
+            if len(p) < 2:
+                out[r, : len(p)] = torch.as_tensor(p)
+                continue
+            cum = np.concatenate([[0.0], np.cumsum(self.graph.path_edge_weights(p))])
+            keep = np.flatnonzero(np.diff(np.floor(cum / spacing), prepend=-1.0) > 0)
+            if keep[-1] != len(p) - 1:
+                keep = np.append(keep, len(p) - 1)
+            out[r, : len(keep)] = torch.as_tensor(p[keep])
+        return out
+
+    # ------------------------------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict:
+        return {"graph": self.graph.state_dict(), "graph_writer": self.graph_rb.writer.state_dict(),
+                "replay": self.replay.state_dict()}
+
+    def load_state_dict(self, sd: dict) -> None:
+        self.graph.load_state_dict(sd["graph"])
+        self.graph_rb.writer.load_state_dict(sd["graph_writer"])
+        self.replay.load_state_dict(sd["replay"])

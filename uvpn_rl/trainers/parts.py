@@ -1,0 +1,227 @@
+"""The parts of a think-act-learn run and their factories, each taking its slice of the config.
+
+    parts = make_parts(load_config({...}))      # or build each part yourself:
+    spec = make_env_spec(cfg.env)
+    nets = make_networks(cfg.algo, spec)
+    memory = make_memory(cfg.graph, cfg.replay, spec, num_masks=..., batch_size=cfg.algo.batch_size)
+    losses = make_losses(cfg.algo, nets, spec, memory)            # name -> LossEntry (loss, optimiser, batch, hook)
+    policy, plan_policy = make_policies(cfg.algo, nets, spec)
+    planner = make_planner(cfg.planner, memory.graph, nets.metric, value=nets.value, ...)
+
+The trainer (:class:`~uvpn_rl.trainers.UVPNTrainer`) is a loop over these parts; evaluation and the experiments
+are functions of them (:func:`~uvpn_rl.trainers.evaluation.evaluate`,
+:func:`~uvpn_rl.experiments.adaptation.run_adaptation`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import torch
+from tensordict import TensorDictBase
+from torch import nn
+from torchrl.objectives import LossModule
+
+from ..envs.factory import ObsMode, make_env
+from ..modules import AdvantageHead, DistanceValue, GoalPolicy, InverseModel, LocalMetric, make_encoder
+from ..objectives import GREDLoss, InverseModelLoss, LocalMetricLoss, UVPNLoss, ValueDistillationLoss
+from ..planners import ExploringPlanPolicy, GoalReachingPolicy, GraphPlanner, PlanFollowingPolicy
+from ..planners import make_plan_following as _make_plan_following
+from ..planners import make_planner as _make_planner
+from .config import Algo, Collect, LowLevel, TrainConfig
+from .memory import Memory
+
+__all__ = ["EnvSpec", "Networks", "LossEntry", "Parts", "make_env_spec", "make_networks", "make_memory",
+           "make_losses", "make_policies", "make_logger", "make_parts"]
+
+
+# ----------------------------------------------------------------------------------------------- environment
+@dataclass(frozen=True)
+class EnvSpec:
+    """What the networks and memory need to know of the environment."""
+
+    obs_key: str
+    goal_key: str
+    obs_shape: tuple
+    num_actions: int
+    step_size: float
+    pixels: bool
+
+    @property
+    def next_obs_key(self) -> tuple:
+        return ("next", self.obs_key)
+
+
+def make_env_spec(env_cfg) -> EnvSpec:
+    """Probe one env built from the ``env`` slice for its keys, shapes and action count."""
+    probe = make_env(env_cfg)
+    pixels = env_cfg.obs_mode == ObsMode.pixels
+    obs_key, goal_key = ("pixels", "goal_pixels") if pixels else ("observation", "goal")
+    spec = EnvSpec(obs_key=obs_key, goal_key=goal_key,
+                   obs_shape=tuple(probe.observation_spec[obs_key].shape[len(probe.batch_size):]),
+                   num_actions=int(probe.action_spec.space.n), step_size=float(getattr(probe, "step_size", 1.0)),
+                   pixels=pixels)
+    probe.close()
+    return spec
+
+
+# ---------------------------------------------------------------------------------------------------- model
+class Networks(nn.Module):
+    """The five networks of UVPN: local metric, value, advantage head, inverse model, GRED goal policy."""
+
+    def __init__(self, metric: LocalMetric, value: DistanceValue, advantage: AdvantageHead, inverse: InverseModel,
+                 goal_policy: GoalPolicy) -> None:
+        super().__init__()
+        self.metric, self.value, self.advantage, self.inverse, self.goal_policy = (
+            metric, value, advantage, inverse, goal_policy)
+
+
+def make_networks(algo_cfg, spec: EnvSpec) -> Networks:
+    """Networks from the ``algo`` slice: MLP encoders for state observations, ``algo.encoder`` for pixels."""
+    a = algo_cfg
+    kind = a.encoder if spec.pixels else "mlp"
+    hidden = {"hidden": (a.hidden, a.hidden)} if kind == "mlp" else {}
+
+    def enc(out: int) -> nn.Module:
+        return make_encoder(kind, spec.obs_shape, out, **hidden)
+
+    o, g, nxt = spec.obs_key, spec.goal_key, spec.next_obs_key
+    n = spec.num_actions
+    metric = LocalMetric(enc(a.metric_dim), observation_key=o, other_key=nxt)
+    value = DistanceValue(enc(a.latent_dim), observation_key=o, goal_key=g)
+    advantage = AdvantageHead(enc(a.feature_dim), n, feature_dim=a.feature_dim, observation_key=o, goal_key=g)
+    inverse = InverseModel(enc(a.feature_dim), n, feature_dim=a.feature_dim, observation_key=o,
+                           next_observation_key=nxt)
+    goal_policy = GoalPolicy(enc(a.feature_dim), n, feature_dim=a.feature_dim, observation_key=o, goal_key=g)
+    return Networks(metric, value, advantage, inverse, goal_policy)
+
+
+# --------------------------------------------------------------------------------------------------- memory
+def make_memory(graph_cfg, replay_cfg, spec: EnvSpec, *, num_masks: int, batch_size: int) -> Memory:
+    """The graph (writer, sampler) and the trajectory replay buffer from the ``graph`` and ``replay`` slices."""
+    return Memory.from_config(graph_cfg, replay_cfg, num_masks=num_masks, batch_size=batch_size,
+                              observation_key=spec.obs_key, goal_key=spec.goal_key)
+
+
+# ---------------------------------------------------------------------------------------------------- losses
+@dataclass
+class LossEntry:
+    """One loss of the learn phase: its module, optimiser, steps per iteration, batch source and the hook run
+    after each optimiser step (e.g. a target-network update)."""
+
+    loss: LossModule
+    optimizer: torch.optim.Optimizer
+    steps: int
+    batch: Callable[[], TensorDictBase]
+    after_step: Callable[[], Any] | None = None
+
+
+def make_losses(algo_cfg, nets: Networks, spec: EnvSpec, memory: Memory) -> dict[str, LossEntry]:
+    """The losses in the order the learn phase runs them: ``metric``, ``value``, ``uvpn``, ``inverse``, ``gred``."""
+    a = algo_cfg
+    o, g, nxt = spec.obs_key, spec.goal_key, spec.next_obs_key
+    losses = {
+        "metric": LocalMetricLoss(nets.metric, objective=a.metric_objective.value),
+        "value": ValueDistillationLoss(nets.value),
+        "uvpn": UVPNLoss(nets.advantage, nets.value, beta=a.beta, advantage_clip=a.advantage_clip,
+                         min_step_cost=a.min_step_cost, target_value_network=a.target_value, relabel_goals=True),
+        "inverse": InverseModelLoss(nets.inverse),
+        "gred": GREDLoss(nets.goal_policy, nets.inverse, relabel=a.gred_relabel.value),
+    }
+    losses["metric"].set_keys(observation=o, next_observation=nxt)
+    losses["value"].set_keys(observation=o, goal=g)
+    losses["uvpn"].set_keys(goal=g, observation=o, next_observation=nxt)
+    losses["inverse"].set_keys(observation=o, next_observation=nxt)
+    losses["gred"].set_keys(observation=o, next_observation=nxt)
+    trained = {"metric": nets.metric, "value": nets.value, "uvpn": nets.advantage, "inverse": nets.inverse,
+               "gred": nets.goal_policy}
+    optims = {k: torch.optim.Adam(m.parameters(), lr=a.lr) for k, m in trained.items()}
+    target_update = None
+    if a.target_value:
+        from torchrl.objectives import SoftUpdate
+
+        target_update = SoftUpdate(losses["uvpn"], tau=a.target_tau).step
+    steps = {"metric": a.metric_steps, "value": a.value_steps, "uvpn": a.uvpn_steps, "inverse": a.inverse_steps,
+             "gred": a.gred_steps}
+    batches = {"metric": memory.transitions, "value": memory.value_batch, "uvpn": memory.transitions,
+               "inverse": memory.transitions, "gred": lambda: memory.path_batch(a.gred_paths, a.gred_spacing)}
+    return {k: LossEntry(losses[k], optims[k], steps[k], batches[k], target_update if k == "uvpn" else None)
+            for k in losses}
+
+
+# --------------------------------------------------------------------------------------------------- policies
+def make_policies(algo_cfg, nets: Networks, spec: EnvSpec) -> tuple[GoalReachingPolicy, ExploringPlanPolicy]:
+    """The learned collection policy (the algo's head, uniform until the first learn phase) and the
+    planner-driven one (its plan following is attached once the graph holds vertices)."""
+    a = algo_cfg
+    head = nets.advantage if a.name == Algo.uvpn else nets.goal_policy
+    policy = GoalReachingPolicy(head, spec.num_actions, beta=a.beta, sample=True, epsilon=1.0,
+                                observation_key=spec.obs_key, goal_key=spec.goal_key)
+    plan_policy = ExploringPlanPolicy(spec.num_actions, epsilon=a.explore_epsilon, observation_key=spec.obs_key,
+                                      goal_key=spec.goal_key)
+    return policy, plan_policy
+
+
+# ---------------------------------------------------------------------------------------------------- logger
+def make_logger(logger_cfg, run_dir):
+    """A TorchRL logger from the ``logger`` slice, writing under ``run_dir``."""
+    from torchrl.record.loggers import get_logger
+
+    lc = logger_cfg
+    kwargs = {"project": lc.project} if lc.backend == "wandb" else {}
+    try:
+        return get_logger(lc.backend.value, logger_name=str(run_dir), experiment_name=lc.exp_name, **kwargs)
+    except ImportError as e:
+        raise ImportError(f"logger.backend={lc.backend!r} needs its package: pip install 'uvpn_rl[{lc.backend}]'"
+                          f" ({e})") from e
+
+
+# ------------------------------------------------------------------------------------------------------ parts
+@dataclass
+class Parts:
+    """Everything a run is made of, passed explicitly to the loop, evaluation and experiments."""
+
+    cfg: TrainConfig
+    spec: EnvSpec
+    nets: Networks
+    memory: Memory
+    losses: dict = field(default_factory=dict)
+    policy: GoalReachingPolicy | None = None
+    plan_policy: ExploringPlanPolicy | None = None
+
+    @property
+    def graph(self):
+        return self.memory.graph
+
+    @property
+    def collect_policy(self):
+        """What the collector runs: the learned policy, or the planner-driven one (``algo.collect``)."""
+        return self.plan_policy if self.cfg.algo.collect == Collect.planner else self.policy
+
+    def low_level(self) -> nn.Module:
+        """The plan follower's waypoint -> action network (``planner.low_level``)."""
+        return self.nets.inverse if self.cfg.planner.low_level == LowLevel.inverse else self.nets.advantage
+
+    def planner(self, priority=None, graph=None) -> GraphPlanner:
+        """A :class:`GraphPlanner` on the run's graph (or ``graph``) and networks; ``priority`` overrides the
+        config's."""
+        return _make_planner(self.cfg.planner, self.graph if graph is None else graph, self.nets.metric,
+                             value=self.nets.value, priority=priority, observation_key=self.spec.obs_key,
+                             goal_key=self.spec.goal_key, chunk_size=self.cfg.graph.embed_batch_size)
+
+    def plan_following(self, num_envs: int, graph=None, **overrides) -> PlanFollowingPolicy:
+        """A :class:`PlanFollowingPolicy` on the run's graph (or ``graph``), planner config and low level."""
+        return _make_plan_following(self.cfg.planner, self.planner(graph=graph), self.low_level(),
+                                    num_envs=num_envs, **overrides)
+
+
+def make_parts(cfg: TrainConfig) -> Parts:
+    """All parts of a run from its config (networks are initialised from the current torch RNG state)."""
+    spec = make_env_spec(cfg.env)
+    nets = make_networks(cfg.algo, spec)
+    memory = make_memory(cfg.graph, cfg.replay, spec, num_masks=max(cfg.eval.num_pairs, cfg.env.num_envs, 1),
+                         batch_size=cfg.algo.batch_size)
+    losses = make_losses(cfg.algo, nets, spec, memory)
+    policy, plan_policy = make_policies(cfg.algo, nets, spec)
+    return Parts(cfg, spec, nets, memory, losses, policy, plan_policy)

@@ -117,10 +117,11 @@ def main() -> None:
     import hydra
     from omegaconf import DictConfig
 
-    from .._config import as_config as _as_config
-    from ..trainers.config import register_configs
+    from hydra.core.config_store import ConfigStore
 
-    register_configs()
+    from .._config import as_config as _as_config
+
+    ConfigStore.instance().store(name="explore_schema", node=ExploreConfig)
 
     @hydra.main(config_path="pkg://uvpn_rl.conf", config_name="explore", version_base="1.3")
     def _run(cfg: DictConfig) -> None:

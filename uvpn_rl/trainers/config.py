@@ -245,7 +245,4 @@ def register_configs() -> None:
         cs.store(group="algo", name=a.value, node={"name": a.value})
     for b in LoggerBackend:
         cs.store(group="logger", name=b.value, node={"backend": b.value})
-    from ..experiments.explore import ExploreConfig
-
-    cs.store(name="explore_schema", node=ExploreConfig)
     _REGISTERED = True

@@ -62,15 +62,15 @@ def test_no_wall_crossing_large_steps(layout, slide):
 
 def test_sliding_along_a_wall():
     env = MazeEnv("c_maze", batch_size=[1], step_size=0.1, slide=True)
-    td = env.reset(TensorDict(position=torch.tensor([[0.3, 0.1 + 1e-3]]), goal_position=torch.tensor([[0.9, 0.9]]),
+    td = env.reset(TensorDict(position=torch.tensor([[0.3, 0.05 + 1e-3]]), goal_position=torch.tensor([[0.9, 0.9]]),
                               batch_size=[1]))
     south_east = torch.tensor([7])  # (cos -45, sin -45): into the wall's top face
     for _ in range(4):
         td = env.step(td.set("action", south_east))["next"]
     x, y = td["position"][0].tolist()
-    assert x > 0.5 and y < 0.1  # slid east along the face, then went down past the wall's end
+    assert x > 0.5 and y < 0.05  # slid east along the face (top at y = 0.05), then down past the wall's end
     stuck = MazeEnv("c_maze", batch_size=[1], step_size=0.1, slide=False)
-    td = stuck.reset(TensorDict(position=torch.tensor([[0.3, 0.1 + 1e-3]]), goal_position=torch.tensor([[0.9, 0.9]]),
+    td = stuck.reset(TensorDict(position=torch.tensor([[0.3, 0.05 + 1e-3]]), goal_position=torch.tensor([[0.9, 0.9]]),
                                 batch_size=[1]))
     td = stuck.step(td.set("action", south_east))["next"]
     assert td["position"][0, 0] == pytest.approx(0.3, abs=2e-3)
@@ -83,13 +83,13 @@ def test_wall_inserted_mid_episode_blocks_open_path():
     td = env.reset(start.clone())
     for _ in range(6):
         td = env.step(td.set("action", east))["next"]
-    assert td["position"][0, 0] > 0.1  # crossed x = 0: open in c_maze
+    assert td["position"][0, 0] > 0.05  # crossed x = 0: open in c_maze
     td = env.reset(start.clone())
     for i in range(6):
         if i == 2:  # switch to four rooms while the episode runs
             env.set_layout("four_rooms")
         td = env.step(td.set("action", east))["next"]
-    assert td["position"][0, 0] < -0.1 + 1e-3  # stopped at the new separation
+    assert td["position"][0, 0] < -0.05 + 1e-3  # stopped at the new separation (x = -0.05)
     assert td["step_count"].item() == 6 and not td["done"].item()
 
 
@@ -203,7 +203,8 @@ def test_exact_geodesic_against_grid_and_euclid(layout):
 
 def test_c_maze_geodesic_known_value():
     d = GeodesicOracle.for_layout("c_maze").distance(np.array([-0.5, 0.5]), np.array([-0.5, -0.5]))
-    assert d == pytest.approx(2 * math.hypot(1.0, 0.4) + 0.2, rel=1e-5)
+    # around the wall's end: (-0.5, 0.5) -> corner (0.5, 0.05) -> (0.5, -0.05) -> (-0.5, -0.5); the wall is 0.1 thick
+    assert d == pytest.approx(2 * math.hypot(1.0, 0.45) + 0.1, rel=1e-5)
     assert MazeEnv("c_maze").geodesic_oracle().distance(torch.zeros(2) + 0.6, torch.zeros(2) - 0.6).item() > 1.6
 
 

@@ -87,6 +87,10 @@ def graph_state(g):
 
 def assert_same_graph(g1, g2):
     for k, v in g1._arrays.items():
+        if k == "vid":  # persistent ids: a row evicted within a batch never got one there, one at a time it did
+            live = g1._arrays["live"]
+            assert np.unique(v[live]).size == live.sum() and np.unique(g2._arrays[k][live]).size == live.sum()
+            continue
         np.testing.assert_array_equal(v, g2._arrays[k], err_msg=k)
     assert (g1._storage == g2._storage).all()
     assert len(g1) == len(g2)
@@ -585,3 +589,79 @@ def test_writer_and_sampler_json_state(tmp_path):
     w2.loads(tmp_path)
     s2.loads(tmp_path)
     assert (w2._cursor, w2._write_count) == (w._cursor, w._write_count) and s2.state_dict() == s.state_dict()
+
+
+# ------------------------------------------------------------------------------------- persistent edge knowledge
+def _strip_graph(**kw):
+    from torchrl.data import TensorDictReplayBuffer
+
+    g = EpisodicMemoryGraph(60, max_degree=4, r_max=0.35, **kw)
+    rb = TensorDictReplayBuffer(storage=g, writer=DensityEvictionWriter(), batch_size=4)
+    x = torch.linspace(0, 1, 11)
+    pts = torch.stack(torch.meshgrid(x, x[:3], indexing="ij"), -1).reshape(-1, 2)
+    rb.extend(TensorDict(observation=pts, embedding=pts.float(), batch_size=[len(pts)]))
+    src, dst, _, _ = g.edge_list(kind="metric")
+    return g, rb, int(src[0]), int(dst[0])
+
+
+def _usable(g, u, v):
+    return bool(g.edge_usable(np.array([u]), np.array([v]))[0])
+
+
+def test_pruned_edges_stay_pruned_through_rebuild_and_dumps(tmp_path):
+    g, _, u, v = _strip_graph()
+    ids = g.vertex_ids([u, v])
+    assert (ids >= 0).all() and g.vertex_ids().unique().numel() == g.num_vertices + 1  # ids unique (+ the -1)
+    g.prune(u, v)
+    assert not _usable(g, u, v) and g.pruned_events == 1 and g.edge_record(u, v) == (1, 0)
+    g.rebuild_metric_edges()
+    assert not _usable(g, u, v)  # a rebuild never brings a failed edge back
+    g.dumps(tmp_path / "g")
+    g2 = EpisodicMemoryGraph(60, max_degree=4, r_max=0.35)
+    g2.loads(tmp_path / "g")
+    g2.rebuild_metric_edges()
+    assert not _usable(g2, u, v) and g2.num_blocked_pairs == 1 and torch.equal(g2.vertex_ids([u, v]), ids)
+    g3 = EpisodicMemoryGraph(60, max_degree=4, r_max=0.35)
+    g3.load_state_dict(g.state_dict())
+    g3.rebuild_metric_edges()
+    assert not _usable(g3, u, v)
+    # a success (here reported by id, as collector workers do) restores it for good
+    assert g.report_traversals(ids[:1], ids[1:], success=True) == 1
+    g.rebuild_metric_edges()
+    assert _usable(g, u, v) and g.restored_events == 1 and g.num_blocked_pairs == 0
+    # without persistent pruning a rebuild relinks the pair (the old behaviour)
+    h, _, u2, v2 = _strip_graph(persistent_pruning=False)
+    h.prune(u2, v2)
+    h.rebuild_metric_edges()
+    assert _usable(h, u2, v2)
+
+
+def test_soft_records_and_eviction_forgets():
+    g, rb, u, v = _strip_graph(fail_threshold=2)
+    g.prune(u, v)
+    g.rebuild_metric_edges()
+    assert _usable(g, u, v) and g.num_blocked_pairs == 0  # one failure of two: still usable
+    g.prune(u, v)
+    assert not _usable(g, u, v) and g.num_blocked_pairs == 1
+    g.rebuild_metric_edges()
+    nb, _, _, _ = g.neighbors(u, include_disabled=True)
+    assert v in nb.tolist() and not _usable(g, u, v)  # soft mode: relinked, but disabled
+    vid_v = int(g.vertex_ids([v]))
+    g.remove_vertex(v)
+    assert g.num_blocked_pairs == 0 and int(g.slots_of([vid_v])) == -1  # evicting a vertex forgets its records
+    # a new vertex in the freed slot gets a new id: no inherited records
+    rb.extend(TensorDict(observation=torch.tensor([[0.5, 0.5]]), embedding=torch.tensor([[0.5, 0.5]]),
+                         batch_size=[1]))
+    assert int(g.vertex_ids().max()) > vid_v
+
+
+def test_snapshot_round_trip_plans_the_same():
+    g, _, u, v = _strip_graph()
+    g.prune(u, v)
+    c = EpisodicMemoryGraph(60, max_degree=4, r_max=0.35, num_masks=3)
+    c.load_snapshot(g.snapshot_arrays(), {k: g.vertex_data(k) for k in ("observation", "embedding")})
+    assert c.num_vertices == g.num_vertices and not _usable(c, u, v)
+    assert torch.equal(c.vertex_ids(), g.vertex_ids())
+    live = g.live_indices()
+    a, b = g.plan(live[:5], live[-5:]), c.plan(live[:5], live[-5:])
+    assert torch.equal(a["path_length"], b["path_length"])

@@ -229,22 +229,21 @@ def test_smoke_maze_pixels(tmp_path):
     assert "value_pearson_r" in summary and "expanded_per_step_uvpn_star" in summary
 
 
-def test_planner_driven_collection(tmp_path):
-    trainer = UVPNTrainer(tiny(tmp_path, algo={"collect": "planner"}))
-    parts = trainer.parts
-    assert parts.collect_policy is parts.plan_policy and parts.plan_policy.policy is None
+@pytest.mark.parametrize("kind", ["single", "multi_sync"])
+def test_planner_driven_collection_reports_back(tmp_path, kind):
+    # every episode follows plans on the workers' snapshot of the graph; their failures come back by vertex id
+    trainer = UVPNTrainer(tiny(tmp_path, iterations=3, collector={"kind": kind},
+                               algo={"planner_collect_fraction": 1.0}))
     summary = trainer.train()
-    follower = parts.plan_policy.policy
-    assert follower is not None
-    # reset after the last iteration's learning: run one more batch by hand to see it act through the collector
-    from torchrl.collectors import Collector
+    assert summary["env_frames"] == 1200
+    rows = {}
+    for name in ("reports_failed", "pruned_edges", "blocked_pairs"):
+        f = tmp_path / "uvpn" / "scalars" / "train" / "graph" / f"{name}.csv"
+        rows[name] = [float(r.split(",")[1]) for r in f.read_text().strip().splitlines()]
+    share = (tmp_path / "uvpn" / "scalars" / "train" / "collect" / "plan_share.csv").read_text().strip().splitlines()
+    assert [float(r.split(",")[1]) for r in share][1:] == [1.0, 1.0]  # the first batch: no graph yet
+    assert sum(rows["reports_failed"]) > 0 and rows["blocked_pairs"][-1] > 0
+    assert trainer.parts.graph.num_blocked_pairs == rows["blocked_pairs"][-1]
+    with pytest.raises(ValueError, match="planner_collect_fraction"):
+        load_config({"algo": {"planner_collect_fraction": 1.5}})
 
-    from uvpn_rl.envs.factory import EnvFactory
-
-    collector = Collector(EnvFactory(trainer.cfg.env), parts.collect_policy, frames_per_batch=200, total_frames=200)
-    batch = next(iter(collector))
-    collector.shutdown()
-    assert follower.plans_made + follower.plans_reused > 0 and batch.numel() == 200
-    assert summary["env_frames"] == 800
-    with pytest.raises(ValueError, match="needs collector.kind='single'"):
-        load_config({"algo": {"collect": "planner"}, "collector": {"kind": "multi_sync"}})

@@ -15,9 +15,10 @@ from . import kernels as K
 from . import search as _search
 from .knn import knn_table
 from .priorities import Priority
+from .records import EdgeRecords
 
 _ARRAY_NAMES = ("nbr", "wgt", "act", "kind", "fail", "dis", "visited", "in_head", "in_next", "in_prev", "live",
-                "density", "free_stack", "free_top", "in_stack", "vert_action", "episode", "step")
+                "density", "free_stack", "free_top", "in_stack", "vert_action", "episode", "step", "vid")
 # edge kind codes (``edge_list(return_kind=True)``, ``neighbors``): metric, trajectory, user (``add_edges``)
 KIND_METRIC, KIND_TRAJECTORY, KIND_USER = 0, 1, 2
 EDGE_KINDS = {"metric": KIND_METRIC, "trajectory": KIND_TRAJECTORY, "user": KIND_USER}
@@ -57,7 +58,8 @@ class EpisodicMemoryGraph(LazyTensorStorage):
     def __init__(self, capacity: int, *, max_degree: int = 16, trajectory_degree: int = 2, r_max: float = math.inf,
                  r_min: float = 0.0, metric: str | Callable = "l2", embedding_key="embedding", episode_key="episode",
                  step_key="step", action_key="action", trajectory_edges: bool = True, fail_threshold: int = 1,
-                 num_masks: int = 1, density_p: float = 2.0, density_eps: float = 1e-6, device="cpu"):
+                 num_masks: int = 1, density_p: float = 2.0, density_eps: float = 1e-6, persistent_pruning: bool = True,
+                 device="cpu"):
         if isinstance(capacity, bool) or not isinstance(capacity, (int, np.integer)) or capacity <= 0:
             raise ValueError(f"capacity must be a positive int, got {capacity!r}")
         for name, v in (("max_degree", max_degree), ("num_masks", num_masks), ("fail_threshold", fail_threshold)):
@@ -90,6 +92,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         self.density_eps = float(density_eps)
         self.edge_version = 0
         self._vertex_version = 0
+        self.persistent_pruning = bool(persistent_pruning)
         self._alloc()
 
     # ------------------------------------------------------------------------------------------------ internals
@@ -110,9 +113,19 @@ class EpisodicMemoryGraph(LazyTensorStorage):
             "free_stack": np.arange(N - 1, -1, -1, dtype=np.int64), "free_top": np.array([N], np.int64),
             "in_stack": np.ones(N, bool), "vert_action": np.full(N, -1, np.int64),
             "episode": np.full(N, -1, np.int64), "step": np.full(N, -1, np.int64),
+            "vid": np.full(N, -1, np.int64),
         }
         self._arrays = a
         self._traj_index = {}
+        self.records = EdgeRecords()
+        self._next_vid = 0
+        self.pruned_events = 0  # edges made unusable by failures (cumulative)
+        self.restored_events = 0  # blocked pairs unblocked by a success (cumulative)
+
+    def _new_vids(self, n: int) -> np.ndarray:
+        v = np.arange(self._next_vid, self._next_vid + n, dtype=np.int64)
+        self._next_vid += int(n)
+        return v
 
     def _bump_edges(self):
         self.edge_version += 1
@@ -292,6 +305,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
             self._traj_index.pop((int(a["episode"][s]), int(a["step"][s])), None)
             a["episode"][s] = -1
             a["step"][s] = -1
+        a["vid"][out[rows]] = self._new_vids(rows.size)
         if ep is not None and st is not None:
             a["episode"][out[rows]] = ep[rows]
             a["step"][out[rows]] = st[rows]
@@ -322,6 +336,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         super().set(st, data, set_cursor=False)
         self._set_last_cursor(st)
         a["live"][slots] = True  # their free-stack entries are skipped lazily
+        a["vid"][slots] = self._new_vids(B)
         ac = self._int_col(data, self.action_key, B)
         if ac is not None:
             a["vert_action"][slots] = ac
@@ -355,12 +370,22 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         sd = super().state_dict()
         sd["graph"] = {k: torch.from_numpy(v.copy()) for k, v in self._arrays.items()}
         sd["graph_meta"] = self._meta()
+        sd["graph_records"] = self.records.to_tensor()
         return sd
 
     def _meta(self):
         return {"capacity": self.capacity, "max_degree": self.max_degree, "trajectory_degree": self.trajectory_degree,
                 "num_masks": self.num_masks, "density_p": self.density_p, "density_eps": self.density_eps,
-                "edge_version": self.edge_version, "r_min": self.r_min, "r_max": self.r_max}
+                "edge_version": self.edge_version, "r_min": self.r_min, "r_max": self.r_max,
+                "next_vid": self._next_vid, "pruned_events": self.pruned_events,
+                "restored_events": self.restored_events, "persistent_pruning": self.persistent_pruning}
+
+    def _load_records(self, meta, records) -> None:
+        self.records.load_tensor(records)
+        self._next_vid = int(meta.get("next_vid", 0))
+        self.pruned_events = int(meta.get("pruned_events", 0))
+        self.restored_events = int(meta.get("restored_events", 0))
+        self.persistent_pruning = bool(meta.get("persistent_pruning", self.persistent_pruning))
 
     def _load_meta_arrays(self, meta, arrays):
         for k in ("capacity", "max_degree", "trajectory_degree", "num_masks"):
@@ -387,6 +412,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
     def load_state_dict(self, state_dict):
         super().load_state_dict(state_dict)
         self._load_meta_arrays(state_dict["graph_meta"], state_dict["graph"])
+        self._load_records(state_dict["graph_meta"], state_dict.get("graph_records", torch.zeros(0, 4)))
         self._ensure_contiguous_storage()
 
     def _ensure_contiguous_storage(self):
@@ -400,7 +426,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         path.mkdir(parents=True, exist_ok=True)
         super().dumps(path)
         import json
-        np.savez(path / "graph_arrays.npz", **self._arrays)
+        np.savez(path / "graph_arrays.npz", **self._arrays, records=self.records.to_tensor().numpy())
         with open(path / "graph_meta.json", "w") as f:
             json.dump(self._meta(), f)
 
@@ -412,6 +438,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
             meta = json.load(f)
         with np.load(path / "graph_arrays.npz") as z:
             self._load_meta_arrays(meta, {k: z[k] for k in _ARRAY_NAMES})
+            self._load_records(meta, z["records"] if "records" in z.files else np.zeros((0, 4), np.int64))
         if self.initialized and self._storage is not None:
             # decouple from the memory-mapped checkpoint files, so in-place kernel writes stay in memory
             self._storage = self._storage.clone()
@@ -517,6 +544,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
                           a["free_stack"], a["free_top"], a["in_stack"], idx)
         a["episode"][idx] = -1
         a["step"][idx] = -1
+        a["vid"][idx] = -1
         self._bump_vertices()
         self._bump_edges()
 
@@ -609,6 +637,8 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         """The agent failed to traverse ``i->j``. Hard (``soft=False``): the edge(s) ``i->j`` are removed.
         Soft: the failure count grows and the edge is disabled once it reaches ``fail_threshold``;
         :meth:`record_success` restores it. ``soft=None`` means soft iff ``fail_threshold > 1``.
+        With ``persistent_pruning`` the failure is also recorded for the vertices' persistent ids (see
+        :mod:`uvpn_rl.graph.records`), so a metric-edge rebuild does not bring the edge back.
         Returns bool ``[E]``: an edge ``i->j`` existed."""
         i, j = self._slots(i, j)
         soft = self.fail_threshold > 1 if soft is None else bool(soft)
@@ -618,14 +648,18 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         for e in range(i.shape[0]):
             ks = np.nonzero(a["nbr"][i[e]] == j[e])[0]
             found[e] = ks.size > 0
+            was_usable = bool((~a["dis"][i[e], ks]).any()) if ks.size else False
+            recorded = self.records.fail(a["vid"][i[e]], a["vid"][j[e]]) if self.persistent_pruning else 0
             for k in ks:
                 if soft:
-                    a["fail"][i[e], k] += 1
+                    a["fail"][i[e], k] = max(a["fail"][i[e], k] + 1, recorded)  # failures survive rebuilds
                     if a["fail"][i[e], k] >= self.fail_threshold:
                         a["dis"][i[e], k] = True
                 else:
                     K._unlink(*self._kargs(), i[e], k)
                     touched.add(int(i[e]))
+            if was_usable and not bool((~a["dis"][i[e]][a["nbr"][i[e]] == j[e]]).any()):
+                self.pruned_events += 1
         for u in touched:
             a["density"][u] = K._row_density(a["nbr"], a["wgt"], self.max_degree, u, self.density_p,
                                              self.density_eps)
@@ -633,20 +667,140 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         return torch.from_numpy(found)
 
     def record_success(self, i, j) -> None:
-        """A traversal of ``i->j`` succeeded: reset its failure count and re-enable it."""
+        """A traversal of ``i->j`` succeeded: reset its failure count and re-enable it (and, with
+        ``persistent_pruning``, unblock the pair's record)."""
         i, j = self._slots(i, j)
         a = self._arrays
         for e in range(i.shape[0]):
             ks = a["nbr"][i[e]] == j[e]
             a["fail"][i[e], ks] = 0
             a["dis"][i[e], ks] = False
+            if self.persistent_pruning and self.records.succeed(a["vid"][i[e]], a["vid"][j[e]]) >= self.fail_threshold:
+                self.restored_events += 1
         self._bump_edges()
+
+    # --------------------------------------------------------------------------------------------- snapshots
+    def snapshot_arrays(self) -> dict[str, torch.Tensor]:
+        """The edge and vertex bookkeeping arrays (all but the visited masks) as fixed-shape tensors (copies):
+        with :meth:`vertex_data` of the keys a planner reads, what :meth:`load_snapshot` needs to plan on a copy
+        of this graph elsewhere (e.g. in a collector worker)."""
+        return {k: torch.from_numpy(v.copy()) for k, v in self._arrays.items() if k != "visited"}
+
+    def load_snapshot(self, arrays: dict, vertex_data: dict) -> None:
+        """Become a copy of a graph from :meth:`snapshot_arrays` and its vertex data ``{key: [capacity, ...]}``
+        (same capacity and degrees). Visited masks are cleared; edge records start empty (a copy reports its
+        traversals back to the original by vertex id)."""
+        for k, v in arrays.items():
+            if k == "visited" or k not in self._arrays:
+                continue
+            v = v.numpy() if isinstance(v, torch.Tensor) else np.asarray(v)
+            if v.shape != self._arrays[k].shape:
+                raise ValueError(f"snapshot array {k!r} has shape {tuple(v.shape)}, expected {self._arrays[k].shape}")
+            self._arrays[k] = np.ascontiguousarray(v.astype(self._arrays[k].dtype, copy=True))
+        self._arrays["visited"][:] = False
+        first = TensorDict({k: torch.as_tensor(v)[0] for k, v in vertex_data.items()}, batch_size=[])
+        if not self.initialized:
+            self._init(first)
+        for k, v in vertex_data.items():
+            v = torch.as_tensor(v)
+            if v.shape[0] != self.capacity:
+                raise ValueError(f"snapshot vertex data {k!r} has {v.shape[0]} rows, expected {self.capacity}")
+            self._storage.set(k, v.clone())
+        self._len = self.capacity
+        self.records = EdgeRecords()
+        self._traj_index = {}
+        self._bump_vertices()
+        self._bump_edges()
+
+    # ------------------------------------------------------------------------------ persistent edge knowledge
+    def vertex_ids(self, index=None) -> torch.Tensor:
+        """Persistent ids of the vertex slots (all, or ``index``); -1 for empty slots. Ids are never reused."""
+        v = torch.from_numpy(self._arrays["vid"].copy())
+        return v if index is None else v[torch.as_tensor(index)]
+
+    def slots_of(self, ids) -> torch.Tensor:
+        """The slot holding each persistent id (-1 where that vertex is no longer in the graph)."""
+        ids = np.asarray(torch.as_tensor(ids).reshape(-1).numpy(), np.int64)
+        a = self._arrays
+        live = np.nonzero(a["live"])[0]
+        out = np.full(ids.shape, -1, np.int64)
+        if live.size and ids.size:
+            vids = a["vid"][live]
+            order = np.argsort(vids)
+            sv = vids[order]
+            pos = np.clip(np.searchsorted(sv, ids), 0, sv.size - 1)
+            hit = sv[pos] == ids
+            out[hit] = live[order][pos[hit]]
+        return torch.from_numpy(out)
+
+    def edge_record(self, i, j) -> tuple[int, int]:
+        """``(failures, successes)`` recorded for traversals of the live vertices ``i -> j``."""
+        i, j = self._slots(i, j)
+        return self.records.get(self._arrays["vid"][i[0]], self._arrays["vid"][j[0]])
+
+    def _forget_dead_records(self) -> None:
+        a = self._arrays
+        self.records.forget_dead(a["vid"][a["live"]])
+
+    def blocked_pairs(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(src, dst)`` slots of the live vertex pairs whose traversal failures currently block their edge."""
+        self._forget_dead_records()
+        rec = self.records.blocked(self.fail_threshold)
+        if not rec:
+            e = torch.zeros(0, dtype=torch.int64)
+            return e, e.clone()
+        ids = torch.tensor([[u, v] for u, v, _ in rec], dtype=torch.int64)
+        src, dst = self.slots_of(ids[:, 0]), self.slots_of(ids[:, 1])
+        ok = (src >= 0) & (dst >= 0)
+        return src[ok], dst[ok]
+
+    @property
+    def num_blocked_pairs(self) -> int:
+        return int(self.blocked_pairs()[0].numel())
+
+    def report_traversals(self, src_ids, dst_ids, success: bool) -> int:
+        """Apply traversals reported by id (e.g. by collector workers acting on a snapshot of this graph):
+        failures prune (and record) ``u -> v``, successes record it (restoring a blocked pair). Pairs whose
+        vertices left the graph are ignored. Returns the number applied."""
+        src, dst = self.slots_of(src_ids), self.slots_of(dst_ids)
+        ok = ((src >= 0) & (dst >= 0) & (src != dst)).numpy()
+        if not ok.any():
+            return 0
+        s, d = src.numpy()[ok], dst.numpy()[ok]
+        if success:
+            self.record_success(s, d)
+        else:
+            self.prune(s, d)
+        return int(ok.sum())
+
+    def _enforce_records(self) -> None:
+        """Blocked pairs keep their metric edges out after a rebuild (hard mode: unlinked; soft: disabled)."""
+        self._forget_dead_records()
+        rec = self.records.blocked(self.fail_threshold)
+        if not rec or not self.persistent_pruning:
+            return
+        ids = torch.tensor([[u, v] for u, v, _ in rec], dtype=torch.int64)
+        src, dst = self.slots_of(ids[:, 0]).numpy(), self.slots_of(ids[:, 1]).numpy()
+        a, M = self._arrays, self.max_degree
+        touched = set()
+        for (_, _, fails), u, v in zip(rec, src, dst):
+            if u < 0 or v < 0:
+                continue
+            for k in np.nonzero(a["nbr"][u, :M] == v)[0]:
+                if self.fail_threshold > 1:
+                    a["dis"][u, k], a["fail"][u, k] = True, fails
+                else:
+                    K._unlink(*self._kargs(), u, k)
+                    touched.add(int(u))
+        for u in touched:
+            a["density"][u] = K._row_density(a["nbr"], a["wgt"], M, u, self.density_p, self.density_eps)
 
     def rebuild_metric_edges(self, embeddings=None, batch_size: int = 1024) -> None:
         """Recompute every metric edge from the (optionally new) embeddings: each live vertex gets its
         ``max_degree`` nearest live vertices within ``(r_min, r_max)``. ``embeddings``: ``[num_vertices, D]``
         aligned with :meth:`live_indices`, or ``[capacity, D]``. Trajectory edge weights are recomputed with the
-        metric; user edges are kept as they are. Metric-edge failure counts and visited flags are reset."""
+        metric; user edges are kept as they are. Metric-edge failure counts and visited flags are reset, but pairs
+        blocked by recorded failures (``persistent_pruning``) stay out: unlinked, or disabled in soft mode."""
         live = self.live_indices()
         if not self.initialized or live.numel() == 0:
             return
@@ -670,6 +824,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         K.link_knn(*self._kargs(), a["live"], a["density"], M, self.density_p, self.density_eps,
                    live.numpy().astype(np.int64), idx_all, d_all, ref.numpy(), self.metric == "l2",
                    self.r_min, self.r_max)
+        self._enforce_records()
         if self.trajectory_degree:
             if self.metric == "l2":
                 K.reweigh_trajectory(a["nbr"], a["wgt"], a["kind"], ref.numpy(), M, M + self.trajectory_degree)

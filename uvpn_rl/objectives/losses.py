@@ -90,6 +90,9 @@ class LocalMetricLoss(_UVPNLossBase):
     * ``"regression"`` (the reference code's objective, plan2vec): ``loss_local = |d(o_t, o_t+1) - step_length|``
       (L1) plus ``loss_hinge = hinge_coef * relu(margin - d(o_i, o'_j))`` on shuffled pairs (a random
       derangement of the batch's next observations), pushing random pairs beyond ``margin``.
+      With ``failure_observation`` / ``failure_other`` in the input (pairs whose traversal failed, e.g. an edge
+      through a wall the agent could not follow), ``loss_failure = failure_coef * relu(margin - d(o_u, o_w))``
+      pushes them beyond ``margin`` too: a blocked move is not a one-step neighbour (paper 2.3).
     * ``"contrastive"`` (noise-contrastive / InfoNCE): logits ``-d(psi(o_i), psi(o'_j)) / temperature`` over the
       batch, cross-entropy with the true successor as positive: ``loss_contrastive``.
 
@@ -105,10 +108,15 @@ class LocalMetricLoss(_UVPNLossBase):
         Attributes:
             observation (NestedKey): o_t. Defaults to ``"observation"``.
             next_observation (NestedKey): o_t+1. Defaults to ``("next", "observation")``.
+            failure_observation (NestedKey): optional; start observations of failed traversals. Defaults to
+                ``"failure_observation"``.
+            failure_other (NestedKey): optional; their end observations. Defaults to ``"failure_other"``.
         """
 
         observation: NestedKey = "observation"
         next_observation: NestedKey = ("next", "observation")
+        failure_observation: NestedKey = "failure_observation"
+        failure_other: NestedKey = "failure_other"
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
@@ -119,7 +127,8 @@ class LocalMetricLoss(_UVPNLossBase):
     OBJECTIVES = ("regression", "contrastive")
 
     def __init__(self, local_metric: LocalMetric, *, objective: str = "regression", step_length: float = 1.0,
-                 margin: float = 2.0, hinge_coef: float = 1.0, temperature: float = 1.0, reduction: str = "mean"):
+                 margin: float = 2.0, hinge_coef: float = 1.0, temperature: float = 1.0, failure_coef: float = 1.0,
+                 reduction: str = "mean"):
         super().__init__()
         if objective not in self.OBJECTIVES:
             raise ValueError(f"unknown local-metric objective {objective!r}; expected one of {self.OBJECTIVES}")
@@ -128,6 +137,9 @@ class LocalMetricLoss(_UVPNLossBase):
         self.objective = objective
         self.step_length, self.margin, self.hinge_coef = float(step_length), float(margin), float(hinge_coef)
         self.temperature = float(temperature)
+        if not failure_coef >= 0:
+            raise ValueError(f"failure_coef must be >= 0, got {failure_coef}")
+        self.failure_coef = float(failure_coef)
         self.reduction = check_reduction(reduction)
         self.convert_to_functional(local_metric, "local_metric")
 
@@ -173,6 +185,15 @@ class LocalMetricLoss(_UVPNLossBase):
                 d_neg = d_all[off]
                 out = TensorDict(loss_contrastive=reduce(ce, self.reduction),
                                  accuracy=(logits.argmax(-1) == labels).float().mean().detach())
+            fo = tensordict.get(k.failure_observation, None)
+            if fo is not None and self.failure_coef > 0:
+                fw = get_key(tensordict, k.failure_other, "LocalMetricLoss")
+                check_same_shape(fo, fw, str(k.failure_observation), str(k.failure_other))
+                fo, fw = fo.reshape(-1, *obs.shape[1:]), fw.reshape(-1, *obs.shape[1:])
+                zf = self.local_metric.embed(torch.stack([fo, fw]))
+                d_fail = self.local_metric.distance_from_embeddings(zf[0], zf[1])
+                out.set("loss_failure", self.failure_coef * reduce(F.relu(self.margin - d_fail), self.reduction))
+                out.set("distance_failed", d_fail.detach().mean())
         out.set("distance_pos", d_pos.detach().mean())
         out.set("distance_neg", d_neg.detach().mean())
         return out

@@ -61,7 +61,7 @@ def make_planner(cfg: Any, graph: EpisodicMemoryGraph, embed, *, value=None, pri
                         vertex_observation_key=observation_key, chunk_size=chunk_size)
 
 
-def make_plan_following(cfg: Any, planner: GraphPlanner, low_level, *, num_envs: int,
+def make_plan_following(cfg: Any, planner: GraphPlanner, low_level, *, num_envs: int, active_key=None,
                         **overrides) -> PlanFollowingPolicy:
     """A :class:`PlanFollowingPolicy` over ``planner`` from the ``planner`` slice; ``overrides`` replace single
     arguments (e.g. ``prune=False``). ``low_level``: the network :attr:`PlannerConfig.low_level` names."""
@@ -73,4 +73,4 @@ def make_plan_following(cfg: Any, planner: GraphPlanner, low_level, *, num_envs:
     if unknown:
         raise ValueError(f"unknown plan-following arguments {unknown}; expected some of {sorted(kwargs)}")
     kwargs.update(overrides)
-    return PlanFollowingPolicy(planner, low_level, num_envs=num_envs, **kwargs)
+    return PlanFollowingPolicy(planner, low_level, num_envs=num_envs, active_key=active_key, **kwargs)

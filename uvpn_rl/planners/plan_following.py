@@ -53,7 +53,7 @@ class PlanFollowingPolicy(TensorDictModuleBase):
                  fail_steps: int = 4, reach_radius: float = 0.5, horizon: float = 0.0, stall_steps: int = 0,
                  prune: bool = True, prune_radius: float = 0.0, evict_after: int = 0,
                  soft_prune: bool = False, cache_plans: bool = True, mark_visited: bool = True,
-                 action_key: NestedKey = "action") -> None:
+                 action_key: NestedKey = "action", active_key: NestedKey | None = None) -> None:
         super().__init__()
         if planner.graph.num_masks < num_envs:
             raise ValueError(f"the graph has {planner.graph.num_masks} visited-edge masks, fewer than "
@@ -70,6 +70,7 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         self.in_keys = list(planner.in_keys)
         self.out_keys = list(planner.out_keys) + [action_key, "edges_pruned", "plan_reused"]
         self.action_key = action_key
+        self.active_key = active_key
         self.reset_state()
 
     def reset_state(self) -> None:
@@ -89,6 +90,7 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         self.vertices_evicted = 0
         self._vertex_failures = {}
         self.last_pruned = []
+        self.last_reached = []
 
     def _prune(self, u: int, w: int) -> int:
         """Prune ``u -> w`` and, with ``prune_radius``, every other out-edge of ``u`` whose end lies within that
@@ -149,9 +151,19 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         if n != self.num_envs or tensordict.batch_dims != 1:
             raise ValueError(f"PlanFollowingPolicy expects a batch [{self.num_envs}], got {list(tensordict.batch_size)}")
         self._reset_rows_with_new_goal(goal)  # 0. goal changed -> reset the row
+        active = np.ones(n, bool)
+        if self.active_key is not None and tensordict.get(self.active_key, None) is not None:
+            active = tensordict.get(self.active_key).reshape(n).numpy().astype(bool)
+            idle = np.nonzero(~active)[0]  # rows acting otherwise: no target edge, no plan, no clock
+            self._wp[idle], self._src[idle], self._since[idle] = -1, -1, 0
+            self._best[idle], self._stall[idle] = np.inf, 0
+            for b in idle:
+                self._paths[b] = None
+        self._active = active
         s, g = planner.localize(obs).numpy(), planner.localize(goal).numpy()
         pruned = np.zeros(n, np.int64)
         self.last_pruned: list[tuple[int, int]] = []  # (u, w) pruned at this step
+        self.last_reached: list[tuple[int, int]] = []  # (u, w) traversed at this step
         evicted_before = self.vertices_evicted
         self._check_progress(obs, s, pruned)  # 1-3. progress on the current target edge
         if self.vertices_evicted != evicted_before:  # a vertex was removed: localise again
@@ -221,6 +233,8 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         for b, ok in zip(rows, reached):
             u, w = int(self._src[b]), int(self._wp[b])
             if ok:
+                if u >= 0 and u != w:
+                    self.last_reached.append((u, w))
                 if self.mark_visited and u >= 0 and u != w and self._edge_ok(np.array([u]), np.array([w]))[0]:
                     graph.mark_visited(u, w, mask_id=int(b))
                     if self.soft_prune:
@@ -239,6 +253,8 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         paths: list[np.ndarray | None] = [None] * n
         need = []
         for b in range(n):
+            if not self._active[b]:
+                continue
             rest = self._reusable(b, int(s[b])) if self.cache_plans else None
             if rest is not None and rest[-1] == g[b]:
                 paths[b] = rest

@@ -10,7 +10,7 @@ from tensordict.utils import NestedKey
 
 from .._config import Choice
 
-__all__ = ["GoalReachingPolicy", "ExploringPlanPolicy", "Baseline", "make_baseline_policy", "BASELINES"]
+__all__ = ["GoalReachingPolicy", "Baseline", "make_baseline_policy", "BASELINES"]
 
 
 class Baseline(Choice):
@@ -91,35 +91,3 @@ def make_baseline_policy(name: str, *, advantage=None, goal_policy=None, inverse
     if name != "random" and heads[name] is None:
         raise ValueError(f"policy {name!r} needs its network, which was not given")
     return GoalReachingPolicy(heads[name.value], num_actions, **kwargs)
-
-
-class ExploringPlanPolicy(TensorDictModuleBase):
-    """A collection policy driven by the planner: a :class:`PlanFollowingPolicy` (set later through
-    :attr:`policy`, once the graph holds vertices) with epsilon-uniform actions; uniform until then.
-
-    It keeps live state (the shared graph, per-row plans), so it runs in the collecting process: use it with an
-    in-process collector (``Collector``), not with worker processes.
-    """
-
-    def __init__(self, num_actions: int, *, epsilon: float = 0.1, observation_key: NestedKey = "observation",
-                 goal_key: NestedKey = "goal", action_key: NestedKey = "action") -> None:
-        super().__init__()
-        if not 0.0 <= epsilon <= 1.0:
-            raise ValueError(f"epsilon must be in [0, 1], got {epsilon!r}")
-        self.num_actions, self.epsilon = int(num_actions), float(epsilon)
-        self.policy: TensorDictModuleBase | None = None
-        self.in_keys = [observation_key, goal_key]
-        self.out_keys = [action_key]
-
-    @torch.no_grad()
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        shape = tensordict.batch_size
-        key = self.out_keys[0]
-        if self.policy is None:
-            return tensordict.set(key, torch.randint(self.num_actions, shape))
-        out = self.policy(tensordict.copy())
-        action = out.get(key)
-        if self.epsilon > 0:
-            rand = torch.rand(shape) < self.epsilon
-            action = torch.where(rand, torch.randint(self.num_actions, shape), action)
-        return tensordict.set(key, action)

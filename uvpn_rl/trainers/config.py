@@ -19,14 +19,14 @@ from dataclasses import dataclass, field
 from typing import Any, List, Optional
 
 from .._config import Choice, as_config, check
-from ..collectors import CollectorConfig, CollectorKind
-from ..envs.factory import ActionMode, EnvConfig, EnvKind
+from ..collectors import CollectorConfig
+from ..envs.factory import ActionMode, EnvConfig
 from ..graph import Priority, WriterKind
 from ..modules import Encoder
 from ..objectives import GREDLoss, LocalMetricLoss
 from ..planners.factory import LowLevel, PlannerConfig
 
-__all__ = ["Algo", "Collect", "LowLevel", "LoggerBackend", "EvalPairs", "GraphConfig", "ReplayConfig",
+__all__ = ["Algo", "LowLevel", "LoggerBackend", "EvalPairs", "GraphConfig", "ReplayConfig",
            "PlannerConfig", "AlgoConfig", "LoggerConfig", "EvalConfig", "TrainConfig", "load_config",
            "register_configs"]
 
@@ -36,13 +36,6 @@ class Algo(Choice):
 
     uvpn = "uvpn"  # softmax(beta A) of the UVPN advantage head (Eq. 2-4)
     gred = "gred"  # the GRED goal policy (goal-relabelled expert distillation, paper 2.5)
-
-
-class Collect(Choice):
-    """Who acts while collecting (``algo.collect``)."""
-
-    learned = "learned"  # the algo's policy, synced to the collector's workers
-    planner = "planner"  # plan following on the live graph (in-process collector)
 
 
 class LoggerBackend(Choice):
@@ -79,6 +72,7 @@ class GraphConfig:
     min_target_distance: float = 0.0  # value distillation: drop pairs closer than this (let the graph supervise)
     insert_per_iteration: int = 4000  # at most this many new transitions are offered to the graph per iteration
     embed_batch_size: int = 4096  # vertices embedded per network call (metric refresh, planner value cache)
+    persistent_pruning: bool = True  # failed traversals are remembered by vertex id: rebuilds never bring them back
 
     def __post_init__(self) -> None:
         self.writer = WriterKind.parse(self.writer, "graph.writer")
@@ -108,8 +102,9 @@ class AlgoConfig:
     """Networks, losses and optimisation (``algo``; its options are the algorithms)."""
 
     name: Algo = Algo.uvpn  # uvpn (collect with softmax(beta A)) | gred (collect with the GRED policy)
-    collect: Collect = Collect.learned  # learned (the algo's policy, synced to workers) | planner (plan following;
-    #                                     the graph lives in this process, so it needs collector.kind=single)
+    planner_collect_fraction: float = 0.5  # share of collected episodes that follow plans on a snapshot of the
+    #                                        graph (pruning it, reporting failures back); the rest: the algo's policy
+    failure_coef: float = 1.0  # local metric: hinge pushing the ends of failed traversals beyond the margin
     encoder: Encoder = Encoder.mlp  # mlp | conv | resnet18 (pixel observations; state observations use mlp)
     hidden: int = 256  # width of the MLP encoders
     metric_dim: int = 32  # local-metric embedding size (cached per vertex)
@@ -134,7 +129,10 @@ class AlgoConfig:
     target_tau: float = 0.01  # soft-update rate of the target network
 
     def __post_init__(self) -> None:
-        self.name, self.collect = Algo.parse(self.name, "algo.name"), Collect.parse(self.collect, "algo.collect")
+        self.name = Algo.parse(self.name, "algo.name")
+        check(0.0 <= self.planner_collect_fraction <= 1.0,
+              f"algo.planner_collect_fraction must be in [0, 1], got {self.planner_collect_fraction}")
+        check(self.failure_coef >= 0, f"algo.failure_coef must be >= 0, got {self.failure_coef}")
         self.encoder = Encoder.parse(self.encoder, "algo.encoder")
         self.metric_objective = MetricObjective.parse(self.metric_objective, "algo.metric_objective")
         self.gred_relabel = GREDRelabel.parse(self.gred_relabel, "algo.gred_relabel")
@@ -209,12 +207,6 @@ class TrainConfig:
         check(self.collector.total_frames is None,
               f"collector.total_frames={self.collector.total_frames} is not used by the trainer: iterations rules "
               f"(iterations x collector.frames_per_batch frames); leave collector.total_frames null")
-        check(self.algo.collect != Collect.planner or self.collector.kind == CollectorKind.single,
-              f"algo.collect='planner' acts on the trainer's live graph, so it needs collector.kind='single' (got "
-              f"{self.collector.kind!r}); worker processes collect with algo.collect='learned'")
-        check(self.algo.collect != Collect.planner or self.env.kind == EnvKind.maze,
-              f"algo.collect='planner' follows plans for a batch of episodes, which needs the batched Maze (env.kind="
-              f"{self.env.kind!r})")
         check(self.env.action_mode == ActionMode.discrete,
               f"the trainer needs a discrete action set (env.action_mode={self.env.action_mode!r})")
         check(not (self.algo.value_steps == 0 and self.planner.priority.heuristic == "value"),

@@ -34,13 +34,16 @@ class Memory:
 
     def __init__(self, graph_rb: TensorDictReplayBuffer, replay: TensorDictReplayBuffer,
                  path_sampler: GoalPairSampler, *, observation_key="observation", goal_key="goal",
-                 insert_per_iteration: int = 4000, embed_batch_size: int = 4096) -> None:
+                 insert_per_iteration: int = 4000, embed_batch_size: int = 4096,
+                 failure_capacity: int = 20_000) -> None:
         if not isinstance(graph_rb.storage, EpisodicMemoryGraph):
             raise TypeError(f"graph_rb must store into an EpisodicMemoryGraph, got {type(graph_rb.storage).__name__}")
         self.graph_rb, self.replay, self.path_sampler = graph_rb, replay, path_sampler
         self.obs_key, self.goal_key = observation_key, goal_key
         self.insert_per_iteration = int(insert_per_iteration)
         self.embed_batch_size = int(embed_batch_size)
+        # observations at both ends of failed traversals (negatives for the local metric), a FIFO ring
+        self.failures = TensorDictReplayBuffer(storage=LazyTensorStorage(int(failure_capacity)))
 
     @classmethod
     def from_config(cls, graph_cfg, replay_cfg, *, num_masks: int, batch_size: int, observation_key="observation",
@@ -51,7 +54,8 @@ class Memory:
         g = graph_cfg
         graph = EpisodicMemoryGraph(g.capacity, max_degree=g.max_degree, trajectory_degree=g.trajectory_degree,
                                     r_max=g.r_max, r_min=g.r_min, fail_threshold=g.fail_threshold,
-                                    num_masks=num_masks, density_p=g.density_p)
+                                    num_masks=num_masks, density_p=g.density_p,
+                                    persistent_pruning=g.persistent_pruning)
         writer = g.writer.make(p=g.density_p, r_min=g.r_min)
         graph_rb = TensorDictReplayBuffer(storage=graph, writer=writer,
                                           sampler=GoalPairSampler(min_distance=g.min_target_distance),
@@ -106,10 +110,43 @@ class Memory:
         emb = graph.embed_vertices(embed, self.obs_key, self.embed_batch_size, index=graph.live_indices())
         graph.rebuild_metric_edges(embeddings=emb.float())
 
+    def apply_reports(self, batch: TensorDictBase) -> dict:
+        """Apply the traversal reports of plan-following rows (``("graph_report", ...)`` keys, persistent vertex
+        ids, -1 padded) to the graph: failures prune and are remembered, completed traversals are recorded as
+        successes. The observations at both ends of each failure join :attr:`failures`. Returns counts."""
+        if ("graph_report", "failed_src") not in batch.keys(True):
+            return {"reports_failed": 0, "reports_reached": 0}
+        graph = self.graph
+        fs, fd = batch["graph_report", "failed_src"].reshape(-1), batch["graph_report", "failed_dst"].reshape(-1)
+        ok = (fs >= 0) & (fd >= 0)
+        fs, fd = fs[ok], fd[ok]
+        if fs.numel():
+            su, sw = graph.slots_of(fs), graph.slots_of(fd)
+            known = (su >= 0) & (sw >= 0)
+            if known.any():
+                self.failures.extend(TensorDict(
+                    {"failure_observation": graph.vertex_data(self.obs_key, su[known]),
+                     "failure_other": graph.vertex_data(self.obs_key, sw[known])}, batch_size=[int(known.sum())]))
+            graph.report_traversals(fs, fd, success=False)
+        rs, rd = batch["graph_report", "reached_src"].reshape(-1), batch["graph_report", "reached_dst"].reshape(-1)
+        ok_r = (rs >= 0) & (rd >= 0)
+        if ok_r.any():
+            graph.report_traversals(rs[ok_r], rd[ok_r], success=True)
+        return {"reports_failed": int(fs.numel()), "reports_reached": int(ok_r.sum())}
+
     # ------------------------------------------------------------------------------------------- batches
     def transitions(self) -> TensorDictBase:
         """A batch of stored transitions (local metric, UVPN, inverse model)."""
         return self.replay.sample()
+
+    def metric_batch(self) -> TensorDictBase:
+        """Transitions plus, once any traversal failed, as many failed pairs (``failure_observation``,
+        ``failure_other``): the local metric's positives and the failures' negatives."""
+        td = self.replay.sample()
+        if len(self.failures) == 0:
+            return td
+        f = self.failures.sample(td.batch_size[0])
+        return td.update(f.select("failure_observation", "failure_other"))
 
     def value_batch(self) -> TensorDict:
         """Start / goal observations with the graph shortest-path length between them (Eq. 1 targets)."""
@@ -146,9 +183,10 @@ class Memory:
     # ------------------------------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:
         return {"graph": self.graph.state_dict(), "graph_writer": self.graph_rb.writer.state_dict(),
-                "replay": self.replay.state_dict()}
+                "replay": self.replay.state_dict(), "failures": self.failures.state_dict()}
 
     def load_state_dict(self, sd: dict) -> None:
         self.graph.load_state_dict(sd["graph"])
         self.graph_rb.writer.load_state_dict(sd["graph_writer"])
         self.replay.load_state_dict(sd["replay"])
+        self.failures.load_state_dict(sd["failures"])

@@ -5,7 +5,7 @@
     nets = make_networks(cfg.algo, spec)
     memory = make_memory(cfg.graph, cfg.replay, spec, num_masks=..., batch_size=cfg.algo.batch_size)
     losses = make_losses(cfg.algo, nets, spec, memory)            # name -> LossEntry (loss, optimiser, batch, hook)
-    policy, plan_policy = make_policies(cfg.algo, nets, spec)
+    policy, collect_policy = make_policies(cfg.algo, cfg.planner, nets, spec, memory.graph)
     planner = make_planner(cfg.planner, memory.graph, nets.metric, value=nets.value, ...)
 
 The trainer (:class:`~uvpn_rl.trainers.UVPNTrainer`) is a loop over these parts; evaluation and the experiments
@@ -26,10 +26,11 @@ from torchrl.objectives import LossModule
 from ..envs.factory import ObsMode, make_env
 from ..modules import AdvantageHead, DistanceValue, GoalPolicy, InverseModel, LocalMetric, make_encoder
 from ..objectives import GREDLoss, InverseModelLoss, LocalMetricLoss, UVPNLoss, ValueDistillationLoss
-from ..planners import ExploringPlanPolicy, GoalReachingPolicy, GraphPlanner, PlanFollowingPolicy
+from ..planners import (FollowerFactory, GoalReachingPolicy, GraphMirror, GraphPlanner, PlanCollectionPolicy,
+                        PlanFollowingPolicy)
 from ..planners import make_plan_following as _make_plan_following
 from ..planners import make_planner as _make_planner
-from .config import Algo, Collect, LowLevel, TrainConfig
+from .config import Algo, LowLevel, TrainConfig
 from .memory import Memory
 
 __all__ = ["EnvSpec", "Networks", "LossEntry", "Parts", "make_env_spec", "make_networks", "make_memory",
@@ -44,6 +45,7 @@ class EnvSpec:
     obs_key: str
     goal_key: str
     obs_shape: tuple
+    obs_dtype: torch.dtype
     num_actions: int
     step_size: float
     pixels: bool
@@ -60,6 +62,7 @@ def make_env_spec(env_cfg) -> EnvSpec:
     obs_key, goal_key = ("pixels", "goal_pixels") if pixels else ("observation", "goal")
     spec = EnvSpec(obs_key=obs_key, goal_key=goal_key,
                    obs_shape=tuple(probe.observation_spec[obs_key].shape[len(probe.batch_size):]),
+                   obs_dtype=probe.observation_spec[obs_key].dtype,
                    num_actions=int(probe.action_spec.space.n), step_size=float(getattr(probe, "step_size", 1.0)),
                    pixels=pixels)
     probe.close()
@@ -122,7 +125,7 @@ def make_losses(algo_cfg, nets: Networks, spec: EnvSpec, memory: Memory) -> dict
     a = algo_cfg
     o, g, nxt = spec.obs_key, spec.goal_key, spec.next_obs_key
     losses = {
-        "metric": LocalMetricLoss(nets.metric, objective=a.metric_objective.value),
+        "metric": LocalMetricLoss(nets.metric, objective=a.metric_objective.value, failure_coef=a.failure_coef),
         "value": ValueDistillationLoss(nets.value),
         "uvpn": UVPNLoss(nets.advantage, nets.value, beta=a.beta, advantage_clip=a.advantage_clip,
                          min_step_cost=a.min_step_cost, target_value_network=a.target_value, relabel_goals=True),
@@ -144,23 +147,31 @@ def make_losses(algo_cfg, nets: Networks, spec: EnvSpec, memory: Memory) -> dict
         target_update = SoftUpdate(losses["uvpn"], tau=a.target_tau).step
     steps = {"metric": a.metric_steps, "value": a.value_steps, "uvpn": a.uvpn_steps, "inverse": a.inverse_steps,
              "gred": a.gred_steps}
-    batches = {"metric": memory.transitions, "value": memory.value_batch, "uvpn": memory.transitions,
+    batches = {"metric": memory.metric_batch, "value": memory.value_batch, "uvpn": memory.transitions,
                "inverse": memory.transitions, "gred": lambda: memory.path_batch(a.gred_paths, a.gred_spacing)}
     return {k: LossEntry(losses[k], optims[k], steps[k], batches[k], target_update if k == "uvpn" else None)
             for k in losses}
 
 
 # --------------------------------------------------------------------------------------------------- policies
-def make_policies(algo_cfg, nets: Networks, spec: EnvSpec) -> tuple[GoalReachingPolicy, ExploringPlanPolicy]:
-    """The learned collection policy (the algo's head, uniform until the first learn phase) and the
-    planner-driven one (its plan following is attached once the graph holds vertices)."""
+def make_policies(algo_cfg, planner_cfg, nets: Networks, spec: EnvSpec, graph,
+                  chunk_size: int = 4096) -> tuple[GoalReachingPolicy, PlanCollectionPolicy]:
+    """The learned policy (the algo's head: softmax(beta A) or GRED; uniform until the first learn phase) and the
+    collection policy around it: a share ``algo.planner_collect_fraction`` of the episodes follows plans on a
+    mirrored snapshot of ``graph`` (see :mod:`uvpn_rl.planners.collection`)."""
     a = algo_cfg
     head = nets.advantage if a.name == Algo.uvpn else nets.goal_policy
     policy = GoalReachingPolicy(head, spec.num_actions, beta=a.beta, sample=True, epsilon=1.0,
                                 observation_key=spec.obs_key, goal_key=spec.goal_key)
-    plan_policy = ExploringPlanPolicy(spec.num_actions, epsilon=a.explore_epsilon, observation_key=spec.obs_key,
-                                      goal_key=spec.goal_key)
-    return policy, plan_policy
+    mirror = GraphMirror(graph, {spec.obs_key: (spec.obs_shape, spec.obs_dtype),
+                                 graph.embedding_key: ((a.metric_dim,), torch.float32)})
+    low = nets.inverse if planner_cfg.low_level == LowLevel.inverse else nets.advantage
+    follower = FollowerFactory(planner_cfg, nets.metric, nets.value, low, observation_key=spec.obs_key,
+                               goal_key=spec.goal_key, chunk_size=chunk_size)
+    collect = PlanCollectionPolicy(policy, mirror, follower, fraction=a.planner_collect_fraction,
+                                   epsilon=a.explore_epsilon,
+                                   networks={"metric": nets.metric, "value": nets.value, "low_level": low})
+    return policy, collect
 
 
 # ---------------------------------------------------------------------------------------------------- logger
@@ -188,16 +199,11 @@ class Parts:
     memory: Memory
     losses: dict = field(default_factory=dict)
     policy: GoalReachingPolicy | None = None
-    plan_policy: ExploringPlanPolicy | None = None
+    collect_policy: PlanCollectionPolicy | None = None  # what the collector runs (wraps ``policy``)
 
     @property
     def graph(self):
         return self.memory.graph
-
-    @property
-    def collect_policy(self):
-        """What the collector runs: the learned policy, or the planner-driven one (``algo.collect``)."""
-        return self.plan_policy if self.cfg.algo.collect == Collect.planner else self.policy
 
     def low_level(self) -> nn.Module:
         """The plan follower's waypoint -> action network (``planner.low_level``)."""
@@ -223,5 +229,6 @@ def make_parts(cfg: TrainConfig) -> Parts:
     memory = make_memory(cfg.graph, cfg.replay, spec, num_masks=max(cfg.eval.num_pairs, cfg.env.num_envs, 1),
                          batch_size=cfg.algo.batch_size)
     losses = make_losses(cfg.algo, nets, spec, memory)
-    policy, plan_policy = make_policies(cfg.algo, nets, spec)
-    return Parts(cfg, spec, nets, memory, losses, policy, plan_policy)
+    policy, collect_policy = make_policies(cfg.algo, cfg.planner, nets, spec, memory.graph,
+                                           chunk_size=cfg.graph.embed_batch_size)
+    return Parts(cfg, spec, nets, memory, losses, policy, collect_policy)

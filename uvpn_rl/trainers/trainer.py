@@ -35,7 +35,7 @@ from .._timing import Timer
 from ..collectors import make_collector, shutdown
 from ..envs.factory import EnvFactory
 from . import checkpoint as ckpt
-from .config import Collect, TrainConfig, load_config
+from .config import TrainConfig, load_config
 from .evaluation import evaluate
 from .parts import Parts, make_logger, make_parts
 
@@ -149,10 +149,13 @@ class UVPNTrainer:
         """Steps 2-5 of one iteration on a collected batch; returns the iteration's training metrics."""
         p, n, t = self.parts, self.counters, self.timer
         metrics: dict = {}
-        with t("store"):  # 2. replay buffer + graph insertion
+        graph = p.graph
+        pruned0, restored0 = graph.pruned_events, graph.restored_events
+        with t("store"):  # 2. replay buffer + graph insertion; the plan followers' traversal reports
             frames, max_episode = p.memory.store(batch, p.nets.metric.embed, episode_offset=self._episode_offset)
             n.env_frames += frames
             n.max_episode = max(n.max_episode, max_episode)
+            reports = p.memory.apply_reports(batch)
         for phase, names in _PHASES:
             with t(phase):
                 for name in names:
@@ -160,12 +163,15 @@ class UVPNTrainer:
                 if phase == "metric":
                     p.memory.refresh(p.nets.metric.embed)  # 3. embeddings + metric edges
         p.policy.epsilon = self.cfg.algo.explore_epsilon
-        if self.cfg.algo.collect == Collect.planner:  # think: the next batch follows plans on this graph
-            if p.plan_policy.policy is None:
-                p.plan_policy.policy = p.plan_following(self.cfg.env.num_envs)
-            p.plan_policy.policy.reset_state()  # new vertices and edges: drop cached plans
-            p.plan_policy.policy.planner.refresh()  # the value net changed: re-embed the vertices
-        metrics["train/graph_edges"] = p.graph.num_edges()
+        p.collect_policy.mirror.capture(graph)  # think: the next batch follows plans on this graph
+        metrics.update({"train/graph_edges": graph.num_edges(),
+                        "train/graph/pruned_edges": graph.pruned_events - pruned0,
+                        "train/graph/restored_edges": graph.restored_events - restored0,
+                        "train/graph/blocked_pairs": graph.num_blocked_pairs,
+                        "train/graph/reports_failed": reports["reports_failed"],
+                        "train/graph/reports_reached": reports["reports_reached"]})
+        if "plan_row" in batch.keys():
+            metrics["train/collect/plan_share"] = float(batch["plan_row"].float().mean())
         return metrics
 
     def fit(self, name: str) -> dict:
@@ -204,7 +210,7 @@ class UVPNTrainer:
             "nets": {k: e.loss.state_dict() for k, e in p.losses.items()},
             "optims": {k: e.optimizer.state_dict() for k, e in p.losses.items()},
             **p.memory.state_dict(),
-            "policy": p.policy.state_dict(),
+            "policy": p.collect_policy.state_dict(),  # the learned policy, the networks and the graph mirror
             "counters": dataclasses.asdict(self.counters),
             "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()},
             "config": dataclasses.asdict(self.cfg),
@@ -216,10 +222,8 @@ class UVPNTrainer:
             e.loss.load_state_dict(sd["nets"][k])
             e.optimizer.load_state_dict(sd["optims"][k])
         p.memory.load_state_dict(sd)
-        p.policy.load_state_dict(sd["policy"])
+        p.collect_policy.load_state_dict(sd["policy"])
         self.counters = Counters(**sd["counters"])
-        if self.cfg.algo.collect == Collect.planner and self.counters.iteration > 0:
-            p.plan_policy.policy = p.plan_following(self.cfg.env.num_envs)
         torch.set_rng_state(sd["rng"]["torch"])
         np.random.set_state(sd["rng"]["numpy"])
         random.setstate(sd["rng"]["python"])

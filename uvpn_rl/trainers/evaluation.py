@@ -7,7 +7,12 @@
   in arena units, so the relative error uses the least-squares scale ``s = <V, d> / <V, V>``:
   ``mean |s V - d| / d`` over pairs with ``d`` above one step;
 * planning cost per priority on the evaluation pairs: nodes expanded / generated per step of the returned path,
-  and the path length relative to Dijkstra's.
+  and the path length relative to Dijkstra's;
+* success against the step budget (paper Fig. 7): ``success_at_<k>_<policy>`` for ``k`` in :data:`SUCCESS_AT`,
+  the share of episodes that reached the goal within ``min(k, eval.max_steps)`` steps;
+* graph quality: ``graph/wall_crossing_edges``, the share of enabled metric edges whose straight segment between
+  the two vertices' true positions crosses a wall (:func:`wall_crossing_share`; NaN off the Maze), and
+  ``graph/metric_edges``, their number, both measured on the graph as it is when ``evaluate`` is called.
 
 Evaluation does not change the run's graph: edges pruned by the planner during evaluation are restored.
 """
@@ -29,7 +34,81 @@ from ..planners import Baseline, make_baseline_policy
 if TYPE_CHECKING:  # pragma: no cover
     from .parts import Parts
 
-__all__ = ["evaluate", "maze_eval_pairs", "run_episodes", "planning_cost"]
+__all__ = ["evaluate", "maze_eval_pairs", "run_episodes", "planning_cost", "wall_crossing_share",
+           "graph_wall_stats", "success_curve", "success_at_k", "SUCCESS_AT"]
+
+#: Step budgets of the flat ``success_at_<k>_<policy>`` figures (each capped to ``eval.max_steps``).
+SUCCESS_AT = (25, 50, 100)
+
+
+def wall_crossing_share(graph, walls, chunk: int = 65536) -> tuple[float, int]:
+    """``(share, count)``: ``count`` enabled (not soft-disabled) directed metric edges of ``graph``, and the share
+    of them whose straight segment between the two vertices' stored ``"position"`` crosses the open interior of
+    a wall of ``walls`` (``[W, 4]`` ``x0, y0, x1, y1``; numpy or torch), by
+    :func:`uvpn_rl.envs.geodesic.segment_blocked` (touching a wall's boundary does not count). ``share`` is NaN
+    when there is no such edge or the graph stores no ``"position"``. Trajectory / user edges are ignored."""
+    from ..envs.geodesic import segment_blocked
+
+    if graph.num_vertices == 0:
+        return float("nan"), 0
+    src, dst, _, _ = graph.edge_list(include_disabled=False, kind="metric")
+    count = int(src.numel())
+    if count == 0 or not graph.has_vertex_key("position"):
+        return float("nan"), count
+    pos = graph.vertex_data("position").detach().cpu().to(torch.float64).numpy().reshape(-1, 2)
+    w = walls.detach().cpu().double().numpy() if isinstance(walls, torch.Tensor) else np.asarray(walls, np.float64)
+    w = w.reshape(-1, 4)
+    s, d = src.numpy(), dst.numpy()
+    crossing = 0
+    for i in range(0, count, chunk):  # bounded [chunk, W] temporaries
+        crossing += int(segment_blocked(pos[s[i:i + chunk]], pos[d[i:i + chunk]], w).sum())
+    return crossing / count, count
+
+
+def graph_wall_stats(parts: "Parts", walls=None) -> dict:
+    """``{"graph/wall_crossing_edges": share, "graph/metric_edges": count}`` of :func:`wall_crossing_share` on the
+    run's graph; cheap (no env is built). ``walls`` defaults to the config's maze layout (pass the env's
+    ``walls`` when they changed during the run); the share is NaN off the Maze or without vertex positions."""
+    graph = parts.graph
+    if parts.cfg.env.kind != EnvKind.maze:
+        count = graph.num_edges(include_disabled=False, kind="metric") if graph.num_vertices else 0
+        return {"graph/wall_crossing_edges": float("nan"), "graph/metric_edges": count}
+    if walls is None:
+        from ..envs.layout import load_layout
+
+        walls = load_layout(parts.cfg.env.layout).walls_tensor()
+    share, count = wall_crossing_share(graph, walls)
+    return {"graph/wall_crossing_edges": share, "graph/metric_edges": count}
+
+
+def _steps_array(steps) -> np.ndarray:
+    """Per-episode first-arrival steps (``None`` / NaN: never arrived) as float64 with NaN for failures."""
+    return np.array([np.nan if v is None else float(v) for v in steps], dtype=np.float64)
+
+
+def success_curve(steps, max_steps: int) -> np.ndarray:
+    """float64 ``[max_steps]``: entry ``k - 1`` is the share of episodes that reached the goal within ``k`` steps
+    (``steps``: per-episode first-arrival step, ``None`` or NaN for an episode that never arrived)."""
+    a = _steps_array(steps)
+    if a.size == 0:
+        return np.full(int(max_steps), np.nan)
+    ks = np.arange(1, int(max_steps) + 1)
+    reached = np.where(np.isfinite(a), a, np.inf)
+    return (reached[None, :] <= ks[:, None]).mean(1)
+
+
+def success_at_k(episode_steps: dict, max_steps: int, ks=SUCCESS_AT) -> dict:
+    """``{"success_at_<k>_<policy>": share}`` for each policy of ``episode_steps`` (policy -> per-episode
+    first-arrival steps, ``None`` for a failure) and each ``k`` of ``ks``: the share of episodes that reached the
+    goal within ``min(k, max_steps)`` steps (the key keeps ``k``, so the keys do not depend on the config; for
+    ``k >= max_steps`` the figure equals ``success_<policy>``). NaN for a policy without episodes."""
+    out = {}
+    for name, steps in episode_steps.items():
+        a = _steps_array(steps if steps is not None else [])
+        for k in ks:
+            kk = min(int(k), int(max_steps))
+            out[f"success_at_{k}_{name}"] = float((np.isfinite(a) & (a <= kk)).mean()) if a.size else float("nan")
+    return out
 
 
 def maze_eval_pairs(env, n: int, kind: str, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -52,7 +131,10 @@ def maze_eval_pairs(env, n: int, kind: str, seed: int) -> tuple[torch.Tensor, to
 
 
 def run_episodes(env, policy, reset_td: TensorDict | None, max_steps: int) -> dict:
-    """Run one episode per batch row with ``policy``; success = reached the goal within ``max_steps``."""
+    """Run one episode per batch row with ``policy``; success = reached the goal within ``max_steps``.
+
+    Returns ``success`` (share), ``steps`` (mean first-arrival step of the successes), ``success_mask`` (bool
+    ``[n]``) and ``episode_steps`` (float ``[n]``: each episode's first-arrival step, NaN if it never arrived)."""
     td = env.reset(reset_td)
     n = td.batch_size.numel()
     success = torch.zeros(n, dtype=torch.bool)
@@ -70,7 +152,8 @@ def run_episodes(env, policy, reset_td: TensorDict | None, max_steps: int) -> di
         td = nxt.clone(False)
     return {"success": float(success.float().mean()),
             "steps": float(steps[success].mean()) if success.any() else float("nan"),
-            "success_mask": success}
+            "success_mask": success,
+            "episode_steps": torch.where(success, steps, torch.full_like(steps, float("nan")))}
 
 
 def _eval_env(parts: "Parts", n: int):
@@ -87,17 +170,25 @@ def _eval_env(parts: "Parts", n: int):
     return env
 
 
-def evaluate(parts: "Parts", run_dir: str | Path | None = None) -> dict:
-    """Evaluate ``parts`` (see the module doc); with ``run_dir`` the figures are written there."""
+def evaluate(parts: "Parts", run_dir: str | Path | None = None, details: dict | None = None) -> dict:
+    """Evaluate ``parts`` (see the module doc); with ``run_dir`` the figures are written there.
+
+    Returns flat summary figures only (no key starts with ``"_"``). ``details``, a dict, is filled with the raw
+    data behind them: ``episode_steps`` (policy -> list of per-episode first-arrival steps, ``None`` for an
+    episode that never reached the goal; the paper's Fig. 7), ``max_steps`` (``eval.max_steps``), ``value_v``
+    (scaled predicted distances) and ``value_truth`` (their ground truth)."""
     c, spec, nets, graph = parts.cfg, parts.spec, parts.nets, parts.graph
     n = c.eval.num_pairs
     out: dict = {}
     if graph.num_vertices < 2:
         return out
     snapshot = graph.state_dict()
+    episode_steps: dict = {}
     try:
         env = _eval_env(parts, n)
         is_maze = c.env.kind == EnvKind.maze
+        # graph quality before the evaluation's own pruning (which is undone anyway)
+        out.update(graph_wall_stats(parts, env.walls if is_maze else None))
         reset_td = None
         if is_maze:
             starts, goals = maze_eval_pairs(env, n, c.eval.pairs, c.eval.seed)
@@ -114,12 +205,14 @@ def evaluate(parts: "Parts", run_dir: str | Path | None = None) -> dict:
             res = run_episodes(env, pol, reset_td.clone() if reset_td is not None else None, c.eval.max_steps)
             out[f"success_{name}"] = res["success"]
             out[f"steps_{name}"] = res["steps"]
+            episode_steps[name] = [None if not np.isfinite(v) else int(v) for v in res["episode_steps"].tolist()]
             if name == "planner":
                 out["planner_edges_pruned"] = planner_policy.total_pruned
                 out["planner_plans_reused"] = planner_policy.plans_reused
                 out["planner_plans_made"] = planner_policy.plans_made
                 made = max(planner_policy.plans_made + planner_policy.plans_reused, 1)
                 out["planner_expanded_per_call"] = planner_policy.total_expanded / made
+        out.update(success_at_k(episode_steps, c.eval.max_steps))
         graph.load_state_dict(snapshot)  # undo the evaluation's pruning before measuring the rest
         # value accuracy
         value = _value_accuracy(parts, env if is_maze else None)
@@ -136,11 +229,15 @@ def evaluate(parts: "Parts", run_dir: str | Path | None = None) -> dict:
         if run_dir is not None:
             from . import plots as P
 
-            P.write_all(parts, Path(run_dir), env if is_maze else None, value, cost, s_obs, g_obs)
+            P.write_all(parts, Path(run_dir), env if is_maze else None, value, cost, s_obs, g_obs,
+                        episode_steps=episode_steps, max_steps=c.eval.max_steps)
+        if details is not None:
+            details.update(episode_steps=episode_steps, max_steps=int(c.eval.max_steps),
+                           value_v=value["_v"] * value["value_scale"], value_truth=value["_truth"])
         env.close()
     finally:
         graph.load_state_dict(snapshot)
-    return out
+    return {k: v for k, v in out.items() if not k.startswith("_")}
 
 
 def _obs_at(parts: "Parts", env, positions: torch.Tensor) -> torch.Tensor:

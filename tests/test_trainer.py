@@ -160,7 +160,7 @@ def _group_options():
     register_configs()
     with initialize_config_module(config_module="uvpn_rl.conf", version_base="1.3"):
         loader = GlobalHydra.instance().config_loader()
-        return {g: loader.get_group_options(g) for g in ("env", "collector", "planner", "algo", "logger")}
+        return {g: loader.get_group_options(g) for g in ("env", "collector", "planner", "algo", "logger", "loop")}
 
 
 OPTIONS = [(g, o) for g, opts in _group_options().items() for o in opts]
@@ -175,6 +175,9 @@ def test_every_group_option_composes_and_validates(group, option):
         assert picked[group] == option  # each option is its registry's member of the same name
     if group == "env":
         assert cfg.env.obs_mode == ("pixels" if option.endswith("_pixels") else "state")
+    if group == "loop":  # one switch turns the tight think-act-learn loop off
+        off = option == "off"
+        assert cfg.graph.persistent_pruning != off and (cfg.algo.planner_collect_fraction == 0) == off
 
 
 def test_registries_define_the_groups():

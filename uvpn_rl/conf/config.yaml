@@ -7,6 +7,7 @@ defaults:
   - planner: uvpn_star     # one option per search priority: bfs, dijkstra, greedy, astar, uvpn, uvpn_star
   - algo: uvpn             # uvpn, gred
   - logger: csv            # csv, tensorboard, wandb
+  - loop: tight            # tight (plan-driven collection + persistent pruning) | off (the ablation)
   - _self_
 
 hydra:

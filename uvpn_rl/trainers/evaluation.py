@@ -34,7 +34,7 @@ from ..planners import Baseline, make_baseline_policy
 if TYPE_CHECKING:  # pragma: no cover
     from .parts import Parts
 
-__all__ = ["evaluate", "maze_eval_pairs", "run_episodes", "planning_cost", "wall_crossing_share",
+__all__ = ["evaluate", "progress_metrics", "maze_eval_pairs", "run_episodes", "planning_cost", "wall_crossing_share",
            "graph_wall_stats", "success_curve", "success_at_k", "SUCCESS_AT"]
 
 #: Step budgets of the flat ``success_at_<k>_<policy>`` figures (each capped to ``eval.max_steps``).
@@ -288,4 +288,29 @@ def planning_cost(parts: "Parts", start_obs: torch.Tensor, goal_obs: torch.Tenso
             out[f"expanded_per_step_{prio}"] = out[f"generated_per_step_{prio}"] = float("nan")
             out[f"plan_length_ratio_{prio}"] = float("nan")
         out[f"reachable_{prio}"] = float(res["reachable"].double().mean())
+    return out
+
+
+@torch.no_grad()
+def progress_metrics(parts: "Parts") -> dict:
+    """The cheap part of an evaluation, for every iteration (no rollouts): the share of metric edges crossing a
+    wall (maze) and the planning cost per priority between the seeded evaluation pairs (maze: their
+    observations; elsewhere: pairs of graph vertices). Uses the oracle for measurement only, never for training."""
+    c, graph = parts.cfg, parts.graph
+    if graph.num_vertices < 2:
+        return {}
+    out = graph_wall_stats(parts)
+    n = c.eval.num_pairs
+    if c.env.kind == EnvKind.maze:
+        env = make_env(dataclasses.replace(c.env, num_envs=1), seed=c.eval.seed)
+        starts, goals = maze_eval_pairs(env, n, c.eval.pairs, c.eval.seed)
+        s_obs, g_obs = _obs_at(parts, env, starts), _obs_at(parts, env, goals)
+        env.close()
+    else:
+        gen_state = torch.get_rng_state()  # measurement must not shift the training's random stream
+        idx, info = parts.memory.path_sampler.sample(graph, n)
+        torch.set_rng_state(gen_state)
+        s_obs = graph.vertex_data(parts.spec.obs_key, idx)
+        g_obs = graph.vertex_data(parts.spec.obs_key, info["goal_index"])
+    out.update(planning_cost(parts, s_obs, g_obs, c.eval.priorities))
     return out

@@ -36,7 +36,7 @@ from ..collectors import make_collector, shutdown
 from ..envs.factory import EnvFactory
 from . import checkpoint as ckpt
 from .config import TrainConfig, load_config
-from .evaluation import evaluate
+from .evaluation import evaluate, progress_metrics
 from .parts import Parts, make_logger, make_parts
 
 __all__ = ["UVPNTrainer", "SUMMARY_KEYS", "print_summary"]
@@ -83,6 +83,7 @@ class UVPNTrainer:
         self.parts = make_parts(c) if parts is None else parts
         self.counters = Counters()
         self._episode_offset = 0  # added to the collector's trajectory ids (set at each start of train())
+        self.history: list[dict] = []  # progress measurements per iteration (checkpointed)
         self.timer = Timer()
         self.logger = make_logger(c.logger, self.run_dir)
         if c.resume:
@@ -109,6 +110,10 @@ class UVPNTrainer:
                     collector.update_policy_weights_()  # 6. think: workers act with the new weights next
                     n.iteration += 1
                     n.elapsed = time.perf_counter() - t_start
+                    with self.timer("progress_eval"):  # 7. cheap measurements every iteration (Fig. 3 curve)
+                        progress = progress_metrics(self.parts)
+                    metrics.update({f"eval/{k}": v for k, v in progress.items()})
+                    self.history.append({"iteration": n.iteration, "env_frames": n.env_frames, **progress})
                     if c.eval.every and n.iteration % c.eval.every == 0 and n.iteration < c.iterations:
                         metrics.update({f"eval/{k}": v for k, v in self.evaluate(plots=False).items()})  # 7.
                 metrics.update(self.timer.pop())
@@ -128,10 +133,20 @@ class UVPNTrainer:
         summary = self.evaluate(plots=c.plots)
         summary.update(graph_size=self.parts.graph.num_vertices, env_frames=n.env_frames,
                        wall_time_s=time.perf_counter() - t_start, iterations=n.iteration, optim_steps=n.optim_steps)
+        wall = [h.get("graph/wall_crossing_edges", float("nan")) for h in self.history]
+        summary.update(wall_crossing_edges_first=wall[0] if wall else float("nan"),
+                       wall_crossing_edges_last=wall[-1] if wall else float("nan"),
+                       blocked_pairs=self.parts.graph.num_blocked_pairs,
+                       tight_loop=bool(c.graph.persistent_pruning and c.algo.planner_collect_fraction > 0))
         for k in SUMMARY_KEYS:  # always present (NaN when the graph was too small to evaluate)
             summary.setdefault(k, float("nan"))
         self._log({f"eval/{k}": v for k, v in summary.items()}, n.iteration)
         (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True))
+        (self.run_dir / "eval_history.json").write_text(json.dumps(self.history, indent=1))
+        if c.plots and self.history:
+            from .plots import plot_planning_cost_curve
+
+            plot_planning_cost_curve(self.history, self.run_dir / "planning_cost_curve.png")
         print_summary(summary)
         return summary
 
@@ -212,6 +227,7 @@ class UVPNTrainer:
             **p.memory.state_dict(),
             "policy": p.collect_policy.state_dict(),  # the learned policy, the networks and the graph mirror
             "counters": dataclasses.asdict(self.counters),
+            "history": list(self.history),
             "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()},
             "config": dataclasses.asdict(self.cfg),
         }
@@ -224,6 +240,7 @@ class UVPNTrainer:
         p.memory.load_state_dict(sd)
         p.collect_policy.load_state_dict(sd["policy"])
         self.counters = Counters(**sd["counters"])
+        self.history = list(sd.get("history", []))
         torch.set_rng_state(sd["rng"]["torch"])
         np.random.set_state(sd["rng"]["numpy"])
         random.setstate(sd["rng"]["python"])

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from .._stats import pearson
+from .._stats import pearson, steps_array, success_curve
 from ..envs.factory import EnvKind, make_env
 from ..planners import Baseline, make_baseline_policy
 
@@ -81,22 +81,6 @@ def graph_wall_stats(parts: "Parts", walls=None) -> dict:
     return {"graph/wall_crossing_edges": share, "graph/metric_edges": count}
 
 
-def _steps_array(steps) -> np.ndarray:
-    """Per-episode first-arrival steps (``None`` / NaN: never arrived) as float64 with NaN for failures."""
-    return np.array([np.nan if v is None else float(v) for v in steps], dtype=np.float64)
-
-
-def success_curve(steps, max_steps: int) -> np.ndarray:
-    """float64 ``[max_steps]``: entry ``k - 1`` is the share of episodes that reached the goal within ``k`` steps
-    (``steps``: per-episode first-arrival step, ``None`` or NaN for an episode that never arrived)."""
-    a = _steps_array(steps)
-    if a.size == 0:
-        return np.full(int(max_steps), np.nan)
-    ks = np.arange(1, int(max_steps) + 1)
-    reached = np.where(np.isfinite(a), a, np.inf)
-    return (reached[None, :] <= ks[:, None]).mean(1)
-
-
 def success_at_k(episode_steps: dict, max_steps: int, ks=SUCCESS_AT) -> dict:
     """``{"success_at_<k>_<policy>": share}`` for each policy of ``episode_steps`` (policy -> per-episode
     first-arrival steps, ``None`` for a failure) and each ``k`` of ``ks``: the share of episodes that reached the
@@ -104,7 +88,7 @@ def success_at_k(episode_steps: dict, max_steps: int, ks=SUCCESS_AT) -> dict:
     ``k >= max_steps`` the figure equals ``success_<policy>``). NaN for a policy without episodes."""
     out = {}
     for name, steps in episode_steps.items():
-        a = _steps_array(steps if steps is not None else [])
+        a = steps_array(steps if steps is not None else [])
         for k in ks:
             kk = min(int(k), int(max_steps))
             out[f"success_at_{k}_{name}"] = float((np.isfinite(a) & (a <= kk)).mean()) if a.size else float("nan")

@@ -68,7 +68,7 @@ def pruned_positions(g) -> tuple[tuple[np.ndarray, np.ndarray], str]:
 def plot_success_vs_steps(episode_steps: dict, max_steps: int, path: Path) -> Path:
     """Share of episodes that reached the goal within ``k`` steps, ``k = 1..max_steps``, one curve per policy
     (paper Fig. 7); ``episode_steps``: policy -> per-episode first-arrival steps (``None`` = never arrived)."""
-    from .evaluation import success_curve
+    from .._stats import success_curve
 
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6, 4))

@@ -104,6 +104,7 @@ class AlgoConfig:
     name: Algo = Algo.uvpn  # uvpn (collect with softmax(beta A)) | gred (collect with the GRED policy)
     planner_collect_fraction: float = 0.5  # share of collected episodes that follow plans on a snapshot of the
     #                                        graph (pruning it, reporting failures back); the rest: the algo's policy
+    plan_epsilon: float = 0.3  # uniform-action probability on the plan-following rows while collecting
     failure_coef: float = 1.0  # local metric: hinge pushing the ends of failed traversals beyond the margin
     encoder: Encoder = Encoder.mlp  # mlp | conv | resnet18 (pixel observations; state observations use mlp)
     hidden: int = 256  # width of the MLP encoders
@@ -133,6 +134,7 @@ class AlgoConfig:
         check(0.0 <= self.planner_collect_fraction <= 1.0,
               f"algo.planner_collect_fraction must be in [0, 1], got {self.planner_collect_fraction}")
         check(self.failure_coef >= 0, f"algo.failure_coef must be >= 0, got {self.failure_coef}")
+        check(0.0 <= self.plan_epsilon <= 1.0, f"algo.plan_epsilon must be in [0, 1], got {self.plan_epsilon}")
         self.encoder = Encoder.parse(self.encoder, "algo.encoder")
         self.metric_objective = MetricObjective.parse(self.metric_objective, "algo.metric_objective")
         self.gred_relabel = GREDRelabel.parse(self.gred_relabel, "algo.gred_relabel")

@@ -169,7 +169,7 @@ def make_policies(algo_cfg, planner_cfg, nets: Networks, spec: EnvSpec, graph,
     follower = FollowerFactory(planner_cfg, nets.metric, nets.value, low, observation_key=spec.obs_key,
                                goal_key=spec.goal_key, chunk_size=chunk_size)
     collect = PlanCollectionPolicy(policy, mirror, follower, fraction=a.planner_collect_fraction,
-                                   epsilon=a.explore_epsilon,
+                                   epsilon=a.plan_epsilon,
                                    networks={"metric": nets.metric, "value": nets.value, "low_level": low})
     return policy, collect
 

@@ -665,3 +665,88 @@ def test_snapshot_round_trip_plans_the_same():
     live = g.live_indices()
     a, b = g.plan(live[:5], live[-5:]), c.plan(live[:5], live[-5:])
     assert torch.equal(a["path_length"], b["path_length"])
+
+
+# ------------------------------------------------------------------------------ TorchRL semantics with evicted slots
+def _half_removed(sampler, cap=20, batch_size=10):
+    from torchrl.data import RandomSampler  # noqa: F401  (samplers are passed in)
+
+    rb = TensorDictReplayBuffer(storage=EpisodicMemoryGraph(cap, max_degree=4, r_max=0.6),
+                                writer=DensityEvictionWriter(), sampler=sampler, batch_size=batch_size)
+    rb.extend(make_td(np.random.default_rng(11), cap))
+    rb.storage.remove_vertex(torch.arange(0, cap, 2))  # 10 of 20 removed: holes below the high-water mark
+    return rb
+
+
+def test_len_and_contains_count_live_vertices_only():
+    from torchrl.data import RandomSampler
+
+    rb = _half_removed(RandomSampler())
+    g = rb.storage
+    assert len(rb) == len(g) == g.num_vertices == 10
+    assert g._len == 20  # TorchRL's internal high-water mark: its reads still reach every written slot
+    assert not any(g.contains(i) for i in range(0, 20, 2)) and all(g.contains(i) for i in range(1, 20, 2))
+    assert not g.contains(20) and not g.contains(-2) and g.contains(-1)  # -1 is slot 19, as storage[-1]
+    got = g.contains(torch.tensor([0, 1, 2, 3, 25]))
+    assert got.dtype == torch.bool and got.tolist() == [False, True, False, True, False]
+    assert g.contains(np.array([[1, 2]])).tolist() == [[True, False]]
+    with pytest.raises(TypeError, match="contains"):
+        g.contains(1.5)
+    # TorchRL's own reads (sliced by _len) keep working: the highest live slot, a slice, shape, iteration
+    assert torch.equal(g[19]["embedding"], g.vertex_data("embedding", [19])[0])
+    assert g.get(slice(None)).shape == (20,) and g.shape == (20,)
+    assert [int(td["step"]) for td in g] == list(range(1, 20, 2))
+    # a TorchRL writer that derives _len from len(storage) cannot cut live vertices off the reads
+    g._len = len(g)
+    assert g._len == 20
+    assert torch.equal(g[19]["embedding"], g.vertex_data("embedding", [19])[0])
+    # state_dict / dumps keep the high-water mark
+    g2 = EpisodicMemoryGraph(20, max_degree=4, r_max=0.6)
+    g2.load_state_dict(g.state_dict())
+    assert g2._len == 20 and len(g2) == 10 and not g2.contains(0) and g2.contains(19)
+    g.remove_vertex(g.live_indices())
+    assert len(rb) == 0
+    with pytest.raises(RuntimeError, match="empty storage"):
+        rb.sample()
+    rb.empty()
+    assert len(rb) == 0 and g._len == 0
+
+
+def test_random_and_live_without_replacement_samplers_draw_no_dead_slot():
+    from torchrl.data import RandomSampler
+
+    from uvpn_rl.graph.storage import LiveSamplerWithoutReplacement
+
+    for sampler in (RandomSampler(), LiveSamplerWithoutReplacement(), LiveSamplerWithoutReplacement(shuffle=False)):
+        rb = _half_removed(sampler)
+        g = rb.storage
+        drawn = torch.cat([rb.sample(return_info=True)[1]["index"] for _ in range(200)])
+        assert drawn.numel() == 2000
+        assert int((~g.is_live(drawn)).sum()) == 0, type(sampler).__name__
+        assert set(drawn.tolist()) == set(g.live_indices().tolist())
+        if isinstance(sampler, LiveSamplerWithoutReplacement):  # each epoch (10 live) draws each vertex once
+            for e in range(0, 2000, 10):
+                assert sorted(drawn[e:e + 10].tolist()) == g.live_indices().tolist()
+    # a change of the live set starts a new epoch over the new live slots
+    rb = _half_removed(LiveSamplerWithoutReplacement(), batch_size=3)
+    rb.sample()
+    rb.storage.remove_vertex([1, 3])
+    drawn = torch.cat([rb.sample(return_info=True)[1]["index"] for _ in range(20)])
+    assert int((~rb.storage.is_live(drawn)).sum()) == 0
+    with pytest.raises(ValueError, match="live vertices"):
+        _half_removed(LiveSamplerWithoutReplacement(drop_last=True), batch_size=11).sample()
+
+
+def test_stock_samplers_that_cannot_skip_evicted_slots_raise():
+    from torchrl.data import RandomSampler, SamplerWithoutReplacement
+    from torchrl.data.replay_buffers.samplers import ConsumingSampler, SliceSampler
+
+    for sampler in (SamplerWithoutReplacement(), ConsumingSampler(), SliceSampler(num_slices=2)):
+        with pytest.raises(TypeError, match=f"{type(sampler).__name__} is not supported on an EpisodicMemoryGraph"
+                                            ".*LiveSamplerWithoutReplacement"):
+            _half_removed(sampler)
+    # swapped in later: refused at the next read
+    rb = _half_removed(RandomSampler())
+    rb.set_sampler(SamplerWithoutReplacement())
+    with pytest.raises(TypeError, match="SamplerWithoutReplacement is not supported"):
+        rb.sample()

@@ -429,3 +429,92 @@ def test_reset_parameters_recursive_changes_weights(gw):
         loss.reset_parameters_recursive()
         after = list(loss.parameters())
         assert any(not torch.equal(b, a) for b, a in zip(before, after)), type(loss).__name__
+
+
+# ------------------------------------------------------------------------------------------------ reduction="none"
+def _by_reduction(make, td, seed=0):
+    """The loss outputs for reduction mean / sum / none, each call from the same RNG state (same negatives and
+    relabelled goals)."""
+    out = {}
+    for r in ("mean", "sum", "none"):
+        torch.manual_seed(seed)
+        loss = make(r)
+        torch.manual_seed(seed + 1)
+        out[r] = loss(td.clone())
+    return out
+
+
+def _check_terms(outs, shapes):
+    for key, shape in shapes.items():
+        none, mean, s = outs["none"][key], outs["mean"][key], outs["sum"][key]
+        assert none.shape == shape, (key, none.shape, shape)
+        assert mean.shape == () and s.shape == ()
+        torch.testing.assert_close(none.mean(), mean, rtol=1e-6, atol=1e-6)
+        torch.testing.assert_close(none.sum(), s, rtol=1e-5, atol=1e-5)
+        assert none.requires_grad
+    for key in outs["mean"].keys():  # diagnostics stay scalars, equal across reductions
+        if not key.startswith("loss_"):
+            torch.testing.assert_close(outs["none"][key], outs["mean"][key], equal_nan=True)
+
+
+def test_reduction_none_gives_per_sample_losses_whose_mean_is_the_mean(gw):
+    g = torch.Generator().manual_seed(21)
+    flat = transitions(gw, 32, g)
+    td2 = flat.reshape(4, 8)  # a [4, 8] batch: per-transition terms come back [4, 8]
+    td2["goal"] = gw.obs(torch.randint(gw.N, (4, 8), generator=g))
+    torch.manual_seed(0)
+    metric = LocalMetric(MLPEncoder(gw.obs_dim, 4, hidden=(16,)))
+    for objective, keys in (("regression", ("loss_local", "loss_hinge")), ("contrastive", ("loss_contrastive",))):
+        outs = _by_reduction(lambda r: LocalMetricLoss(metric, objective=objective, reduction=r), td2)
+        _check_terms(outs, {k: (4, 8) for k in keys})
+    # the optional failure term is over the failure pairs: one entry per pair
+    fail = td2.clone()
+    fail["failure_observation"] = gw.obs(torch.randint(gw.N, (4, 8, 3), generator=g))
+    fail["failure_other"] = gw.obs(torch.randint(gw.N, (4, 8, 3), generator=g))
+    outs = _by_reduction(lambda r: LocalMetricLoss(metric, margin=5.0, reduction=r), fail)
+    _check_terms(outs, {"loss_local": (4, 8), "loss_hinge": (4, 8), "loss_failure": (96,)})
+
+    v = DistanceValue(MLPEncoder(gw.obs_dim, 4, hidden=(16,)))
+    vd = flat.clone()
+    vd["goal"] = gw.obs(torch.randint(gw.N, (32,), generator=g))
+    vd["target_length"] = torch.arange(32, dtype=torch.float32) / 4
+    outs = _by_reduction(lambda r: ValueDistillationLoss(v, reduction=r), vd)
+    _check_terms(outs, {"loss_value": (32,)})
+    # dropped rows (local pairs, mask): aligned [B] with zeros there; sum = "sum", mean over kept rows = "mean"
+    outs = _by_reduction(lambda r: ValueDistillationLoss(v, min_target_length=2.0, reduction=r), vd)
+    keep = vd["target_length"] > 2.0
+    none = outs["none"]["loss_value"]
+    assert none.shape == (32,) and (none[~keep] == 0).all() and (none[keep] > 0).all()
+    torch.testing.assert_close(none.sum(), outs["sum"]["loss_value"])
+    torch.testing.assert_close(none[keep].mean(), outs["mean"]["loss_value"])
+    torch.testing.assert_close(none.sum() / outs["none"]["num_pairs"], outs["mean"]["loss_value"])
+    none.sum().backward()
+
+    adv = AdvantageHead(gw.obs_dim, 4, feature_dim=8, hidden=(16,))
+    val = DistanceValue(MLPEncoder(gw.obs_dim, 4, hidden=(16,)))
+    terms = ("loss_advantage", "loss_inverse", "loss_awr")
+    for relabel in (False, True):
+        outs = _by_reduction(lambda r: UVPNLoss(adv, val, awr_coef=0.5, advantage_coef=2.0, relabel_goals=relabel,
+                                                reduction=r), td2)
+        _check_terms(outs, {k: (4, 8) for k in terms})
+
+    inv = InverseModel(gw.obs_dim, 4, feature_dim=8, hidden=(16,))
+    _check_terms(_by_reduction(lambda r: InverseModelLoss(inv, reduction=r), td2), {"loss_inverse": (4, 8)})
+
+    pol = GoalPolicy(gw.obs_dim, 4, feature_dim=8, hidden=(16,))
+    paths = path_batch(gw, 12, torch.Generator().manual_seed(22))
+    paths.batch_size = []
+    paths.update(flat)  # transitions for train_inverse
+    for relabel in ("forward", "backward"):
+        outs = _by_reduction(lambda r: GREDLoss(pol, inv, relabel=relabel, train_inverse=True, inverse_coef=0.5,
+                                                reduction=r), paths)
+        n_pairs = int(outs["mean"]["num_pairs"])
+        _check_terms(outs, {"loss_gred": (n_pairs,), "loss_inverse": (32,)})
+    # mean / sum outputs are bit-identical to before (the same reduce path): a spot check against a direct mean
+    out = InverseModelLoss(inv)(flat)
+    with torch.no_grad():
+        ce = torch.nn.functional.cross_entropy(inv.scores(flat["observation"], flat["next", "observation"]),
+                                               flat["action"], reduction="none")
+    assert torch.equal(out["loss_inverse"].detach(), ce.mean())
+    with pytest.raises(ValueError, match=r"reduction must be one of \('mean', 'sum', 'none'\), got 'max'"):
+        InverseModelLoss(inv, reduction="max")

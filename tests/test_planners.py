@@ -178,3 +178,70 @@ def test_path_edge_weights_take_the_lightest_enabled_parallel_edge():
     g.add_edges([u], [v], [metric_w + 5.0], kind="user")  # a second, heavier edge between the same pair
     assert g.path_edge_weights([u, v]).tolist() == pytest.approx([metric_w])
     assert g.path_edge_weights([u]).size == 0
+
+
+# ------------------------------------------------------------------------------------ exploration type honoured
+def _obs_goal(n=256, seed=0):
+    gen = torch.Generator().manual_seed(seed)
+    obs = torch.rand(n, 2, generator=gen) * 1.6 - 0.8
+    goal = torch.rand(n, 2, generator=gen) * 1.6 - 0.8
+    return TensorDict(observation=obs, goal=goal, batch_size=[n])
+
+
+def test_goal_reaching_policy_honours_the_exploration_type():
+    from tensordict.nn import InteractionType, set_interaction_type
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    pol = GoalReachingPolicy(TowardTarget("observation", "goal"), 8, beta=0.5, sample=True, epsilon=0.5)
+    td = _obs_goal()
+    greedy = TowardTarget("observation", "goal").scores(td["observation"], td["goal"]).argmax(-1)
+    for t in (ExplorationType.DETERMINISTIC, ExplorationType.MODE):
+        with set_exploration_type(t):
+            a1, a2 = pol(td.clone())["action"], pol(td.clone())["action"]
+        assert (a1 == a2).float().mean().item() == 1.0 and torch.equal(a1, greedy)
+    with set_exploration_type(ExplorationType.RANDOM):
+        a1, a2 = pol(td.clone())["action"], pol(td.clone())["action"]
+    assert (a1 == a2).float().mean().item() < 0.7  # sampled + epsilon-uniform: the two calls differ
+    # outside any block: as configured (sampled), as under RANDOM
+    assert not torch.equal(pol(td.clone())["action"], pol(td.clone())["action"])
+    # sample=False + epsilon: greedy only under DETERMINISTIC
+    eps = GoalReachingPolicy(TowardTarget("observation", "goal"), 8, epsilon=0.5)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        assert torch.equal(eps(td.clone())["action"], greedy)
+    assert not torch.equal(eps(td.clone())["action"], greedy)
+    # a categorical action has no mean / median
+    for t in (InteractionType.MEAN, InteractionType.MEDIAN):
+        with set_interaction_type(t), pytest.raises(ValueError, match=f"exploration type {t.name} is not supported"):
+            pol(td.clone())
+    # the random baseline has no mode: uniform under every type
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        assert GoalReachingPolicy(None, 8)(td.clone())["action"].unique().numel() == 8
+
+
+def test_plan_collection_policy_has_no_epsilon_under_deterministic():
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from uvpn_rl.planners import GraphMirror, PlanCollectionPolicy
+
+    _, g, _ = grid_graph("open")
+    mirror = GraphMirror(g, {"observation": ((2,), torch.float32), "embedding": ((2,), torch.float32)})
+    mirror.capture(g)
+
+    def follower(graph, n):
+        return PlanFollowingPolicy(GraphPlanner(graph, Embed(), priority="dijkstra"), TowardTarget(), num_envs=n,
+                                   active_key="plan_active")
+
+    def make():  # every row follows plans; heavy epsilon on the plan rows and in the learned policy
+        learned = GoalReachingPolicy(TowardTarget("observation", "goal"), 8, sample=True, epsilon=0.5)
+        return PlanCollectionPolicy(learned, mirror, follower, fraction=1.0, epsilon=0.9)
+
+    td = _obs_goal(64, seed=1)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        o1, o2 = make()(td.clone()), make()(td.clone())
+    assert o1["plan_row"].all()
+    assert (o1["action"] == o2["action"]).float().mean().item() == 1.0
+    plain = follower(mirror.restore(num_masks=64), 64)(td.clone().set("plan_active", torch.ones(64, dtype=torch.bool)))
+    assert torch.equal(o1["action"], plain["action"])  # plain plan following, no uniform actions
+    with set_exploration_type(ExplorationType.RANDOM):
+        r1, r2 = make()(td.clone()), make()(td.clone())
+    assert (r1["action"] == r2["action"]).float().mean().item() < 0.6

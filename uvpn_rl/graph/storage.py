@@ -10,6 +10,12 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyTensorStorage
+from torchrl.data.replay_buffers.samplers import (
+    ConsumingSampler,
+    PrioritizedSampler,
+    SamplerWithoutReplacement,
+    SliceSampler,
+)
 
 from . import kernels as K
 from . import search as _search
@@ -42,6 +48,18 @@ class EpisodicMemoryGraph(LazyTensorStorage):
 
     Density: ``density[i] = sum over metric out-edges i->j of 1 / max(e_ij, density_eps) ** density_p``
     (soft-disabled edges included), kept exact (recomputed from the row whenever it changes).
+
+    TorchRL semantics with evicted slots: ``len(storage)`` (and so ``len(rb)``) is the number of live vertices
+    (:attr:`num_vertices`) and ``contains(i)`` is False for an empty or evicted slot. TorchRL's own reads bound
+    the storage by its internal ``_len``, which stays the *high-water mark* of written slots (``get`` /
+    ``__getitem__`` / ``state_dict`` / ``dumps`` / ``shape`` read it, never ``len``); it never drops below the
+    highest live slot + 1, whatever sets it (e.g. ``RoundRobinWriter.write_at`` sets it from ``len(storage)``).
+    Samplers: :class:`~torchrl.data.RandomSampler` draws uniformly among the live slots (through
+    ``_rand_given_ndim``); :class:`GoalPairSampler` and :class:`LiveSamplerWithoutReplacement` read the live
+    slots themselves. TorchRL samplers that draw positions in ``range(len(storage))`` or track slots on their
+    own (``SamplerWithoutReplacement`` and its slice variant, ``ConsumingSampler``, ``SliceSampler``,
+    ``PrioritizedSampler``) cannot skip evicted slots and raise ``TypeError`` naming the sampler (when the
+    buffer is built, or at the first read after ``rb.set_sampler``).
 
     Args:
         capacity: number of vertex slots (> 0).
@@ -361,8 +379,9 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         self._insert(data, slots=cursor, evict=False)
 
     def _empty(self):
-        super()._empty()
         self._alloc()
+        with self._free_len():
+            super()._empty()
         self._bump_vertices()
         self._bump_edges()
 
@@ -410,7 +429,8 @@ class EpisodicMemoryGraph(LazyTensorStorage):
             self._traj_index[(int(ep[s]), int(st[s]))] = int(s)
 
     def load_state_dict(self, state_dict):
-        super().load_state_dict(state_dict)
+        with self._free_len():
+            super().load_state_dict(state_dict)
         self._load_meta_arrays(state_dict["graph_meta"], state_dict["graph"])
         self._load_records(state_dict["graph_meta"], state_dict.get("graph_records", torch.zeros(0, 4)))
         self._ensure_contiguous_storage()
@@ -433,7 +453,8 @@ class EpisodicMemoryGraph(LazyTensorStorage):
     def loads(self, path):
         import json
         path = Path(path)
-        super().loads(path)
+        with self._free_len():
+            super().loads(path)
         with open(path / "graph_meta.json") as f:
             meta = json.load(f)
         with np.load(path / "graph_arrays.npz") as z:
@@ -443,10 +464,111 @@ class EpisodicMemoryGraph(LazyTensorStorage):
             # decouple from the memory-mapped checkpoint files, so in-place kernel writes stay in memory
             self._storage = self._storage.clone()
 
+    # ------------------------------------------------------------------------------- TorchRL length semantics
+    @property
+    def _len(self) -> int:
+        """TorchRL's internal length: the high-water mark of written slots (what TorchRL slices reads by)."""
+        return LazyTensorStorage._len.fget(self)
+
+    @_len.setter
+    def _len(self, value) -> None:
+        value = int(value)
+        if not self.__dict__.get("_len_free", False) and value < LazyTensorStorage._len.fget(self):
+            # a decrease (TorchRL code deriving it from len(storage), e.g. RoundRobinWriter.write_at) must not
+            # cut off a live vertex from the reads
+            a = self.__dict__.get("_arrays")
+            if a is not None:
+                nz = np.flatnonzero(a["live"])
+                if nz.size:
+                    value = max(value, int(nz[-1]) + 1)
+        LazyTensorStorage._len.fset(self, value)
+
+    def _free_len(self):
+        """Context in which ``_len`` may be set below the highest live slot (emptying, loading a checkpoint)."""
+        import contextlib
+
+        @contextlib.contextmanager
+        def ctx():
+            prev = self.__dict__.get("_len_free", False)
+            self.__dict__["_len_free"] = True
+            try:
+                yield
+            finally:
+                self.__dict__["_len_free"] = prev
+
+        return ctx()
+
+    def __len__(self) -> int:
+        """Number of live vertices (``len(rb)`` too). TorchRL's reads use the high-water mark ``_len``."""
+        a = self.__dict__.get("_arrays")
+        return 0 if a is None else int(a["live"].sum())
+
+    @property
+    def _len_along_dim0(self):
+        # TensorStorage derives this from len(self); TorchRL slices reads by it (get, contains, flatten, shape):
+        # keep it the high-water mark
+        return self._len
+
+    @property
+    def _is_full(self):
+        # every slot has been written (TorchRL then reads the whole buffer); not "no free slot"
+        return self._len == self.max_size
+
+    def contains(self, item):
+        """Whether ``item`` names a live vertex slot: ``False`` for empty / evicted slots and out-of-range
+        indices. An int (negative counts back from the high-water mark, as ``storage[-1]`` does) gives a
+        ``bool``; a tensor, numpy array, list or tuple of ints gives a bool tensor of its shape. Other types
+        raise ``TypeError``."""
+        live = self._arrays["live"]
+        if isinstance(item, (int, np.integer)) and not isinstance(item, bool):
+            i = int(item)
+            if i < 0:
+                i += self._len
+            return bool(0 <= i < self.capacity and live[i])
+        if isinstance(item, (torch.Tensor, np.ndarray, list, tuple)):
+            t = torch.as_tensor(item)
+            if t.dtype == torch.bool or t.is_floating_point() or t.is_complex():
+                raise TypeError(f"{type(self).__name__}.contains takes integer slot indices, got dtype {t.dtype}")
+            i = t.to(torch.int64).cpu().numpy()
+            i = np.where(i < 0, i + self._len, i)
+            ok = (i >= 0) & (i < self.capacity)
+            out = np.zeros(i.shape, bool)
+            out[ok] = live[i[ok]]
+            res = torch.from_numpy(out)
+            return res.to(t.device) if isinstance(item, torch.Tensor) else res
+        raise TypeError(f"{type(self).__name__}.contains takes an int or an integer tensor / array, "
+                        f"got {type(item).__name__}")
+
+    def __iter__(self):
+        """The live vertices, in slot order."""
+        for i in self.live_indices().tolist():
+            yield self[i]
+
+    def _rand_given_ndim(self, batch_size):
+        # RandomSampler.sample -> here: uniform among the live slots (never an empty or evicted one)
+        self._check_samplers()
+        live = self.live_indices()
+        if live.numel() == 0:
+            raise RuntimeError("Cannot sample from an empty storage.")
+        return live[torch.randint(live.numel(), (batch_size,), generator=self._rng)]
+
+    def attach(self, buffer) -> None:
+        super().attach(buffer)
+        _check_graph_sampler(getattr(buffer, "_init_sampler", None))
+        _check_graph_sampler(getattr(buffer, "_sampler", None))
+
+    def _check_samplers(self) -> None:
+        for ent in self._attached_entities:
+            _check_graph_sampler(getattr(ent, "_sampler", None))
+
+    def get(self, index):
+        self._check_samplers()
+        return super().get(index)
+
     # ----------------------------------------------------------------------------------------------- vertices
     @property
     def num_vertices(self) -> int:
-        """Number of live vertices (``len(storage)`` is TorchRL's high-water mark)."""
+        """Number of live vertices (= ``len(storage)``; TorchRL's high-water mark is the internal ``_len``)."""
         return int(self._arrays["live"].sum())
 
     def live_mask(self) -> torch.Tensor:
@@ -959,3 +1081,78 @@ class EpisodicMemoryGraph(LazyTensorStorage):
     def __repr__(self):
         return (f"{type(self).__name__}(capacity={self.capacity}, vertices={self.num_vertices}, "
                 f"edges={self.num_edges()}, max_degree={self.max_degree})")
+
+
+# ---------------------------------------------------------------------------------------------------- samplers
+#: TorchRL samplers that cannot skip evicted slots: they draw positions in ``range(len(storage))`` or keep their
+#: own per-slot state that removals (``remove_vertex``, density eviction) never update.
+_UNSUPPORTED_SAMPLERS = (SamplerWithoutReplacement, ConsumingSampler, SliceSampler, PrioritizedSampler)
+
+
+def _check_graph_sampler(sampler) -> None:
+    if sampler is None or isinstance(sampler, LiveSamplerWithoutReplacement):
+        return
+    if isinstance(sampler, _UNSUPPORTED_SAMPLERS):
+        name = type(sampler).__name__
+        raise TypeError(
+            f"{name} is not supported on an EpisodicMemoryGraph: it draws storage positions "
+            f"range(len(storage)) or tracks slots itself, so it would return empty or evicted vertex slots. "
+            f"Use RandomSampler (uniform over live vertices), "
+            f"uvpn_rl.graph.storage.LiveSamplerWithoutReplacement (without replacement over live vertices) "
+            f"or uvpn_rl.graph.GoalPairSampler (start, goal) pairs.")
+
+
+class LiveSamplerWithoutReplacement(SamplerWithoutReplacement):
+    """:class:`~torchrl.data.SamplerWithoutReplacement` over the live vertex slots of an
+    :class:`EpisodicMemoryGraph` (the stock one draws ``range(len(storage))`` positions and is refused there).
+
+    Each epoch is a permutation (or, with ``shuffle=False``, the ascending order) of the live slots at the time it
+    starts; any change of the vertices (``storage.vertex_version``: inserts, evictions, removals) starts a new
+    epoch, as the stock sampler does when the storage length changes. ``drop_last`` as in the stock sampler.
+    """
+
+    def __init__(self, drop_last: bool = False, shuffle: bool = True):
+        super().__init__(drop_last=drop_last, shuffle=shuffle)
+        self._live = None
+        self._live_key = None
+
+    def _get_sample_list(self, storage, len_storage: int, batch_size: int):
+        live = self._live
+        if self.shuffle:
+            live = live[torch.randperm(live.numel(), generator=self._rng)]
+        self._sample_list = live.clone()
+        if self.drop_last:
+            self._remaining_batches = self._sample_list.numel() // batch_size
+        else:
+            self._remaining_batches = -(self._sample_list.numel() // -batch_size)
+
+    def _storage_len(self, storage):
+        return len(storage)
+
+    def sample(self, storage, batch_size: int):
+        if not isinstance(storage, EpisodicMemoryGraph):
+            raise TypeError(f"LiveSamplerWithoutReplacement needs an EpisodicMemoryGraph storage, got "
+                            f"{type(storage).__name__} (use torchrl's SamplerWithoutReplacement there)")
+        key = (id(storage), storage.vertex_version)
+        if self._live is None or self._live_key != key or self._sample_list is None:
+            self._live = storage.live_indices()
+            self._live_key = key
+            if self._live.numel() == 0:
+                raise RuntimeError("Cannot sample from an empty storage.")
+            self._get_sample_list(storage, self._live.numel(), batch_size)
+        n = self._live.numel()
+        if n < batch_size and self.drop_last:
+            raise ValueError(f"The batch size ({batch_size}) is greater than the number of live vertices ({n}); "
+                             "set drop_last=False to sample without repeating indices within an epoch")
+        self.len_storage = n
+        return self._single_sample(n, batch_size), {}
+
+    def _empty(self):
+        super()._empty()
+        self._live = None
+        self._live_key = None
+
+    def load_state_dict(self, state_dict) -> None:
+        super().load_state_dict(state_dict)
+        self._live = None  # a new epoch over the (loaded) storage's live slots at the next sample
+        self._live_key = None

@@ -39,17 +39,25 @@ def check_actions(action: torch.Tensor, num_actions: int, batch_shape: torch.Siz
             raise ValueError(f"{name} holds values outside [0, {num_actions}): min {lo}, max {hi}")
 
 
+REDUCTIONS = ("mean", "sum", "none")
+
+
 def reduce(x: torch.Tensor, reduction: str, mask: torch.Tensor | None = None) -> torch.Tensor:
+    """Reduce a per-sample loss. ``"mean"`` / ``"sum"`` over the rows kept by ``mask`` (all rows without one; the
+    mean of no row is 0). ``"none"`` returns ``x`` itself (its shape), with the rows dropped by ``mask`` set to 0:
+    its sum equals the ``"sum"`` output and, without a mask, its mean the ``"mean"`` output."""
+    if reduction == "none":
+        return x if mask is None else torch.where(mask, x, torch.zeros((), dtype=x.dtype, device=x.device))
     if mask is not None:
         x = x[mask]
     if reduction == "mean":
         return x.mean() if x.numel() else x.sum()
     if reduction == "sum":
         return x.sum()
-    raise ValueError(f"reduction must be 'mean' or 'sum', got {reduction!r}")
+    raise ValueError(f"reduction must be one of {REDUCTIONS}, got {reduction!r}")
 
 
 def check_reduction(reduction: str) -> str:
-    if reduction not in ("mean", "sum"):
-        raise ValueError(f"reduction must be 'mean' or 'sum', got {reduction!r}")
+    if reduction not in REDUCTIONS:
+        raise ValueError(f"reduction must be one of {REDUCTIONS}, got {reduction!r}")
     return reduction

@@ -13,6 +13,12 @@ Every loss reads tensors by the keys of its ``_AcceptedKeys`` dataclass (remap t
 TensorDict whose ``loss_*`` entries are to be summed and whose other entries are detached diagnostics, and
 validates its input: batch shapes must match exactly, actions must lie in ``[0, num_actions)``, targets must be
 finite; anything else raises ``ValueError`` naming the value.
+
+``reduction``: ``"mean"`` (default) or ``"sum"`` give scalar ``loss_*`` entries; ``"none"`` gives the per-sample
+loss of each term, with the term's coefficient applied, in the shape documented by each loss (the input batch
+shape ``[*B]`` for per-transition terms; terms over another set of pairs give one entry per pair). For every term
+the ``"none"`` vector's mean equals the ``"mean"`` output and its sum the ``"sum"`` output (up to float rounding;
+ValueDistillationLoss with dropped rows: see there). Diagnostics stay scalars.
 """
 
 from __future__ import annotations
@@ -76,6 +82,11 @@ def relabel_goals(td: TensorDictBase, generator: torch.Generator | None = None, 
     return out
 
 
+def _rows(x: torch.Tensor, shape, reduction: str) -> torch.Tensor:
+    """``x`` reshaped to the batch ``shape`` for ``reduction="none"`` (``"mean"``/``"sum"`` untouched)."""
+    return x.reshape(shape) if reduction == "none" else x
+
+
 class _UVPNLossBase(LossModule):
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass  # no value estimator: targets come from the graph or from V directly
@@ -99,6 +110,11 @@ class LocalMetricLoss(_UVPNLossBase):
     Updates: the local metric's encoder only. Reads ``observation`` and ``next_observation``.
     Diagnostics: ``distance_pos`` (mean d of true pairs), ``distance_neg`` (mean d of shuffled pairs) and, for the
     contrastive objective, ``accuracy`` (positive ranked first).
+
+    ``reduction="none"``: ``loss_local`` and ``loss_hinge`` are ``[*B]`` (row i's hinge is on its shuffled pair,
+    which depends on the batch), ``loss_contrastive`` is ``[*B]`` (row i's cross-entropy against the whole batch
+    of successors as negatives: per row, but not independent of the other rows), and ``loss_failure`` is ``[F]``,
+    one entry per failure pair (a different set from the transitions).
     """
 
     @dataclass
@@ -172,9 +188,10 @@ class LocalMetricLoss(_UVPNLossBase):
                 neg = torch.empty_like(perm)
                 neg[perm] = perm.roll(-1)  # derangement: row i is paired with another row's successor
                 d_neg = self.local_metric.distance_from_embeddings(za, zb[neg])
+                bs, r = tensordict.batch_size, self.reduction
                 out = TensorDict(
-                    loss_local=reduce((d_pos - self.step_length).abs(), self.reduction),
-                    loss_hinge=self.hinge_coef * reduce(F.relu(self.margin - d_neg), self.reduction),
+                    loss_local=reduce(_rows((d_pos - self.step_length).abs(), bs, r), r),
+                    loss_hinge=self.hinge_coef * reduce(_rows(F.relu(self.margin - d_neg), bs, r), r),
                 )
             else:
                 d_all = self.local_metric.distance_from_embeddings(za.unsqueeze(1), zb.unsqueeze(0))  # [n, n]
@@ -183,7 +200,8 @@ class LocalMetricLoss(_UVPNLossBase):
                 ce = F.cross_entropy(logits, labels, reduction="none")
                 off = ~torch.eye(n, dtype=torch.bool, device=obs.device)
                 d_neg = d_all[off]
-                out = TensorDict(loss_contrastive=reduce(ce, self.reduction),
+                out = TensorDict(loss_contrastive=reduce(_rows(ce, tensordict.batch_size, self.reduction),
+                                                         self.reduction),
                                  accuracy=(logits.argmax(-1) == labels).float().mean().detach())
             fo = tensordict.get(k.failure_observation, None)
             if fo is not None and self.failure_coef > 0:
@@ -216,6 +234,11 @@ class ValueDistillationLoss(_UVPNLossBase):
     Updates: the value network's encoder ``phi`` only. Reads ``observation``, ``goal``, ``target_length``
     (float ``[*B]``, exactly the batch shape), optionally ``target_hops`` and ``mask``.
     Diagnostics: ``pearson_r`` (V vs target, kept rows), ``mae``, ``value_mean``, ``target_mean``, ``num_pairs``.
+
+    ``reduction="none"``: ``loss_value`` is ``[*B]``, aligned with the input rows, 0 on the rows dropped by
+    ``min_target_length`` / ``mask`` (no gradient there). Its sum equals the ``"sum"`` output; the ``"mean"``
+    output is the mean over the ``num_pairs`` kept rows (``loss_value.sum() / num_pairs``, 0 if none is kept),
+    which equals ``loss_value.mean()`` when no row is dropped.
     """
 
     @dataclass
@@ -356,6 +379,9 @@ class UVPNLoss(_UVPNLossBase):
     with :class:`ValueDistillationLoss`); they never get a gradient here, so optimizers skip them.
     Diagnostics: ``advantage_target_mean``, ``advantage_mae``, ``inverse_accuracy`` (argmax of
     ``A(. | o, o')`` equals ``a``), ``geodesic_fraction`` (share of targets within 1e-3 of 0).
+
+    ``reduction="none"``: ``loss_advantage``, ``loss_inverse`` and ``loss_awr`` are ``[*B]`` (the input batch
+    shape, also with ``relabel_goals=True``); the AWR weights are normalised by the batch's largest target.
     """
 
     @dataclass
@@ -445,6 +471,7 @@ class UVPNLoss(_UVPNLossBase):
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        bs, r = tensordict.batch_size, self.reduction
         obs, action, nxt, goal = self._inputs(tensordict)
         target = self.advantage_target(obs, nxt, goal)
         with self.advantage_network_params.to_module(self.advantage_network):
@@ -457,13 +484,13 @@ class UVPNLoss(_UVPNLossBase):
         check_batch(adv_taken, target.shape, "A(a|o,g)", "the advantage target")
         logp_inv = torch.log_softmax(self.beta * adv_next, dim=-1).gather(-1, a).squeeze(-1)
         out = TensorDict(
-            loss_advantage=self.advantage_coef * reduce((adv_taken - target).abs(), self.reduction),
-            loss_inverse=self.inverse_coef * reduce(-logp_inv, self.reduction),
+            loss_advantage=self.advantage_coef * reduce(_rows((adv_taken - target).abs(), bs, r), r),
+            loss_inverse=self.inverse_coef * reduce(_rows(-logp_inv, bs, r), r),
         )
         if self.awr_coef > 0:
             w = torch.exp(self.awr_beta * (target - target.max())).clamp(max=1.0)
             logp = torch.log_softmax(self.beta * adv_goal, dim=-1).gather(-1, a).squeeze(-1)
-            out.set("loss_awr", self.awr_coef * reduce(-w * logp, self.reduction))
+            out.set("loss_awr", self.awr_coef * reduce(_rows(-w * logp, bs, r), r))
         scale = goal.new_tensor(1e-3)
         out.update(dict(
             advantage_target_mean=target.mean(),
@@ -479,7 +506,7 @@ class InverseModelLoss(_UVPNLossBase):
     """Cross-entropy of the inverse model ``l_inv(o, o')`` against the action taken.
 
     Updates: the inverse model only. Reads ``observation``, ``action`` (int64 ``[*B]``) and ``next_observation``.
-    Out: ``loss_inverse`` and the diagnostic ``accuracy``.
+    Out: ``loss_inverse`` and the diagnostic ``accuracy``. ``reduction="none"``: ``loss_inverse`` is ``[*B]``.
     """
 
     @dataclass
@@ -525,7 +552,7 @@ class InverseModelLoss(_UVPNLossBase):
         with self.inverse_model_params.to_module(self.inverse_model):
             logits = self.inverse_model.scores(obs, nxt)
         ce = F.cross_entropy(logits.reshape(-1, self.num_actions), action.reshape(-1), reduction="none")
-        return TensorDict(loss_inverse=reduce(ce, self.reduction),
+        return TensorDict(loss_inverse=reduce(_rows(ce, action.shape, self.reduction), self.reduction),
                           accuracy=(logits.detach().argmax(-1) == action).float().mean())
 
 
@@ -548,6 +575,10 @@ class GREDLoss(_UVPNLossBase):
     ``loss_inverse`` (Algorithm 1's ``L_Inv``: cross-entropy of ``l_inv`` on action-labelled transitions read from
     ``observation``/``action``/``next_observation`` of the same tensordict), which updates the inverse model only.
     Diagnostics: ``agreement`` (student argmax == teacher argmax), ``num_pairs``, and ``inverse_accuracy``.
+
+    ``reduction="none"``: ``loss_gred`` is ``[num_pairs]``, one KL per (student, teacher) pair of the relabelling
+    (path-major order: path ``b``'s pairs, then path ``b + 1``'s), not per path; ``loss_inverse`` is the batch
+    shape of ``action``.
     """
 
     @dataclass
@@ -672,7 +703,8 @@ class GREDLoss(_UVPNLossBase):
             with self.inverse_model_params.to_module(self.inverse_model):
                 inv_logits = self.inverse_model.scores(obs, nxt)
             ce = F.cross_entropy(inv_logits.reshape(-1, self.num_actions), action.reshape(-1), reduction="none")
-            out.set("loss_inverse", self.inverse_coef * reduce(ce, self.reduction))
+            out.set("loss_inverse", self.inverse_coef * reduce(_rows(ce, action.shape, self.reduction),
+                                                                self.reduction))
             out.set("inverse_accuracy", (inv_logits.detach().argmax(-1) == action).float().mean())
         out.set("agreement", (s_logits.detach().argmax(-1) == t_logits.argmax(-1)).float().mean())
         out.set("num_pairs", torch.tensor(s_logits.shape[0]))

@@ -10,7 +10,9 @@ collected batch (``("graph_report", "failed_src" | "failed_dst" | "reached_src" 
 The learner owns the graph and applies the reports (:meth:`EpisodicMemoryGraph.report_traversals`).
 
 Which episodes follow plans: each env row draws, whenever its goal changes, whether it follows plans (with
-probability ``fraction``) or the learned policy for that episode. Actions of plan rows are epsilon-uniform.
+probability ``fraction``) or the learned policy for that episode. Actions of plan rows are epsilon-uniform under
+the ``RANDOM`` exploration type (collectors' default) or outside any ``set_exploration_type`` block, and plain plan
+following under ``DETERMINISTIC`` / ``MODE`` (the learned policy, called inside the same block, is then greedy too).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
 from ..graph import EpisodicMemoryGraph
+from .policies import explores
 
 __all__ = ["GraphMirror", "PlanCollectionPolicy", "FollowerFactory", "REPORT_KEYS"]
 
@@ -82,7 +85,8 @@ class PlanCollectionPolicy(TensorDictModuleBase):
             (e.g. a :func:`functools.partial` of a module-level function) and use the networks registered here.
         networks: the modules the follower uses (registered, so weight sync and ``state_dict`` reach them).
         fraction: probability that an episode follows plans (0: never; the learned policy alone).
-        epsilon: uniform-action probability on plan rows.
+        epsilon: uniform-action probability on plan rows (only when the exploration type is ``RANDOM`` or unset;
+            none under ``DETERMINISTIC`` / ``MODE``; ``MEAN`` / ``MEDIAN`` raise ``ValueError``).
         max_reports: failed traversals reported per row and step (more are dropped).
     """
 
@@ -137,6 +141,7 @@ class PlanCollectionPolicy(TensorDictModuleBase):
             raise ValueError(f"PlanCollectionPolicy expects a batch [B] or [], got {list(tensordict.batch_size)}")
         n = td.batch_size[0]
         key = self.learned.out_keys[0]
+        explore = explores(type(self).__name__)
         action = self.learned(td.copy()).get(key)
         rows = torch.zeros(n, dtype=torch.bool)
         reports = {k: torch.full((n, self.max_reports if k.startswith("failed") else 1), -1, dtype=torch.int64)
@@ -147,7 +152,7 @@ class PlanCollectionPolicy(TensorDictModuleBase):
             follower, graph = self._follower, self._graph
             ftd = td.copy().set("plan_active", rows)
             plan_action = follower(ftd).get(follower.action_key)
-            if self.epsilon > 0:
+            if explore and self.epsilon > 0:
                 rand = torch.rand(n) < self.epsilon
                 plan_action = torch.where(rand, torch.randint_like(plan_action, self.learned.num_actions), plan_action)
             action = torch.where(rows, plan_action.to(action.dtype), action)

@@ -5,12 +5,29 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModuleBase
+from tensordict.nn import InteractionType, TensorDictModuleBase, interaction_type
 from tensordict.utils import NestedKey
 
 from .._config import Choice
 
-__all__ = ["GoalReachingPolicy", "Baseline", "make_baseline_policy", "BASELINES"]
+__all__ = ["GoalReachingPolicy", "Baseline", "make_baseline_policy", "BASELINES", "explores"]
+
+
+def explores(owner: str) -> bool:
+    """Whether a discrete policy may explore under the current TorchRL exploration type
+    (``tensordict.nn.interaction_type()``, set by ``torchrl.envs.utils.set_exploration_type`` and by collectors).
+
+    ``None`` (no context) and ``RANDOM`` (the collectors' default): True, act as configured. ``DETERMINISTIC``
+    and ``MODE``: False, greedy (argmax, no epsilon). ``MEAN`` and ``MEDIAN`` are undefined for a categorical
+    action and raise ``ValueError`` naming ``owner``.
+    """
+    t = interaction_type()
+    if t is None or t == InteractionType.RANDOM:
+        return True
+    if t in (InteractionType.DETERMINISTIC, InteractionType.MODE):
+        return False
+    raise ValueError(f"{owner}: exploration type {t.name} is not supported for discrete actions (a categorical "
+                     "action has no mean or median); use DETERMINISTIC / MODE (greedy) or RANDOM")
 
 
 class Baseline(Choice):
@@ -37,6 +54,11 @@ class GoalReachingPolicy(TensorDictModuleBase):
     the argmax (evaluation); ``sample=True`` draws from the softmax; with probability ``epsilon`` the action is
     uniform (exploration in collectors). ``head=None`` is the uniform random policy over ``num_actions``.
     The head is a sub-module and ``epsilon`` a buffer, so collectors sync both to their workers.
+
+    The TorchRL exploration type is honoured (:func:`explores`): under ``RANDOM`` (collectors' default) or outside
+    any ``set_exploration_type`` block the policy acts as configured; under ``DETERMINISTIC`` or ``MODE`` it takes
+    the argmax of the scores with no epsilon, whatever ``sample`` / ``epsilon`` say; ``MEAN`` / ``MEDIAN`` raise
+    ``ValueError``. The random policy (``head=None``) has no mode: it stays uniform under every exploration type.
     """
 
     def __init__(self, head: TensorDictModuleBase | None, num_actions: int, *, beta: float = 1.0,
@@ -71,12 +93,13 @@ class GoalReachingPolicy(TensorDictModuleBase):
         if self.head is None:
             action = torch.randint(self.num_actions, shape, device=obs.device)
         else:
+            explore = explores(type(self).__name__)
             scores = self.head.scores(obs, goal) * self.beta
-            if self.sample:
+            if self.sample and explore:
                 action = torch.distributions.Categorical(logits=scores).sample()
             else:
                 action = scores.argmax(-1)
-            if self._epsilon > 0:
+            if explore and self._epsilon > 0:
                 rand = torch.rand(shape, device=obs.device) < self._epsilon
                 action = torch.where(rand, torch.randint(self.num_actions, shape, device=obs.device), action)
         tensordict.set(self.out_keys[0], action)

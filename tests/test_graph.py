@@ -556,14 +556,18 @@ def test_embed_vertices_equals_the_chunked_expression():
     g = rb.storage
     lin = torch.nn.Linear(D, 3)
     obs = g.vertex_data("observation")
+    # (both sides under no_grad: grad mode may pick another matmul kernel, equal only to rounding)
     for cs in (4096, 7, 1):
-        want = torch.cat([lin(obs[i:i + cs]) for i in range(0, obs.shape[0], cs)]).detach()
+        with torch.no_grad():
+            want = torch.cat([lin(obs[i:i + cs]) for i in range(0, obs.shape[0], cs)])
         got = g.embed_vertices(lin, "observation", chunk_size=cs)
-        assert torch.equal(got, want) and not got.requires_grad
+        torch.testing.assert_close(got, want, rtol=0, atol=1e-6)
+        assert not got.requires_grad
     live = g.live_indices()
     sub = obs[live]
-    want = torch.cat([lin(sub[i:i + 4]) for i in range(0, sub.shape[0], 4)]).detach()
-    assert torch.equal(g.embed_vertices(lin, "observation", chunk_size=4, index=live), want)
+    with torch.no_grad():
+        want = torch.cat([lin(sub[i:i + 4]) for i in range(0, sub.shape[0], 4)])
+    torch.testing.assert_close(g.embed_vertices(lin, "observation", chunk_size=4, index=live), want, rtol=0, atol=1e-6)
     assert g.embed_vertices(lin, "observation", index=torch.zeros(0, dtype=torch.long)).shape == (0, 3)
     with pytest.raises(ValueError, match="chunk_size"):
         g.embed_vertices(lin, "observation", chunk_size=0)

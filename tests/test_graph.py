@@ -556,12 +556,12 @@ def test_embed_vertices_equals_the_chunked_expression():
     g = rb.storage
     lin = torch.nn.Linear(D, 3)
     obs = g.vertex_data("observation")
-    # (both sides under no_grad: grad mode may pick another matmul kernel, equal only to rounding)
+    # (both under no_grad; the 5 never-written slots hold uninitialised memory, NaN included: equal_nan)
     for cs in (4096, 7, 1):
         with torch.no_grad():
             want = torch.cat([lin(obs[i:i + cs]) for i in range(0, obs.shape[0], cs)])
         got = g.embed_vertices(lin, "observation", chunk_size=cs)
-        torch.testing.assert_close(got, want, rtol=0, atol=1e-6)
+        torch.testing.assert_close(got, want, rtol=0, atol=1e-6, equal_nan=True)  # dead slots: any bits
         assert not got.requires_grad
     live = g.live_indices()
     sub = obs[live]

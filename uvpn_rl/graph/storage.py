@@ -145,6 +145,13 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         self._next_vid += int(n)
         return v
 
+    def _init(self, data) -> None:
+        """TorchRL's lazy allocation, zero-filled: never-written slots hold zeros, not uninitialised memory
+        (which may contain NaN and would make scans and snapshots of all slots non-deterministic)."""
+        super()._init(data)
+        if self._storage is not None:
+            self._storage.apply_(lambda t: t.zero_())
+
     def _bump_edges(self):
         self.edge_version += 1
 

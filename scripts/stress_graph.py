@@ -1,7 +1,7 @@
 """Stress test of the episodic memory graph: random operations with invariants and oracle search checked.
 
     python scripts/stress_graph.py --ops 1000000 --seed 0 --out results/stress_graph.json
-    python scripts/stress_graph.py --ops 10000                  # the size the test suite runs
+    python scripts/stress_graph.py --ops 10000 --capacity 200 --r-max 0.7   # what the test suite runs
 
 Fixed mix, so runs compare: a graph of ``--capacity`` (1000) slots, embeddings of ``--dim`` (8), max_degree 16,
 trajectory_degree 2, hard pruning mode (``fail_threshold=1``), density eviction (``p=2``) through a TorchRL

@@ -1,9 +1,10 @@
 """The graph stress test (scripts/stress_graph.py) at 10^4 operations, and the invariant checker itself.
 
 The 10^4-operation run uses capacity 200 (r_max 0.7, so vertices keep a few metric edges at that size) instead
-of the script's default 1000: at capacity 1000 a metric rebuild (~35-45 ms) and a dumps/loads round trip
-(~20-30 ms) make up a quarter of the uniform mix and 10^4 operations take ~2-3 minutes on 2 cores.
-"""
+of the script's default 1000: at capacity 1000 a metric rebuild (~30-55 ms) and a dumps/loads round trip
+(~20-35 ms) are a quarter of the uniform mix and 10^4 operations take ~100-170 s on 2 shared cores. Capacity
+below ~200 gains nothing: a dumps/loads round trip costs ~10-13 ms whatever the size, so the run takes ~35-45 s
+there (~310 ops/s without any check, ~230-290 ops/s with them)."""
 
 import importlib.util
 import json

@@ -25,7 +25,8 @@ never dropped to make room for a metric one.
 
 Density of vertex ``i``: ``w_i = sum_{metric out-edges i->j} 1 / max(e_ij, eps)^p`` (soft-disabled edges
 included, since they still describe where ``i`` sits), recomputed from the row whenever the row changes, so it
-equals a from-scratch recomputation bit for bit.
+never drifts: it equals :meth:`density_from_scratch` to rounding (numba's ``pow`` with a runtime ``p`` and numpy's
+``** 2.0`` differ in the last bit for some weights; ``scripts/stress_graph.py`` compares to 1e-12).
 """
 
 from .edges import (_link, _remove_vertex, _row_density, _unlink, add_edges_kernel, clear_region,

@@ -368,8 +368,10 @@ def check_invariants(graph, *, after_rebuild: bool = False, weights_match_embedd
     nlive = int(live.sum())
     if graph.num_vertices != nlive:
         bad(f"num_vertices={graph.num_vertices} != live count {nlive}")
-    if nlive and len(graph) <= int(np.nonzero(live)[0].max()):
-        bad(f"len(graph)={len(graph)} <= the highest live slot {int(np.nonzero(live)[0].max())}")
+    if len(graph) != nlive:  # TorchRL's len: the live vertices
+        bad(f"len(graph)={len(graph)} != live count {nlive}")
+    if nlive and graph._len <= int(np.nonzero(live)[0].max()):  # the high-water mark TorchRL slices by
+        bad(f"graph._len={graph._len} <= the highest live slot {int(np.nonzero(live)[0].max())}")
     if nlive and not graph.initialized:
         bad("graph has live vertices but is not initialized")
     if not np.array_equal(graph.vertex_ids().numpy(), a["vid"]):

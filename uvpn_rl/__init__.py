@@ -1,7 +1,9 @@
 """uvpn_rl: planning and learning on an episodic memory graph, TorchRL-native.
 
-Sub-packages: ``envs`` (goal-conditioned Maze, dm-control, collectors), ``graph`` (episodic memory graph
-storage/writer/sampler and compiled search), ``planners``, ``modules``, ``objectives``, ``trainers``.
+Sub-packages: ``envs`` (goal-conditioned Maze, dm-control), ``collectors`` (TorchRL collectors from a config
+slice), ``graph`` (episodic memory graph storage/writer/sampler and compiled search), ``planners`` (planning, plan
+following, planner-driven collection), ``modules``, ``objectives``, ``trainers`` (configs, parts, the loop,
+evaluation), ``experiments`` (adaptation, exploration); the Hydra configs are package data in ``conf``.
 """
 
 import os as _os

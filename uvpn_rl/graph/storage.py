@@ -411,7 +411,16 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         self._next_vid = int(meta.get("next_vid", 0))
         self.pruned_events = int(meta.get("pruned_events", 0))
         self.restored_events = int(meta.get("restored_events", 0))
-        self.persistent_pruning = bool(meta.get("persistent_pruning", self.persistent_pruning))
+        if bool(meta.get("persistent_pruning", self.persistent_pruning)) != self.persistent_pruning:
+            import warnings
+
+            warnings.warn(f"loading a graph saved with persistent_pruning={meta.get('persistent_pruning')} into one "
+                          f"built with persistent_pruning={self.persistent_pruning}: the latter is kept")
+        if "next_vid" not in meta:  # saved before vertex ids existed
+            a = self._arrays
+            a["vid"][:] = -1
+            a["vid"][a["live"]] = np.arange(int(a["live"].sum()))
+            self._next_vid = int(a["live"].sum())
 
     def _load_meta_arrays(self, meta, arrays):
         for k in ("capacity", "max_degree", "trajectory_degree", "num_masks"):
@@ -421,6 +430,9 @@ class EpisodicMemoryGraph(LazyTensorStorage):
                                  f"{hint}")
         new = {}
         for k in _ARRAY_NAMES:
+            if k == "vid" and k not in arrays:  # saved before vertex ids existed: _load_records assigns them
+                new[k] = np.full(self.capacity, -1, np.int64)
+                continue
             v = arrays[k]
             v = v.numpy() if isinstance(v, torch.Tensor) else np.asarray(v)
             if v.shape != self._arrays[k].shape:
@@ -465,7 +477,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         with open(path / "graph_meta.json") as f:
             meta = json.load(f)
         with np.load(path / "graph_arrays.npz") as z:
-            self._load_meta_arrays(meta, {k: z[k] for k in _ARRAY_NAMES})
+            self._load_meta_arrays(meta, {k: z[k] for k in _ARRAY_NAMES if k in z.files})
             self._load_records(meta, z["records"] if "records" in z.files else np.zeros((0, 4), np.int64))
         if self.initialized and self._storage is not None:
             # decouple from the memory-mapped checkpoint files, so in-place kernel writes stay in memory

@@ -151,12 +151,13 @@ class PlanCollectionPolicy(TensorDictModuleBase):
             rows = self._plan_rows(td.get(self.in_keys[1]))
             follower, graph = self._follower, self._graph
             ftd = td.copy().set("plan_active", rows)
+            vid = graph.vertex_ids()  # before acting: a vertex evicted at this step must still be reported by id
             plan_action = follower(ftd).get(follower.action_key)
             if explore and self.epsilon > 0:
                 rand = torch.rand(n) < self.epsilon
                 plan_action = torch.where(rand, torch.randint_like(plan_action, self.learned.num_actions), plan_action)
             action = torch.where(rows, plan_action.to(action.dtype), action)
-            self._write_reports(reports, graph, follower, ftd)
+            self._write_reports(reports, vid, follower)
         td.set(key, action)
         td.set("plan_row", rows)
         for k, v in reports.items():
@@ -174,9 +175,8 @@ class PlanCollectionPolicy(TensorDictModuleBase):
         self._goal = goal.clone()
         return self._rows.clone()
 
-    def _write_reports(self, reports: dict, graph: EpisodicMemoryGraph, follower, ftd: TensorDictBase) -> None:
+    def _write_reports(self, reports: dict, vid: torch.Tensor, follower) -> None:
         """The traversals of this step by persistent vertex id, packed row-major into the report slots."""
-        vid = graph.vertex_ids()
         n, k = reports["failed_src"].shape
         for i, (u, w) in enumerate(follower.last_pruned[: n * k]):
             reports["failed_src"][i // k, i % k], reports["failed_dst"][i // k, i % k] = vid[u], vid[w]

@@ -32,7 +32,7 @@ class PlannerConfig:
     reach_radius: float = 0.5  # local-metric distance that counts as reaching a waypoint
     prune_radius: float = 0.0  # a failure also prunes u's other out-edges ending this close to w (0: only u->w)
     evict_after: int = 2  # a vertex the agent failed to reach from this many vertices is removed (0: never);
-    #                       evaluation restores the graph afterwards, planner-driven collection keeps the change
+    #                       evaluation restores the graph afterwards; collection workers evict in their own copy only
     stall_steps: int = 6  # no shorter remaining plan for this many steps: prune its first edge (0: off)
     horizon: float = 1.0  # low-level target: the farthest plan vertex within this path length (0: next vertex)
     prune: bool = True  # prune failed edges in the shared graph

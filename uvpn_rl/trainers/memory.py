@@ -112,14 +112,27 @@ class Memory:
 
     def apply_reports(self, batch: TensorDictBase) -> dict:
         """Apply the traversal reports of plan-following rows (``("graph_report", ...)`` keys, persistent vertex
-        ids, -1 padded) to the graph: failures prune and are remembered, completed traversals are recorded as
-        successes. The observations at both ends of each failure join :attr:`failures`. Returns counts."""
+        ids, -1 padded) to the graph: per vertex pair the latest report in time wins (a failure prunes and is
+        remembered, a completed traversal is recorded as a success). The observations at both ends of each
+        failure join :attr:`failures`. Call it before storing the batch (its vertices may evict the reported
+        ones). Returns counts."""
         if ("graph_report", "failed_src") not in batch.keys(True):
             return {"reports_failed": 0, "reports_reached": 0}
         graph = self.graph
-        fs, fd = batch["graph_report", "failed_src"].reshape(-1), batch["graph_report", "failed_dst"].reshape(-1)
-        ok = (fs >= 0) & (fd >= 0)
-        fs, fd = fs[ok], fd[ok]
+        t_len = batch.shape[-1] if batch.batch_dims else 1
+
+        def flat(key):  # [..., T, K] -> (ids [N], time [N])
+            x = batch["graph_report", key]
+            t = torch.arange(t_len).reshape(*([1] * (batch.batch_dims - 1)), t_len, 1).expand_as(x) \
+                if batch.batch_dims else torch.zeros_like(x)
+            return x.reshape(-1), t.reshape(-1)
+
+        fs, ft = flat("failed_src")
+        fd, _ = flat("failed_dst")
+        rs, rt = flat("reached_src")
+        rd, _ = flat("reached_dst")
+        ok, ok_r = (fs >= 0) & (fd >= 0), (rs >= 0) & (rd >= 0)
+        fs, fd, ft, rs, rd, rt = fs[ok], fd[ok], ft[ok], rs[ok_r], rd[ok_r], rt[ok_r]
         if fs.numel():
             su, sw = graph.slots_of(fs), graph.slots_of(fd)
             known = (su >= 0) & (sw >= 0)
@@ -127,12 +140,17 @@ class Memory:
                 self.failures.extend(TensorDict(
                     {"failure_observation": graph.vertex_data(self.obs_key, su[known]),
                      "failure_other": graph.vertex_data(self.obs_key, sw[known])}, batch_size=[int(known.sum())]))
-            graph.report_traversals(fs, fd, success=False)
-        rs, rd = batch["graph_report", "reached_src"].reshape(-1), batch["graph_report", "reached_dst"].reshape(-1)
-        ok_r = (rs >= 0) & (rd >= 0)
-        if ok_r.any():
-            graph.report_traversals(rs[ok_r], rd[ok_r], success=True)
-        return {"reports_failed": int(fs.numel()), "reports_reached": int(ok_r.sum())}
+        last: dict[tuple[int, int], tuple[int, bool]] = {}  # pair -> (time, success) of its latest report
+        for src, dst, times, success in ((fs, fd, ft, False), (rs, rd, rt, True)):
+            for u, v, t in zip(src.tolist(), dst.tolist(), times.tolist()):
+                if (u, v) not in last or t >= last[(u, v)][0]:
+                    last[(u, v)] = (t, success)
+        for success in (False, True):
+            pairs = [k for k, (_, s) in last.items() if s is success]
+            if pairs:
+                ids = torch.tensor(pairs, dtype=torch.int64)
+                graph.report_traversals(ids[:, 0], ids[:, 1], success=success)
+        return {"reports_failed": int(fs.numel()), "reports_reached": int(rs.numel())}
 
     # ------------------------------------------------------------------------------------------- batches
     def transitions(self) -> TensorDictBase:

@@ -167,10 +167,12 @@ class UVPNTrainer:
         graph = p.graph
         pruned0, restored0 = graph.pruned_events, graph.restored_events
         with t("store"):  # 2. replay buffer + graph insertion; the plan followers' traversal reports
+            # reports first: they name vertices of the snapshot the batch was collected on, which storing the
+            # batch may evict
+            reports = p.memory.apply_reports(batch)
             frames, max_episode = p.memory.store(batch, p.nets.metric.embed, episode_offset=self._episode_offset)
             n.env_frames += frames
             n.max_episode = max(n.max_episode, max_episode)
-            reports = p.memory.apply_reports(batch)
         for phase, names in _PHASES:
             with t(phase):
                 for name in names:

@@ -26,7 +26,7 @@ def test_loop_removes_edges_through_a_one_move_wall(tmp_path, seed=1):
     assert on["tight_loop"] and not off["tight_loop"]
     # same start (same seed, same first batch); over training the loop drives the wall-crossing edges out
     assert on["wall_crossing_edges_first"] == pytest.approx(off["wall_crossing_edges_first"])
-    # (measured: 0.009 with the loop vs 0.043 without, from 0.006 for both after the first batch)
+    # (measured: 0.004 with the loop vs 0.043 without, from 0.006 for both after the first batch; r 0.82 vs 0.75)
     assert on["wall_crossing_edges_last"] < 0.5 * off["wall_crossing_edges_last"]
     assert off["wall_crossing_edges_last"] > off["wall_crossing_edges_first"]  # without the loop they accumulate
     assert on["blocked_pairs"] > 0 and off["blocked_pairs"] == 0

@@ -17,7 +17,6 @@ following under ``DETERMINISTIC`` / ``MODE`` (the learned policy, called inside 
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase

@@ -8,6 +8,9 @@ Examples::
     uvpn-train                                   # the default c_maze state run
     uvpn-train env=dmc_point_mass iterations=4   # dm-control point mass
     uvpn-train -m algo.lr=1e-4,3e-4 seed=0,1     # a multirun: one directory per job
+    uvpn-train -m hydra/launcher=joblib seed=0,1 # the same, jobs in parallel (the [launchers] extra)
+    uvpn-train -m hydra/sweeper=optuna hydra.sweeper.direction=maximize hydra.sweeper.n_trials=8 \
+        'algo.lr=tag(log, interval(1e-4, 1e-3))'  # Optuna maximises the returned `objective` (the [optuna] extra)
     uvpn-train resume=true hydra.run.dir=outputs/train/<run>   # continue a run
 """
 
@@ -24,7 +27,8 @@ __all__ = ["main", "run", "CONFIG_PATH"]
 
 
 def run(cfg) -> dict:
-    """Train from a composed Hydra config (``run_dir`` defaults to Hydra's output directory)."""
+    """Train from a composed Hydra config (``run_dir`` defaults to Hydra's output directory); returns the
+    summary."""
     from hydra.core.hydra_config import HydraConfig
     from omegaconf import OmegaConf
 
@@ -45,8 +49,10 @@ def main() -> None:
     register_configs()
 
     @hydra.main(config_path=CONFIG_PATH, config_name="config", version_base="1.3")
-    def _main(cfg) -> None:
-        run(cfg)
+    def _main(cfg) -> float | None:
+        # a sweeper (Optuna) optimises the returned figure: summary[cfg.objective], checked at start
+        summary = run(cfg)
+        return None if cfg.objective is None or cfg.objective not in summary else float(summary[cfg.objective])
 
     _main()
 

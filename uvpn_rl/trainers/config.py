@@ -28,7 +28,13 @@ from ..planners.factory import LowLevel, PlannerConfig
 
 __all__ = ["Algo", "LowLevel", "LoggerBackend", "EvalPairs", "GraphConfig", "ReplayConfig",
            "PlannerConfig", "AlgoConfig", "LoggerConfig", "EvalConfig", "TrainConfig", "load_config",
-           "register_configs"]
+           "register_configs", "SUMMARY_KEYS", "PER_PRIORITY_KEYS"]
+
+#: Keys ``summary.json`` always holds, with ``<prefix>_<p>`` for each prefix of :data:`PER_PRIORITY_KEYS` and
+#: each priority ``p`` of ``eval.priorities``.
+SUMMARY_KEYS = ("value_pearson_r", "value_rel_error", "success_planner", "success_uvpn_policy",
+                "success_gred_policy", "success_inverse_only", "graph_size", "env_frames", "wall_time_s")
+PER_PRIORITY_KEYS = ("expanded_per_step", "generated_per_step")
 
 
 class Algo(Choice):
@@ -202,6 +208,8 @@ class TrainConfig:
     threads: int = 0  # torch threads in the learner (0: torch's default)
     plots: bool = True  # write the PNG figures
     stop_after: int = 0  # testing aid: stop (as if killed) after this many iterations (0: never)
+    objective: Optional[str] = "value_pearson_r"  # the summary key uvpn-train returns: what a Hydra sweeper
+    #                                               (e.g. Optuna) optimises; null: return nothing
 
     def __post_init__(self) -> None:
         check(self.iterations >= 1, f"iterations must be >= 1, got {self.iterations}")
@@ -213,6 +221,9 @@ class TrainConfig:
               f"the trainer needs a discrete action set (env.action_mode={self.env.action_mode!r})")
         check(not (self.algo.value_steps == 0 and self.planner.priority.heuristic == "value"),
               f"planner.priority {self.planner.priority!r} needs a value net, but algo.value_steps=0 trains none")
+        keys = [*SUMMARY_KEYS, *(f"{k}_{p.value}" for k in PER_PRIORITY_KEYS for p in self.eval.priorities)]
+        check(self.objective is None or self.objective in keys,
+              f"objective={self.objective!r} is not a key every summary.json holds; one of {keys} (or null)")
 
 
 def load_config(cfg: Any) -> TrainConfig:

@@ -35,15 +35,11 @@ from .._timing import Timer
 from ..collectors import make_collector, shutdown
 from ..envs.factory import EnvFactory
 from . import checkpoint as ckpt
-from .config import TrainConfig, load_config
+from .config import SUMMARY_KEYS, TrainConfig, load_config
 from .evaluation import evaluate, progress_metrics
 from .parts import Parts, make_logger, make_parts
 
 __all__ = ["UVPNTrainer", "SUMMARY_KEYS", "print_summary"]
-
-#: Keys ``summary.json`` always holds (with ``expanded_per_step_<p>`` / ``generated_per_step_<p>`` per priority).
-SUMMARY_KEYS = ("value_pearson_r", "value_rel_error", "success_planner", "success_uvpn_policy",
-                "success_gred_policy", "success_inverse_only", "graph_size", "env_frames", "wall_time_s")
 
 #: Learn-phase order: (timing phase, losses trained in it). The metric phase also refreshes the graph.
 _PHASES = (("metric", ("metric",)), ("value", ("value",)), ("policy", ("uvpn", "inverse", "gred")))

@@ -1,7 +1,7 @@
 """A built wheel installs into a fresh virtual env and ``uvpn-train`` runs from any directory.
 
 The fresh env sees the test env's packages (torch 2.13.0 among them: no CUDA build is pulled) through a ``.pth``
-file, so pip resolves the wheel's dependencies against them without downloading; the ``uvpn_rl`` package and
+file, so the wheel's dependencies are met without downloading (``pip check`` says so); the ``uvpn_rl`` package and
 its ``uvpn-train`` script come from the wheel alone (the checkout is not importable there, and the test env's
 editable install is not loaded: ``.pth`` files are only read in site directories).
 """
@@ -29,7 +29,11 @@ def test_wheel_installs_and_uvpn_train_runs_from_any_directory(tmp_path):
     (purelib,) = venv.glob("lib/python*/site-packages")
     (purelib / "_test_env.pth").write_text("\n".join(site.getsitepackages()) + "\n")
     python = venv / "bin" / "python"
-    run([*pip, "--python", str(python), "install", str(wheel)])
+    # --force-reinstall --no-deps: the test env's own uvpn_rl (same version) would otherwise count as installed;
+    # pip check then proves every requirement of the wheel is met by what the fresh env sees
+    run([*pip, "--python", str(python), "install", "--no-deps", "--force-reinstall", str(wheel)])
+    check = subprocess.run([*pip, "--python", str(python), "check"], stdout=subprocess.PIPE, text=True)
+    assert not [line for line in check.stdout.splitlines() if line.lower().startswith("uvpn")], check.stdout
 
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()

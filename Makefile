@@ -1,36 +1,58 @@
 # Two commands do all set-up on a fresh machine:  `make run`  and  `make test`.
-# Both create/refresh the local virtual env (.venv) and install the project into it, torch first.
-# GPU users override the torch spec, e.g.  make run TORCH_SPEC="torch==2.13.0 --index-url <cuda index>"
+# Each creates/refreshes the local virtual env (.venv) and installs the project into it, torch first, with only
+# the extras (pyproject.toml [project.optional-dependencies]) that its target uses.
+# torch: TORCH_SPEC, the CPU wheel by default (on this machine it comes from local disk). GPU users override it,
+# e.g.  make run TORCH_SPEC="torch==2.13.0 --index-url <the CUDA wheel index of your CUDA version>"
 PYTHON ?= python3
 VENV ?= .venv
 TORCH_SPEC ?= torch==2.13.0
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.uvpn_installed
+
+# The main job: csv logger, multi-process collector: no extra.
+RUN_EXTRAS :=
+# The tests: pytest & co (test), Ray for the `ray`-marked tests (distributed), the Hydra joblib launcher
+# (launchers) and the Optuna sweeper (optuna) for tests/test_sweeps.py.
+# The street-map tests will need `street` here once pyproject.toml defines that extra (not before: pip would
+# warn about an extra that does not exist).
+TEST_EXTRAS := test,distributed,launchers,optuna
+# The benchmarks: scripts/bench_envs.py measures the Ray collector too.
+BENCH_EXTRAS := distributed
 
 .PHONY: run explore test bench venv clean
 
-$(STAMP): pyproject.toml Makefile
+# $(call install,EXTRAS): the venv, torch first, then the project (editable) with EXTRAS; the target is a stamp.
+define install
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q $(TORCH_SPEC)
-	$(BIN)/python -m pip install -q -e ".[test,distributed]"
-	touch $(STAMP)
+	$(BIN)/python -m pip install -q -e "$(if $(1),.[$(1)],.)"
+	touch $@
+endef
 
-venv: $(STAMP)
+$(VENV)/.installed-run: pyproject.toml Makefile
+	$(call install,$(RUN_EXTRAS))
+
+$(VENV)/.installed-test: pyproject.toml Makefile
+	$(call install,$(TEST_EXTRAS))
+
+$(VENV)/.installed-bench: pyproject.toml Makefile
+	$(call install,$(BENCH_EXTRAS))
+
+venv: $(VENV)/.installed-run
 
 # The main job on its default configuration: think-act-learn on the C-maze (outputs/train/<time>/).
-run: $(STAMP)
+run: $(VENV)/.installed-run
 	MUJOCO_GL=egl $(BIN)/uvpn-train $(ARGS)
 
 # Random exploration through a multi-process collector (frames/s and a picture of the visited states).
-explore: $(STAMP)
+explore: $(VENV)/.installed-run
 	MUJOCO_GL=egl $(BIN)/uvpn-explore $(ARGS)
 
 # The whole test suite.
-test: $(STAMP)
+test: $(VENV)/.installed-test
 	MUJOCO_GL=egl $(BIN)/python -m pytest -q tests $(ARGS)
 
 # Benchmarks (quick variants; drop --quick for the full runs). Figures go to results/*.json.
-bench: $(STAMP)
+bench: $(VENV)/.installed-bench
 	MUJOCO_GL=egl $(BIN)/python scripts/bench_envs.py --quick
 	MUJOCO_GL=egl $(BIN)/python scripts/bench_graph.py --quick
 	MUJOCO_GL=egl $(BIN)/python scripts/bench_losses.py --quick

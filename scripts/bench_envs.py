@@ -6,6 +6,10 @@ Prints a table and writes a flat JSON object. Env rates time ``env.step_and_mayb
 (auto-resets included: episodes end on success or after 100 steps), one torch thread. Collector rates are
 steady-state frames/s after the first batch (worker start-up is reported separately as ``*_startup_s``).
 Targets on 2 cores: Maze state at batch 1024 >= 3M steps/s; pixels at batch 1024 >= 200k frames/s.
+
+The worker-count sweep runs a random policy on the state Maze (64 envs per worker env) through each collector
+kind with 1 and 2 workers (``single``: 1): ``frames_per_s_<kind>_w<n>`` and ``startup_s_<kind>_w<n>``. Each
+``ray`` entry starts its own local Ray instance (NaN without the [distributed] extra).
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import torch  # noqa: E402
 
 from uvpn_rl.envs import MazeEnv  # noqa: E402
-from uvpn_rl.collectors import CollectorConfig, make_collector, shutdown  # noqa: E402
+from uvpn_rl.collectors import KINDS, CollectorConfig, make_collector, shutdown  # noqa: E402
 from uvpn_rl.envs.factory import EnvFactory  # noqa: E402
 
 
@@ -72,9 +76,14 @@ def main() -> None:
 
     maze = EnvFactory({"kind": "maze", "layout": "c_maze", "num_envs": 64})
     nb = 3 if q else 10
-    for w, kind in ((1, "single"), (2, "multi_sync")):
-        r, s = collector_rate(maze, kind, w, 6400, nb)
-        res[f"collector_maze_w{w}_frames_per_s"], res[f"collector_maze_w{w}_startup_s"] = r, s
+    for kind in KINDS:  # the worker-count sweep
+        for w in (1,) if kind == "single" else (1, 2):
+            try:
+                r, st = collector_rate(maze, kind, w, 6400, nb)
+            except ImportError as e:  # ray is the optional [distributed] extra
+                print(f"{kind} unavailable: {e}")
+                r, st = float("nan"), float("nan")
+            res[f"frames_per_s_{kind}_w{w}"], res[f"startup_s_{kind}_w{w}"] = r, st
     from uvpn_rl.envs.dmc import make_dmc_env
 
     for mode in ("state", "pixels"):
@@ -83,13 +92,6 @@ def main() -> None:
         r, s = collector_rate(fn, "multi_sync", 2, fpb, nb)
         res[f"collector_dmc_point_mass_{mode}_w2_frames_per_s"] = r
         res[f"collector_dmc_point_mass_{mode}_w2_startup_s"] = s
-    try:
-        r, s = collector_rate(maze, "ray", 2, 6400, nb)
-        res["collector_maze_ray_w2_frames_per_s"], res["collector_maze_ray_w2_startup_s"] = r, s
-    except ImportError as e:  # ray is the optional [distributed] extra
-        print(f"ray unavailable: {e}")
-        res["collector_maze_ray_w2_frames_per_s"] = float("nan")
-
     width = max(map(len, res))
     print(f"{'metric':<{width}}  value")
     for k, v in res.items():

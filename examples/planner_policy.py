@@ -4,13 +4,17 @@ transform stack.
     python examples/planner_policy.py [--quick]
 
 1. A graph of the C-maze from random exploration (``MazeEnv``, batched), with a hand-made local metric: the
-   embedding of a vertex is its position, and edges join states less than 1.5 moves apart (so never through a
-   wall, which is one move thick).
+   embedding of a vertex is its position, vertices are at least half a move apart and edges join vertices less
+   than 1.2 moves apart (so never through a wall, which is one move thick).
 2. The policy: ``TensorDictSequential(GraphPlanner, TowardWaypoint)``. The planner localises the observation and
    the goal on the graph and writes the next vertex of an A* plan as ``"waypoint"``; a small
    ``TensorDictModule`` picks the compass move that points at it.
 3. The env: the gymnasium adapter ``uvpn_rl/PointMaze-v0`` through ``GymEnv``, inside
    ``TransformedEnv(..., Compose(StepCounter(max_steps), RewardSum()))``, rolled out by ``env.rollout``.
+
+The greedy move toward the waypoint gets stuck on about a third of the episodes (the straight move into a wall
+corner is blocked, and nothing here notices): :class:`~uvpn_rl.planners.PlanFollowingPolicy` is the library's
+answer (it prunes an edge it fails to traverse and re-plans), with a learned inverse model as the low level.
 """
 
 from __future__ import annotations
@@ -33,7 +37,8 @@ def explore(capacity: int, steps: int) -> EpisodicMemoryGraph:
     env = MazeEnv("c_maze", batch_size=[64], max_steps=25, seed=0)
     obs = env.rollout(steps, break_when_any_done=False)["next", "observation"].reshape(-1, 2)
     graph = EpisodicMemoryGraph(capacity, max_degree=12, r_max=0.12, trajectory_edges=False)
-    # vertices at least half a move apart (a waypoint is then about one move away), the densest evicted when full
+    # vertices at least half a move apart (so a waypoint is not a fraction of a move away); when full, the
+    # densest is evicted
     rb = TensorDictReplayBuffer(storage=graph, writer=NoveltyWriter(r_min=0.05))
     rb.extend(TensorDict({"observation": obs, "embedding": obs.clone()}, batch_size=obs.shape[:1]))
     return graph
@@ -80,6 +85,7 @@ def main(argv=None) -> dict:
     success = sum(successes) / episodes
     print(f"success {success:.2f} over {episodes} episodes")
     return {"success": success, "expanded_per_step": sum(expanded) / episodes, "vertices": graph.num_vertices}
+
 
 if __name__ == "__main__":
     main()

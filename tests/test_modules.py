@@ -19,6 +19,7 @@ from uvpn_rl.modules import (
     UVPNPolicy,
     make_categorical_policy,
     make_encoder,
+    resolve_encoder,
 )
 
 
@@ -69,6 +70,22 @@ def test_make_encoder_kinds_and_errors():
         make_encoder("mlp", (3, 64, 64), 2)
     with pytest.raises(ValueError, match=r"obs_shape \(C, H, W\)"):
         make_encoder("conv", (4,), 2)
+    # auto follows the observation kind; an explicit kind that does not fit names itself
+    assert isinstance(make_encoder("auto", (4,), 2, hidden=(8,)), MLPEncoder)
+    assert isinstance(make_encoder("auto", (3, 32, 32), 2), ConvEncoder)
+    assert resolve_encoder("auto", (3, 64, 64)) == "conv" and resolve_encoder("resnet18", (3, 8, 8)) == "resnet18"
+    with pytest.raises(ValueError, match="algo.encoder='resnet18' needs images"):
+        resolve_encoder("resnet18", (4,), "algo.encoder")
+
+
+def test_conv_encoder_downsample_and_flops():
+    img = torch.randint(0, 256, (2, 3, 64, 64), dtype=torch.uint8)
+    pooled, full = ConvEncoder(8), ConvEncoder(8, downsample=1)
+    assert pooled.downsample == 2 and pooled.head.in_features == 32 * 2 * 2 and full.head.in_features == 32 * 4 * 4
+    assert pooled(img).shape == full(img).shape == (2, 8)
+    assert full.forward_flops() > 3.5 * pooled.forward_flops()  # the convs cost ~4x less at 32x32
+    with pytest.raises(ValueError, match="downsample must be >= 1 and divide image_size=64, got 3"):
+        ConvEncoder(8, downsample=3)
 
 
 def test_distance_value_keys_embed_and_cached_distance():

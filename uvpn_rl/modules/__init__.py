@@ -3,7 +3,8 @@
 Sign convention: values are distances (``V(o, g) = ||phi(o) - phi(g)||_p >= 0``); the paper's value is the negative.
 """
 
-from uvpn_rl.modules.encoders import ENCODER_KINDS, Encoder, AddCoords, ConvEncoder, MLPEncoder, ResNet18Encoder, make_encoder
+from uvpn_rl.modules.encoders import (ENCODER_KINDS, AddCoords, ConvEncoder, Encoder, MLPEncoder, ResNet18Encoder,
+                                     make_encoder, resolve_encoder)
 from uvpn_rl.modules.networks import (
     AdvantageHead,
     DistanceValue,
@@ -18,7 +19,7 @@ from uvpn_rl.modules.networks import (
 )
 
 __all__ = [
-    "ENCODER_KINDS", "Encoder", "EmbeddingDistance", "AddCoords", "ConvEncoder", "MLPEncoder", "ResNet18Encoder", "make_encoder",
+    "ENCODER_KINDS", "Encoder", "EmbeddingDistance", "AddCoords", "ConvEncoder", "MLPEncoder", "ResNet18Encoder", "make_encoder", "resolve_encoder",
     "AdvantageHead", "DistanceValue", "GoalPolicy", "InverseModel", "LocalMetric", "PairHead", "UVPNPolicy",
     "check_same_shape", "make_categorical_policy",
 ]

@@ -13,7 +13,8 @@ from torch import nn
 
 from .._config import Choice
 
-__all__ = ["Encoder", "MLPEncoder", "ConvEncoder", "ResNet18Encoder", "AddCoords", "make_encoder", "ENCODER_KINDS"]
+__all__ = ["Encoder", "MLPEncoder", "ConvEncoder", "ResNet18Encoder", "AddCoords", "make_encoder",
+           "resolve_encoder", "ENCODER_KINDS"]
 
 
 def _check_trailing(x: torch.Tensor, shape: tuple[int, ...], name: str) -> None:
@@ -79,33 +80,57 @@ class _ImageEncoder(nn.Module):
 
 
 class ConvEncoder(_ImageEncoder):
-    """Small conv encoder for fast CPU runs: four 3x3 stride-2 convs, then a linear layer.
+    """Small conv encoder, the CPU default for pixels: an average-pool, four 3x3 stride-2 convs, a linear layer.
 
     ``[*B, C, image_size, image_size]`` (uint8 or float in [0, 1]) ``-> [*B, out_dim]``.
+
+    The frames are first average-pooled by ``downsample`` (default 2: a 64x64 frame is seen at 32x32). Pooling
+    keeps sub-pixel positions as intensities and cuts the conv cost by ``downsample**2``: on 2 CPU cores a value
+    distillation step at batch 256 runs about 4x faster than at full resolution. ``downsample=1`` is the full
+    resolution. The convs run in the ``channels_last`` layout at full resolution (faster there with oneDNN).
 
     Args:
         out_dim: output size.
         in_channels: image channels (default 3).
         image_size: input height and width (default 64); used to size the final linear layer.
-        channels: conv widths (default ``(16, 32, 32, 32)``; a 64x64 image ends as 32 x 4 x 4).
+        channels: conv widths (default ``(16, 32, 32, 32)``; a 32x32 input ends as 32 x 2 x 2).
+        downsample: average-pool factor applied to the input first (default 2; must divide ``image_size``).
     """
 
     def __init__(self, out_dim: int, in_channels: int = 3, image_size: int = 64,
-                 channels: Sequence[int] = (16, 32, 32, 32)):
+                 channels: Sequence[int] = (16, 32, 32, 32), downsample: int = 2):
         super().__init__()
         self.in_channels, self.out_dim, self.image_size = int(in_channels), int(out_dim), int(image_size)
+        self.downsample = int(downsample)
+        if self.downsample < 1 or self.image_size % self.downsample:
+            raise ValueError(f"ConvEncoder downsample must be >= 1 and divide image_size={self.image_size}, "
+                             f"got {downsample!r}")
         layers: list[nn.Module] = []
-        c, s = self.in_channels, self.image_size
+        c, s = self.in_channels, self.image_size // self.downsample
         for ch in channels:
             layers += [nn.Conv2d(c, int(ch), 3, stride=2, padding=1), nn.ReLU()]
             c, s = int(ch), (s + 1) // 2
         self.convs = nn.Sequential(*layers)
         self.head = nn.Linear(c * s * s, self.out_dim)
+        self._channels_last = self.downsample == 1
 
     def _trunk(self, x: torch.Tensor) -> torch.Tensor:
         if x.shape[-1] != self.image_size or x.shape[-2] != self.image_size:
             raise ValueError(f"ConvEncoder was built for {self.image_size}x{self.image_size} images, got {tuple(x.shape[-2:])}")
+        if self.downsample > 1:
+            x = nn.functional.avg_pool2d(x, self.downsample)
+        elif self._channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
         return self.head(self.convs(x).flatten(1))
+
+    def forward_flops(self) -> int:
+        """Multiply-adds x 2 of one image's forward pass (convs and the linear head; pooling ignored)."""
+        flops, s = 0, self.image_size // self.downsample
+        for m in self.convs:
+            if isinstance(m, nn.Conv2d):
+                s = (s + 1) // 2
+                flops += 2 * s * s * m.out_channels * m.in_channels * m.kernel_size[0] * m.kernel_size[1]
+        return flops + 2 * self.head.in_features * self.head.out_features
 
 
 class AddCoords(nn.Module):
@@ -167,13 +192,14 @@ class ResNet18Encoder(_ImageEncoder):
     def _trunk(self, x: torch.Tensor) -> torch.Tensor:
         if self.coords is not None:
             x = self.coords(x)
-        y = self.blocks(self.stem(x))
+        y = self.blocks(self.stem(x.contiguous(memory_format=torch.channels_last)))  # oneDNN's fast layout
         return self.head(y.mean(dim=(-2, -1)))
 
 
 class Encoder(Choice):
     """The encoders :func:`make_encoder` builds (``algo.encoder``)."""
 
+    auto = "auto"  # follows the observation kind: mlp for flat (state) observations, conv for images
     mlp = "mlp"  # flat (state) observations
     conv = "conv"  # small conv net, images (the CPU default for pixels)
     resnet18 = "resnet18"  # the paper's ResNet-18 + CoordConv, images
@@ -182,17 +208,39 @@ class Encoder(Choice):
 ENCODER_KINDS = Encoder.names()
 
 
+def resolve_encoder(kind: str | Encoder, obs_shape: Sequence[int], key: str = "encoder kind") -> Encoder:
+    """The concrete encoder for ``obs_shape``: ``auto`` picks ``mlp`` for flat and ``conv`` for ``(C, H, W)``
+    observations; an explicit kind that does not fit the observation raises ``ValueError`` naming ``key``."""
+    obs_shape = tuple(int(s) for s in obs_shape)
+    kind = Encoder.parse(kind, key)
+    if len(obs_shape) not in (1, 3):
+        raise ValueError(f"{key}: observations must be flat (obs_dim,) or images (C, H, W), got shape {obs_shape}")
+    image = len(obs_shape) == 3
+    if kind == Encoder.auto:
+        return Encoder.conv if image else Encoder.mlp
+    if image and kind == Encoder.mlp:
+        raise ValueError(f"{key}='mlp' needs flat (state) observations, got images of shape {obs_shape}; "
+                         f"use auto, conv or resnet18")
+    if not image and kind != Encoder.mlp:
+        raise ValueError(f"{key}={kind.value!r} needs images (C, H, W), got flat observations of shape "
+                         f"{obs_shape}; use auto or mlp")
+    return kind
+
+
 def make_encoder(kind: str | Encoder, obs_shape: Sequence[int], out_dim: int, **kwargs) -> nn.Module:
     """Builds an encoder by name.
 
     Args:
-        kind: ``"mlp"`` (``obs_shape=(obs_dim,)``), ``"conv"`` or ``"resnet18"`` (``obs_shape=(C, H, W)``).
+        kind: ``"mlp"`` (``obs_shape=(obs_dim,)``), ``"conv"`` or ``"resnet18"`` (``obs_shape=(C, H, W)``), or
+            ``"auto"`` (``mlp`` for flat, ``conv`` for image shapes).
         obs_shape: observation shape without batch dimensions.
         out_dim: output size.
         **kwargs: forwarded to the encoder class (e.g. ``hidden=(128, 128)``, ``coord_conv=False``).
     """
     obs_shape = tuple(int(s) for s in obs_shape)
     kind = Encoder.parse(kind, "encoder kind")
+    if kind == "auto":
+        kind = resolve_encoder(kind, obs_shape)
     if kind == "mlp":
         if len(obs_shape) != 1:
             raise ValueError(f"make_encoder('mlp') needs a flat obs_shape (obs_dim,), got {obs_shape}")

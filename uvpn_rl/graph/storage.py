@@ -110,6 +110,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         self.density_eps = float(density_eps)
         self.edge_version = 0
         self._vertex_version = 0
+        self._vertex_data_version = 0
         self.persistent_pruning = bool(persistent_pruning)
         self._alloc()
 
@@ -155,8 +156,10 @@ class EpisodicMemoryGraph(LazyTensorStorage):
     def _bump_edges(self):
         self.edge_version += 1
 
-    def _bump_vertices(self):
+    def _bump_vertices(self, data: bool = True):
         self._vertex_version += 1
+        if data:
+            self._vertex_data_version += 1
 
     def _kargs(self):
         a = self._arrays
@@ -617,6 +620,13 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         changes bump :attr:`edge_version` instead)."""
         return self._vertex_version
 
+    @property
+    def vertex_data_version(self) -> int:
+        """Like :attr:`vertex_version`, but not bumped by ``remove_vertex``: a removal frees slots and leaves
+        every live slot's rows as they were. Key caches of functions of the stored rows on it (e.g. value
+        embeddings of every slot), where a dead slot's stale entry is never read."""
+        return self._vertex_data_version
+
     def vertex_keys(self) -> list:
         """The keys stored per vertex (nested keys as tuples); ``[]`` before the first write."""
         if not self.initialized or self._storage is None:
@@ -686,7 +696,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         a["episode"][idx] = -1
         a["step"][idx] = -1
         a["vid"][idx] = -1
-        self._bump_vertices()
+        self._bump_vertices(data=False)  # the live slots' rows are unchanged
         self._bump_edges()
 
     def update_embeddings(self, index, emb) -> None:

@@ -102,7 +102,7 @@ class GraphPlanner(TensorDictModuleBase):
 
     def value_embeddings(self) -> torch.Tensor:
         """``phi`` of every vertex slot ``[capacity, D]`` (dead slots hold stale values and are never reached)."""
-        version = self.graph.vertex_version
+        version = self.graph.vertex_data_version  # removals leave the live slots' phi valid
         if self._phi is None or self._phi_version != version:
             self._phi = self.graph.embed_vertices(self.value.embed, self.vertex_observation_key, self.chunk_size)
             self._phi_version = version

@@ -169,10 +169,13 @@ OPTIONS = [(g, o) for g, opts in _group_options().items() for o in opts]
 @pytest.mark.parametrize("group,option", OPTIONS, ids=[f"{g}={o}" for g, o in OPTIONS])
 def test_every_group_option_composes_and_validates(group, option):
     cfg = load_config(_compose([f"{group}={option}"]))
-    picked = {"planner": cfg.planner.priority, "algo": cfg.algo.name, "collector": cfg.collector.kind,
-              "logger": cfg.logger.backend}
+    from uvpn_rl.trainers.config import ALGO_OPTIONS
+
+    picked = {"planner": cfg.planner.priority, "collector": cfg.collector.kind, "logger": cfg.logger.backend}
     if group in picked:
         assert picked[group] == option  # each option is its registry's member of the same name
+    if group == "algo":  # each option sets exactly its registry entry over the defaults
+        assert {k: getattr(cfg.algo, k) for k in ALGO_OPTIONS[option]} == ALGO_OPTIONS[option]
     if group == "env":
         assert cfg.env.obs_mode == ("pixels" if option.endswith("_pixels") else "state")
     if group == "loop":  # one switch turns the tight think-act-learn loop off
@@ -186,7 +189,10 @@ def test_registries_define_the_groups():
     from uvpn_rl.trainers.config import Algo, LoggerBackend
 
     opts = _group_options()
-    assert opts["planner"] == sorted(Priority.names()) and opts["algo"] == sorted(Algo.names())
+    from uvpn_rl.trainers.config import ALGO_OPTIONS
+
+    assert opts["planner"] == sorted(Priority.names()) and opts["algo"] == sorted(ALGO_OPTIONS)
+    assert set(Algo.names()) <= set(ALGO_OPTIONS)
     assert opts["collector"] == sorted(CollectorKind.names()) and opts["logger"] == sorted(LoggerBackend.names())
     # the defaults of the composed app are the dataclasses' defaults: one source of truth
     from uvpn_rl.trainers import TrainConfig
@@ -220,16 +226,72 @@ def test_hydra_multirun_one_dir_per_job(tmp_path):
     assert lrs == {1e-4, 3e-4}
 
 
-def test_smoke_maze_pixels(tmp_path):
-    cfg = tiny(tmp_path, env={"obs_mode": "pixels", "image_size": 32}, graph={"capacity": 150},
-               algo={"encoder": "conv", "batch_size": 16, "metric_steps": 5, "value_steps": 5, "uvpn_steps": 3,
-                     "inverse_steps": 3, "gred_steps": 2, "gred_paths": 2},
+def _tiny_pixels(run_dir, **over):
+    cfg = tiny(run_dir, env={"obs_mode": "pixels", "image_size": 32}, graph={"capacity": 150},
+               algo={"batch_size": 16, "metric_steps": 5, "value_steps": 5, "uvpn_steps": 3, "inverse_steps": 3,
+                     "gred_steps": 2, "gred_paths": 2},
                eval={"num_pairs": 2, "value_pairs": 20, "max_steps": 5, "priorities": ["dijkstra", "uvpn_star"]})
-    trainer = UVPNTrainer(cfg)
+    for k, v in over.items():
+        cfg[k] = {**cfg.get(k, {}), **v} if isinstance(v, dict) else v
+    return cfg
+
+
+def test_smoke_maze_pixels_defaults_memmap_replay_by_reference(tmp_path):
+    from torchrl.data import LazyMemmapStorage
+
+    from uvpn_rl.modules import ConvEncoder
+
+    trainer = UVPNTrainer(_tiny_pixels(tmp_path, iterations=2, stop_after=1))  # no encoder given: conv for pixels
     assert trainer.parts.spec.obs_key == "pixels" and trainer.parts.spec.obs_shape == (3, 32, 32)
-    summary = trainer.train()
-    assert summary["graph_size"] == 150 and trainer.parts.graph.vertex_data("pixels").dtype == torch.uint8
+    assert isinstance(trainer.parts.nets.value.encoder, ConvEncoder)
+    memory = trainer.parts.memory
+    assert isinstance(memory.replay.storage, LazyMemmapStorage) and memory.replay_by_reference
+    assert trainer.train() == {"stopped_at": 1}
+    assert (tmp_path / "replay" / "transitions" / "pixels.memmap").exists()
+    sd = load_checkpoint(tmp_path / "checkpoint.pt")
+    assert set(sd["replay"]) >= {"memmap_dir", "length", "writer"} and sd["replay"]["length"] == 400
+    assert not any(isinstance(v, torch.Tensor) and v.numel() > 1000 for v in sd["replay"].values())
+    frames = memory.replay[:400]["pixels"].clone()
+    resumed = UVPNTrainer(_tiny_pixels(tmp_path, iterations=2, resume=True))
+    assert len(resumed.parts.memory.replay) == 400  # mapped back from the run's files
+    assert torch.equal(resumed.parts.memory.replay[:400]["pixels"], frames)
+    summary = resumed.train()
+    assert summary["env_frames"] == 800 and summary["graph_size"] == 150
+    assert resumed.parts.graph.vertex_data("pixels").dtype == torch.uint8
     assert "value_pearson_r" in summary and "expanded_per_step_uvpn_star" in summary
+
+
+def test_encoder_follows_the_observation_kind_and_bad_choices_name_the_key(tmp_path):
+    from uvpn_rl.envs.factory import EnvConfig
+    from uvpn_rl.modules import MLPEncoder
+    from uvpn_rl.trainers import make_env_spec, make_networks
+    from uvpn_rl.trainers.config import AlgoConfig
+
+    state = make_env_spec(EnvConfig(num_envs=1))
+    pixels = make_env_spec(EnvConfig(num_envs=1, obs_mode="pixels", image_size=32))
+    assert isinstance(make_networks(AlgoConfig(hidden=8), state).value.encoder, MLPEncoder)
+    assert make_networks(AlgoConfig(), pixels).value.encoder.downsample == 2
+    with pytest.raises(ValueError, match="algo.encoder='mlp' needs flat"):
+        make_networks(AlgoConfig(encoder="mlp"), pixels)
+    with pytest.raises(ValueError, match="algo.encoder='conv' needs images"):
+        make_networks(AlgoConfig(encoder="conv"), state)
+    with pytest.raises(ValueError, match="unknown TrainConfig.algo.encoder 'vit'"):
+        load_config({"algo": {"encoder": "vit"}})
+    with pytest.raises(ValueError, match="unknown TrainConfig.replay.storage 'disk'"):
+        load_config({"replay": {"storage": "disk"}})
+    with pytest.raises(ValueError, match="algo.value_batch_size must be >= 1 or null, got 0"):
+        load_config({"algo": {"value_batch_size": 0}})
+
+
+def test_uvpn_paper_option_holds_the_paper_settings():
+    cfg = load_config(_compose(["algo=uvpn_paper"]))
+    a = cfg.algo
+    assert (a.name, a.lr, a.value_batch_size, a.metric_batch_size, a.batch_size) == ("uvpn", 3e-5, 16, 16, 256)
+    assert a.awr_coef > 0 and a.encoder == "auto"  # AWR weights normalised to max 1 inside UVPNLoss
+    from uvpn_rl.trainers import TrainConfig
+
+    default = TrainConfig().algo
+    assert all(getattr(a, k) == getattr(default, k) for k in ("metric_steps", "value_steps", "hidden"))
 
 
 @pytest.mark.parametrize("kind", ["single", "multi_sync"])

@@ -26,8 +26,8 @@ from ..modules import Encoder
 from ..objectives import GREDLoss, LocalMetricLoss
 from ..planners.factory import LowLevel, PlannerConfig
 
-__all__ = ["Algo", "LowLevel", "LoggerBackend", "EvalPairs", "GraphConfig", "ReplayConfig",
-           "PlannerConfig", "AlgoConfig", "LoggerConfig", "EvalConfig", "TrainConfig", "load_config",
+__all__ = ["Algo", "ALGO_OPTIONS", "LowLevel", "LoggerBackend", "EvalPairs", "GraphConfig", "ReplayConfig",
+           "ReplayStorage", "PlannerConfig", "AlgoConfig", "LoggerConfig", "EvalConfig", "TrainConfig", "load_config",
            "register_configs"]
 
 
@@ -87,14 +87,28 @@ class GraphConfig:
         check(self.embed_batch_size >= 1, f"graph.embed_batch_size must be >= 1, got {self.embed_batch_size}")
 
 
+class ReplayStorage(Choice):
+    """Where the trajectory replay keeps its transitions (``replay.storage``)."""
+
+    auto = "auto"  # memory for state observations, memmap for pixels
+    memory = "memory"  # a LazyTensorStorage in RAM (saved inside every checkpoint)
+    memmap = "memmap"  # a LazyMemmapStorage on disk (checkpoints refer to its files instead of copying them)
+
+
 @dataclass
 class ReplayConfig:
-    """The trajectory replay buffer of transitions (``replay``): local metric, UVPN and inverse-model batches."""
+    """The trajectory replay buffer of transitions (``replay``): local metric, UVPN and inverse-model batches,
+    and the ring of failed traversals (local-metric negatives)."""
 
     capacity: int = 200_000  # transitions kept (FIFO)
+    failure_capacity: int = 20_000  # failed-traversal observation pairs kept (FIFO)
+    storage: ReplayStorage = ReplayStorage.auto  # auto (memmap for pixels) | memory | memmap
+    scratch_dir: Optional[str] = None  # memmap files (null: <run_dir>/replay, or a temporary dir without run_dir)
 
     def __post_init__(self) -> None:
+        self.storage = ReplayStorage.parse(self.storage, "replay.storage")
         check(self.capacity >= 1, f"replay.capacity must be >= 1, got {self.capacity}")
+        check(self.failure_capacity >= 1, f"replay.failure_capacity must be >= 1, got {self.failure_capacity}")
 
 
 @dataclass
@@ -106,13 +120,16 @@ class AlgoConfig:
     #                                        graph (pruning it, reporting failures back); the rest: the algo's policy
     plan_epsilon: float = 0.3  # uniform-action probability on the plan-following rows while collecting
     failure_coef: float = 1.0  # local metric: hinge pushing the ends of failed traversals beyond the margin
-    encoder: Encoder = Encoder.mlp  # mlp | conv | resnet18 (pixel observations; state observations use mlp)
+    encoder: Encoder = Encoder.auto  # auto (mlp for state, conv for pixels) | mlp | conv | resnet18 (paper 6.8)
+    conv_downsample: int = 2  # conv encoder: average-pool frames by this factor first (64x64 seen at 32x32)
     hidden: int = 256  # width of the MLP encoders
     metric_dim: int = 32  # local-metric embedding size (cached per vertex)
     latent_dim: int = 3  # value embedding size (2 or 3 for the paper's embedding plots)
     feature_dim: int = 128  # encoder features of the advantage / inverse / GRED heads
     lr: float = 3e-4  # Adam learning rate of every network
-    batch_size: int = 256  # minibatch of every loss
+    batch_size: int = 256  # minibatch of every loss (but those set below)
+    metric_batch_size: Optional[int] = None  # local-metric minibatch (null: batch_size; the paper: 16)
+    value_batch_size: Optional[int] = None  # value-distillation minibatch (null: batch_size; the paper: 16)
     metric_objective: MetricObjective = MetricObjective.regression  # regression (L1 to the step + hinge) | contrastive
     metric_steps: int = 150  # local-metric steps per iteration
     value_steps: int = 400  # value distillation steps per iteration
@@ -123,6 +140,8 @@ class AlgoConfig:
     gred_paths: int = 16  # planned paths per GRED step (each gives one student pair per vertex)
     gred_spacing: float = 1.0  # thin paths to vertices about this far apart (local-metric units; 0: keep all)
     beta: float = 1.0  # inverse temperature of softmax(beta A)
+    awr_coef: float = 0.0  # UVPN loss: advantage-weighted regression of softmax(beta A) onto the actions (0: off)
+    awr_beta: float = 1.0  # AWR weights exp(awr_beta (A* - max A*)): normalised to a maximum of 1 (paper 6.8)
     advantage_clip: Optional[float] = 5.0  # clip |A target| (paper 6.8 normalises weights to max 1)
     min_step_cost: float = 1.0  # A* uses max(V(o, o'), this): a move blocked by a wall is not free
     explore_epsilon: float = 0.3  # uniform-action probability of the collection policy after the first batch
@@ -138,8 +157,12 @@ class AlgoConfig:
         self.encoder = Encoder.parse(self.encoder, "algo.encoder")
         self.metric_objective = MetricObjective.parse(self.metric_objective, "algo.metric_objective")
         self.gred_relabel = GREDRelabel.parse(self.gred_relabel, "algo.gred_relabel")
-        for k in ("hidden", "metric_dim", "latent_dim", "feature_dim", "batch_size", "gred_paths"):
+        for k in ("hidden", "metric_dim", "latent_dim", "feature_dim", "batch_size", "gred_paths", "conv_downsample"):
             check(getattr(self, k) >= 1, f"algo.{k} must be >= 1, got {getattr(self, k)}")
+        for k in ("metric_batch_size", "value_batch_size"):
+            check(getattr(self, k) is None or getattr(self, k) >= 1, f"algo.{k} must be >= 1 or null, got {getattr(self, k)}")
+        check(self.awr_coef >= 0, f"algo.awr_coef must be >= 0, got {self.awr_coef}")
+        check(self.awr_beta > 0, f"algo.awr_beta must be > 0, got {self.awr_beta}")
         for k in ("metric_steps", "value_steps", "uvpn_steps", "inverse_steps", "gred_steps"):
             check(getattr(self, k) >= 0, f"algo.{k} must be >= 0, got {getattr(self, k)}")
         check(self.lr > 0, f"algo.lr must be > 0, got {self.lr}")
@@ -215,6 +238,17 @@ class TrainConfig:
               f"planner.priority {self.planner.priority!r} needs a value net, but algo.value_steps=0 trains none")
 
 
+#: The ``algo`` group's options: one per :class:`Algo` (only its name), plus named settings that hold only what
+#: differs from the :class:`AlgoConfig` defaults. ``uvpn_paper`` is the paper's optimisation (section 6.8): Adam
+#: at lr 3e-5, batch 16 for the value function and the local metric, 256 for the advantage-weighted regression
+#: with weights normalised to a maximum of 1 (the paper's ResNet-18 + CoordConv trunk: ``algo.encoder=resnet18``).
+ALGO_OPTIONS: dict[str, dict] = {
+    **{a.value: {"name": a.value} for a in Algo},
+    "uvpn_paper": {"name": Algo.uvpn.value, "lr": 3e-5, "metric_batch_size": 16, "value_batch_size": 16,
+                   "batch_size": 256, "awr_coef": 1.0, "awr_beta": 1.0},
+}
+
+
 def load_config(cfg: Any) -> TrainConfig:
     """A validated :class:`TrainConfig` from a mapping / DictConfig / instance (bad keys, types and values raise,
     naming the key)."""
@@ -235,8 +269,8 @@ def register_configs() -> None:
     cs.store(name="train_schema", node=TrainConfig)
     for p in Priority:
         cs.store(group="planner", name=p.value, node={"priority": p.value})
-    for a in Algo:
-        cs.store(group="algo", name=a.value, node={"name": a.value})
+    for name, node in ALGO_OPTIONS.items():
+        cs.store(group="algo", name=name, node=node)
     for b in LoggerBackend:
         cs.store(group="logger", name=b.value, node={"backend": b.value})
     _REGISTERED = True

@@ -3,20 +3,69 @@
 :class:`Memory` stores collected batches in both, and builds the training batches of every loss from them:
 transitions (local metric, UVPN, inverse model), graph shortest-path pairs (value distillation, Eq. 1) and
 planned paths (GRED). It uses the graph's public API only.
+
+Pixel replays live on disk (``LazyMemmapStorage``, ``replay.storage=auto|memmap``): a 200k-transition replay of
+3x64x64 frames is about 4.9 GB. Its files sit in ``<run_dir>/replay`` and checkpoints refer to them (directory,
+length, writer cursor) instead of copying them: :meth:`Memory.state_dict` only refreshes the files' metadata in
+place. The files are written as the run goes, so a resumed run finds in them the rows stored up to the crash;
+its writer restarts at the checkpoint's cursor and overwrites those rows in order.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
 
 from ..graph import EpisodicMemoryGraph, GoalPairSampler
 
-__all__ = ["Memory"]
+__all__ = ["Memory", "make_storage"]
+
+
+def make_storage(capacity: int, memmap: bool = False, scratch_dir: str | Path | None = None):
+    """A lazy TorchRL storage: in RAM (``LazyTensorStorage``) or memory-mapped files in ``scratch_dir``
+    (``LazyMemmapStorage``; ``None``: a temporary directory removed at exit)."""
+    if not memmap:
+        return LazyTensorStorage(int(capacity))
+    if scratch_dir is not None:
+        Path(scratch_dir).mkdir(parents=True, exist_ok=True)
+    return LazyMemmapStorage(int(capacity), scratch_dir=None if scratch_dir is None else str(scratch_dir),
+                             existsok=True)
+
+
+def _by_reference(rb: TensorDictReplayBuffer) -> bool:
+    """Whether ``rb``'s payload stays out of checkpoints: memory-mapped files in a directory that outlives the run
+    (not a temporary one)."""
+    st = rb.storage
+    return isinstance(st, LazyMemmapStorage) and st.scratch_dir is not None  # None: a temporary directory
+
+
+def _buffer_state(rb: TensorDictReplayBuffer) -> dict:
+    if not _by_reference(rb):
+        return rb.state_dict()
+    st = rb.storage
+    if st.initialized:
+        st.dumps(Path(st.scratch_dir))  # in place: refreshes the files' metadata, copies nothing
+    return {"memmap_dir": str(st.scratch_dir), "initialized": bool(st.initialized), "length": len(st),
+            "writer": rb.writer.state_dict(), "sampler": rb.sampler.state_dict()}
+
+
+def _load_buffer(rb: TensorDictReplayBuffer, sd: dict) -> None:
+    if "memmap_dir" not in sd:
+        rb.load_state_dict(sd)
+        return
+    if sd["initialized"]:
+        path = Path(sd["memmap_dir"])
+        if not (path / "storage_metadata.json").exists():
+            raise FileNotFoundError(f"the checkpoint's replay files are missing: no {path / 'storage_metadata.json'}"
+                                    f" (the replay is stored by reference in {path}; keep that folder with the run)")
+        rb.storage.loads(path)  # maps the files in place when they are this storage's own directory
+    rb.writer.load_state_dict(sd["writer"])
+    rb.sampler.load_state_dict(sd["sampler"])
 
 
 class Memory:
@@ -35,7 +84,7 @@ class Memory:
     def __init__(self, graph_rb: TensorDictReplayBuffer, replay: TensorDictReplayBuffer,
                  path_sampler: GoalPairSampler, *, observation_key="observation", goal_key="goal",
                  insert_per_iteration: int = 4000, embed_batch_size: int = 4096,
-                 failure_capacity: int = 20_000) -> None:
+                 failure_capacity: int = 20_000, failures: TensorDictReplayBuffer | None = None) -> None:
         if not isinstance(graph_rb.storage, EpisodicMemoryGraph):
             raise TypeError(f"graph_rb must store into an EpisodicMemoryGraph, got {type(graph_rb.storage).__name__}")
         self.graph_rb, self.replay, self.path_sampler = graph_rb, replay, path_sampler
@@ -43,13 +92,15 @@ class Memory:
         self.insert_per_iteration = int(insert_per_iteration)
         self.embed_batch_size = int(embed_batch_size)
         # observations at both ends of failed traversals (negatives for the local metric), a FIFO ring
-        self.failures = TensorDictReplayBuffer(storage=LazyTensorStorage(int(failure_capacity)))
+        self.failures = failures if failures is not None else TensorDictReplayBuffer(
+            storage=LazyTensorStorage(int(failure_capacity)))
 
     @classmethod
     def from_config(cls, graph_cfg, replay_cfg, *, num_masks: int, batch_size: int, observation_key="observation",
-                    goal_key="goal") -> "Memory":
-        """Build the graph (with its writer and sampler) and the replay buffer from the ``graph`` and ``replay``
-        slices."""
+                    goal_key="goal", pixels: bool = False, run_dir: str | Path | None = None) -> "Memory":
+        """Build the graph (with its writer and sampler) and the replay buffers from the ``graph`` and ``replay``
+        slices. ``replay.storage=auto`` memory-maps the replays when ``pixels``; their files go to
+        ``replay.scratch_dir``, else ``<run_dir>/replay``, else a temporary directory."""
 
         g = graph_cfg
         graph = EpisodicMemoryGraph(g.capacity, max_degree=g.max_degree, trajectory_degree=g.trajectory_degree,
@@ -61,9 +112,16 @@ class Memory:
                                           sampler=GoalPairSampler(min_distance=g.min_target_distance),
                                           batch_size=batch_size)
         path_sampler = GoalPairSampler(min_distance=max(g.min_target_distance, 1e-6), return_path=True)
-        replay = TensorDictReplayBuffer(storage=LazyTensorStorage(replay_cfg.capacity), batch_size=batch_size)
+        r = replay_cfg
+        memmap = r.storage == "memmap" or (r.storage == "auto" and pixels)
+        root = r.scratch_dir if r.scratch_dir is not None else (None if run_dir is None else Path(run_dir) / "replay")
+        sub = (lambda name: None) if root is None else (lambda name: Path(root) / name)
+        replay = TensorDictReplayBuffer(storage=make_storage(r.capacity, memmap, sub("transitions")),
+                                        batch_size=batch_size)
+        failures = TensorDictReplayBuffer(storage=make_storage(r.failure_capacity, memmap, sub("failures")))
         return cls(graph_rb, replay, path_sampler, observation_key=observation_key, goal_key=goal_key,
-                   insert_per_iteration=g.insert_per_iteration, embed_batch_size=g.embed_batch_size)
+                   insert_per_iteration=g.insert_per_iteration, embed_batch_size=g.embed_batch_size,
+                   failures=failures)
 
     @property
     def graph(self) -> EpisodicMemoryGraph:
@@ -153,22 +211,22 @@ class Memory:
         return {"reports_failed": int(fs.numel()), "reports_reached": int(rs.numel())}
 
     # ------------------------------------------------------------------------------------------- batches
-    def transitions(self) -> TensorDictBase:
-        """A batch of stored transitions (local metric, UVPN, inverse model)."""
-        return self.replay.sample()
+    def transitions(self, batch_size: int | None = None) -> TensorDictBase:
+        """A batch of stored transitions (local metric, UVPN, inverse model; ``None``: the buffer's batch size)."""
+        return self.replay.sample(batch_size)
 
-    def metric_batch(self) -> TensorDictBase:
+    def metric_batch(self, batch_size: int | None = None) -> TensorDictBase:
         """Transitions plus, once any traversal failed, as many failed pairs (``failure_observation``,
         ``failure_other``): the local metric's positives and the failures' negatives."""
-        td = self.replay.sample()
+        td = self.replay.sample(batch_size)
         if len(self.failures) == 0:
             return td
         f = self.failures.sample(td.batch_size[0])
         return td.update(f.select("failure_observation", "failure_other"))
 
-    def value_batch(self) -> TensorDict:
+    def value_batch(self, batch_size: int | None = None) -> TensorDict:
         """Start / goal observations with the graph shortest-path length between them (Eq. 1 targets)."""
-        td = self.graph_rb.sample()
+        td = self.graph_rb.sample(batch_size)
         goal_obs = self.graph.vertex_data(self.obs_key, td["goal_index"])
         return TensorDict({self.obs_key: td[self.obs_key], self.goal_key: goal_obs,
                            "target_length": td["target_length"].float()}, batch_size=td.batch_size)
@@ -199,12 +257,19 @@ class Memory:
         return out
 
     # ------------------------------------------------------------------------------------------ checkpoints
+    @property
+    def replay_by_reference(self) -> bool:
+        """Whether checkpoints refer to the replay's memory-mapped files instead of holding its rows."""
+        return _by_reference(self.replay)
+
     def state_dict(self) -> dict:
+        """The graph with its writer, and the replays: their rows, or for memory-mapped replays in a lasting
+        directory a reference (directory, length, writer cursor)."""
         return {"graph": self.graph.state_dict(), "graph_writer": self.graph_rb.writer.state_dict(),
-                "replay": self.replay.state_dict(), "failures": self.failures.state_dict()}
+                "replay": _buffer_state(self.replay), "failures": _buffer_state(self.failures)}
 
     def load_state_dict(self, sd: dict) -> None:
         self.graph.load_state_dict(sd["graph"])
         self.graph_rb.writer.load_state_dict(sd["graph_writer"])
-        self.replay.load_state_dict(sd["replay"])
-        self.failures.load_state_dict(sd["failures"])
+        _load_buffer(self.replay, sd["replay"])
+        _load_buffer(self.failures, sd["failures"])

@@ -3,7 +3,8 @@
     parts = make_parts(load_config({...}))      # or build each part yourself:
     spec = make_env_spec(cfg.env)
     nets = make_networks(cfg.algo, spec)
-    memory = make_memory(cfg.graph, cfg.replay, spec, num_masks=..., batch_size=cfg.algo.batch_size)
+    memory = make_memory(cfg.graph, cfg.replay, spec, num_masks=..., batch_size=cfg.algo.batch_size,
+                         run_dir=cfg.run_dir)
     losses = make_losses(cfg.algo, nets, spec, memory)            # name -> LossEntry (loss, optimiser, batch, hook)
     policy, collect_policy = make_policies(cfg.algo, cfg.planner, nets, spec, memory.graph)
     planner = make_planner(cfg.planner, memory.graph, nets.metric, value=nets.value, ...)
@@ -24,7 +25,8 @@ from torch import nn
 from torchrl.objectives import LossModule
 
 from ..envs.factory import ObsMode, make_env
-from ..modules import AdvantageHead, DistanceValue, GoalPolicy, InverseModel, LocalMetric, make_encoder
+from ..modules import (AdvantageHead, DistanceValue, GoalPolicy, InverseModel, LocalMetric, make_encoder,
+                       resolve_encoder)
 from ..objectives import GREDLoss, InverseModelLoss, LocalMetricLoss, UVPNLoss, ValueDistillationLoss
 from ..planners import (FollowerFactory, GoalReachingPolicy, GraphMirror, GraphPlanner, PlanCollectionPolicy,
                         PlanFollowingPolicy)
@@ -81,13 +83,14 @@ class Networks(nn.Module):
 
 
 def make_networks(algo_cfg, spec: EnvSpec) -> Networks:
-    """Networks from the ``algo`` slice: MLP encoders for state observations, ``algo.encoder`` for pixels."""
+    """Networks from the ``algo`` slice; the encoder is ``algo.encoder`` (``auto``: MLP for state observations,
+    the small conv net for pixels). An encoder that does not fit the observations raises, naming the key."""
     a = algo_cfg
-    kind = a.encoder if spec.pixels else "mlp"
-    hidden = {"hidden": (a.hidden, a.hidden)} if kind == "mlp" else {}
+    kind = resolve_encoder(a.encoder, spec.obs_shape, "algo.encoder")
+    kwargs = {"mlp": {"hidden": (a.hidden, a.hidden)}, "conv": {"downsample": a.conv_downsample}}.get(kind, {})
 
     def enc(out: int) -> nn.Module:
-        return make_encoder(kind, spec.obs_shape, out, **hidden)
+        return make_encoder(kind, spec.obs_shape, out, **kwargs)
 
     o, g, nxt = spec.obs_key, spec.goal_key, spec.next_obs_key
     n = spec.num_actions
@@ -101,10 +104,13 @@ def make_networks(algo_cfg, spec: EnvSpec) -> Networks:
 
 
 # --------------------------------------------------------------------------------------------------- memory
-def make_memory(graph_cfg, replay_cfg, spec: EnvSpec, *, num_masks: int, batch_size: int) -> Memory:
-    """The graph (writer, sampler) and the trajectory replay buffer from the ``graph`` and ``replay`` slices."""
+def make_memory(graph_cfg, replay_cfg, spec: EnvSpec, *, num_masks: int, batch_size: int,
+                run_dir=None) -> Memory:
+    """The graph (writer, sampler) and the trajectory replay buffers from the ``graph`` and ``replay`` slices
+    (pixel replays memory-mapped under ``run_dir/replay`` unless ``replay`` says otherwise)."""
     return Memory.from_config(graph_cfg, replay_cfg, num_masks=num_masks, batch_size=batch_size,
-                              observation_key=spec.obs_key, goal_key=spec.goal_key)
+                              observation_key=spec.obs_key, goal_key=spec.goal_key, pixels=spec.pixels,
+                              run_dir=run_dir)
 
 
 # ---------------------------------------------------------------------------------------------------- losses
@@ -128,7 +134,8 @@ def make_losses(algo_cfg, nets: Networks, spec: EnvSpec, memory: Memory) -> dict
         "metric": LocalMetricLoss(nets.metric, objective=a.metric_objective.value, failure_coef=a.failure_coef),
         "value": ValueDistillationLoss(nets.value),
         "uvpn": UVPNLoss(nets.advantage, nets.value, beta=a.beta, advantage_clip=a.advantage_clip,
-                         min_step_cost=a.min_step_cost, target_value_network=a.target_value, relabel_goals=True),
+                         min_step_cost=a.min_step_cost, target_value_network=a.target_value, relabel_goals=True,
+                         awr_coef=a.awr_coef, awr_beta=a.awr_beta),
         "inverse": InverseModelLoss(nets.inverse),
         "gred": GREDLoss(nets.goal_policy, nets.inverse, relabel=a.gred_relabel.value),
     }
@@ -147,7 +154,9 @@ def make_losses(algo_cfg, nets: Networks, spec: EnvSpec, memory: Memory) -> dict
         target_update = SoftUpdate(losses["uvpn"], tau=a.target_tau).step
     steps = {"metric": a.metric_steps, "value": a.value_steps, "uvpn": a.uvpn_steps, "inverse": a.inverse_steps,
              "gred": a.gred_steps}
-    batches = {"metric": memory.metric_batch, "value": memory.value_batch, "uvpn": memory.transitions,
+    metric_bs, value_bs = a.metric_batch_size or a.batch_size, a.value_batch_size or a.batch_size
+    batches = {"metric": lambda: memory.metric_batch(metric_bs), "value": lambda: memory.value_batch(value_bs),
+               "uvpn": memory.transitions,
                "inverse": memory.transitions, "gred": lambda: memory.path_batch(a.gred_paths, a.gred_spacing)}
     return {k: LossEntry(losses[k], optims[k], steps[k], batches[k], target_update if k == "uvpn" else None)
             for k in losses}
@@ -227,7 +236,7 @@ def make_parts(cfg: TrainConfig) -> Parts:
     spec = make_env_spec(cfg.env)
     nets = make_networks(cfg.algo, spec)
     memory = make_memory(cfg.graph, cfg.replay, spec, num_masks=max(cfg.eval.num_pairs, cfg.env.num_envs, 1),
-                         batch_size=cfg.algo.batch_size)
+                         batch_size=cfg.algo.batch_size, run_dir=cfg.run_dir)
     losses = make_losses(cfg.algo, nets, spec, memory)
     policy, collect_policy = make_policies(cfg.algo, cfg.planner, nets, spec, memory.graph,
                                            chunk_size=cfg.graph.embed_batch_size)

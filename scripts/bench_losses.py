@@ -1,19 +1,29 @@
 """Training steps/s of each uvpn_rl loss at batch 256 on CPU.
 
-Encoders: ``mlp`` on 4-dim state observations (hidden 256-256, embedding 32) and the small ``conv`` encoder on
-3x64x64 uint8 pixels. One step = loss forward + backward + Adam step. Batch 256 means 256 transitions / pairs;
-for GRED it is 32 planned paths of 9 vertices (256 student pairs, backward relabelling, inverse teacher frozen).
+Encoders: ``mlp`` on 4-dim state observations (hidden 256-256, embedding 32); on 3x64x64 uint8 pixels the
+default ``conv`` (frames average-pooled to 32x32 inside the encoder), ``conv64`` (the same net at full 64x64
+resolution, channels_last) and, with ``--resnet``, the paper's ``resnet18`` + CoordConv. ``--compile`` adds
+``conv_compiled`` (``torch.compile`` of the default conv; its compile time is reported). One step = loss forward +
+backward + Adam step; the figure is the inverse of the median step time. Batch 256 means 256 transitions /
+pairs; for GRED it is 32 planned paths of 9 vertices (256 student pairs, backward relabelling, inverse teacher
+frozen).
 
-Writes a flat JSON object with keys ``<loss>_<encoder>_steps_per_s`` (plus ``batch_size`` and ``torch_threads``).
-On a shared 2-core machine ``--threads 1`` gives steadier figures (2 threads oversubscribe under load).
+Also reports the FLOP-based floor of a value-distillation step with the default conv: its FLOPs (forward +
+backward ~ 3x the forward of the 512 images of a batch) over the measured matmul rate of this machine
+(``matmul_gflops``: a 1024^3 float32 GEMM on the benchmark's threads), as ``value_distillation_conv_floor_steps_per_s``.
 
-    python scripts/bench_losses.py [--out results/bench_losses.json] [--quick] [--threads N]
+Writes a flat JSON object with keys ``<loss>_<encoder>_steps_per_s`` (plus ``batch_size``, ``torch_threads`` and
+the floor keys). On a shared 2-core machine ``--threads 1`` gives steadier figures (2 threads oversubscribe
+under load).
+
+    python scripts/bench_losses.py [--out results/bench_losses.json] [--quick] [--threads N] [--resnet] [--compile]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -31,6 +41,16 @@ NUM_ACTIONS = 4
 LOSSES = ("local_metric", "value_distillation", "uvpn", "inverse_model", "gred")
 
 
+#: benchmark encoder name -> (make_encoder kind, kwargs, torch.compile it)
+ENCODERS = {
+    "mlp": ("mlp", {"hidden": (256, 256)}, False),
+    "conv": ("conv", {}, False),  # the default pixel encoder (64x64 average-pooled to 32x32)
+    "conv64": ("conv", {"downsample": 1}, False),  # the same net at full resolution
+    "conv_compiled": ("conv", {}, True),
+    "resnet18": ("resnet18", {}, False),  # the paper's trunk (6.8)
+}
+
+
 def make_obs(encoder: str, *shape: int) -> torch.Tensor:
     if encoder == "mlp":
         return torch.randn(*shape, 4)
@@ -39,10 +59,13 @@ def make_obs(encoder: str, *shape: int) -> torch.Tensor:
 
 def build(loss_name: str, encoder: str):
     obs_shape = (4,) if encoder == "mlp" else (3, 64, 64)
-    kw = {"hidden": (256, 256)} if encoder == "mlp" else {}
+    kind, kw, compiled = ENCODERS[encoder]
 
     def enc(out_dim=32):
-        return make_encoder(encoder, obs_shape, out_dim, **kw)
+        e = make_encoder(kind, obs_shape, out_dim, **kw)
+        if compiled:
+            e.compile()
+        return e
 
     B = BATCH
     trans = TensorDict({"observation": make_obs(encoder, B), "goal": make_obs(encoder, B),
@@ -64,7 +87,8 @@ def build(loss_name: str, encoder: str):
     raise ValueError(f"unknown loss {loss_name!r}")
 
 
-def steps_per_s(loss_name: str, encoder: str, steps: int, warmup: int) -> float:
+def steps_per_s(loss_name: str, encoder: str, steps: int, warmup: int) -> tuple[float, float]:
+    """(steps/s from the median step time, seconds spent in the warm-up steps)."""
     torch.manual_seed(0)
     loss, data = build(loss_name, encoder)
     params = [p for p in loss.parameters() if p.requires_grad]
@@ -77,12 +101,35 @@ def steps_per_s(loss_name: str, encoder: str, steps: int, warmup: int) -> float:
         total.backward()
         opt.step()
 
+    t0 = time.perf_counter()
     for _ in range(warmup):
         step()
-    t0 = time.perf_counter()
+    warm = time.perf_counter() - t0
+    times = []
     for _ in range(steps):
+        t0 = time.perf_counter()
         step()
-    return steps / (time.perf_counter() - t0)
+        times.append(time.perf_counter() - t0)
+    return 1.0 / statistics.median(times), warm
+
+
+def matmul_gflops(n: int = 1024, reps: int = 20) -> float:
+    """float32 GEMM rate (GFLOP/s, best of ``reps``) on the current torch threads."""
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    a @ b
+    best = float("inf")
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        a @ b
+        best = min(best, time.perf_counter() - t0)
+    return 2 * n ** 3 / best / 1e9
+
+
+def value_step_flops(encoder: str = "conv") -> float:
+    """FLOPs of one value-distillation step at batch ``BATCH``: 2 x BATCH images, forward + backward ~ 3 x
+    forward (the Adam update and the loss are negligible)."""
+    kind, kw, _ = ENCODERS[encoder]
+    return 3.0 * 2 * BATCH * make_encoder(kind, (3, 64, 64), 32, **kw).forward_flops()
 
 
 def main() -> None:
@@ -90,18 +137,32 @@ def main() -> None:
     ap.add_argument("--out", default="results/bench_losses.json")
     ap.add_argument("--quick", action="store_true", help="few steps per configuration (under a minute)")
     ap.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")
+    ap.add_argument("--resnet", action="store_true", help="also the paper's ResNet-18 + CoordConv (slow on CPU)")
+    ap.add_argument("--compile", action="store_true", help="also torch.compile of the default conv")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
-    plan = {"mlp": (10, 1) if args.quick else (100, 5), "conv": (2, 1) if args.quick else (10, 2)}
+    pixel = (5, 2) if args.quick else (15, 3)
+    plan = {"mlp": (20, 3) if args.quick else (100, 5), "conv": pixel, "conv64": (3, 1) if args.quick else (8, 2)}
+    if args.compile:
+        plan["conv_compiled"] = (pixel[0], 2)
+    if args.resnet:
+        plan["resnet18"] = (2, 1) if args.quick else (4, 1)
     results: dict[str, float] = {"batch_size": BATCH, "torch_threads": torch.get_num_threads()}
     print(f"batch {BATCH}, torch threads {torch.get_num_threads()}, {'quick' if args.quick else 'full'} run")
-    print(f"{'loss':<20}{'encoder':<8}{'steps/s':>10}")
+    print(f"{'loss':<20}{'encoder':<14}{'steps/s':>10}{'warm-up s':>11}")
     for encoder, (steps, warmup) in plan.items():
         for name in LOSSES:
-            sps = steps_per_s(name, encoder, steps, warmup)
+            sps, warm = steps_per_s(name, encoder, steps, warmup)
             results[f"{name}_{encoder}_steps_per_s"] = round(sps, 2)
-            print(f"{name:<20}{encoder:<8}{sps:>10.2f}", flush=True)
+            if encoder == "conv_compiled":
+                results[f"{name}_{encoder}_warmup_s"] = round(warm, 1)
+            print(f"{name:<20}{encoder:<14}{sps:>10.2f}{warm:>11.1f}", flush=True)
+    gflops, flops = matmul_gflops(), value_step_flops("conv")
+    results.update(matmul_gflops=round(gflops, 1), value_distillation_conv_gflop_per_step=round(flops / 1e9, 3),
+                   value_distillation_conv_floor_steps_per_s=round(gflops * 1e9 / flops, 1))
+    print(f"FLOP floor (default conv, value distillation): {flops / 1e9:.3f} GFLOP/step at {gflops:.0f} GFLOP/s "
+          f"matmul -> at most {gflops * 1e9 / flops:.0f} steps/s", flush=True)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2) + "\n")

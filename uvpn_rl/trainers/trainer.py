@@ -96,12 +96,7 @@ class UVPNTrainer:
         c, n = self.cfg, self.counters
         (self.run_dir / "config.json").write_text(json.dumps(dataclasses.asdict(c), indent=2, default=str))
         self._episode_offset = n.max_episode + 1  # a resumed collector restarts its trajectory ids at 0
-        threads = torch.get_num_threads()
         collector = self._collector()
-        # multi-process collectors leave the main process max(1, threads - workers) torch threads; sync workers
-        # idle while the learner trains (they collect on request), so there the learner keeps its own
-        if c.collector.kind != "multi_async":
-            torch.set_num_threads(threads)
         from tqdm import tqdm
 
         bar = tqdm(total=c.iterations, initial=n.iteration, disable=not c.progress, desc="think-act-learn")

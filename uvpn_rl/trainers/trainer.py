@@ -71,6 +71,7 @@ class UVPNTrainer:
         if c.resume and not isinstance(c.resume, bool):
             self.run_dir = Path(str(c.resume))
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        c.run_dir = str(self.run_dir)  # where the parts keep their files (the memory-mapped pixel replay)
         if c.threads:
             torch.set_num_threads(c.threads)
         random.seed(c.seed)

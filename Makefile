@@ -12,7 +12,7 @@ STAMP := $(VENV)/.uvpn_installed
 $(STAMP): pyproject.toml Makefile
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q $(TORCH_SPEC)
-	$(BIN)/python -m pip install -q -e ".[test,distributed]"
+	$(BIN)/python -m pip install -q -e ".[test,distributed,street]"
 	touch $(STAMP)
 
 venv: $(STAMP)

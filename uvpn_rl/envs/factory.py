@@ -18,6 +18,12 @@ class EnvKind(Choice):
 
     maze = "maze"  # the paper's point-mass Maze (uvpn_rl.envs.maze)
     dmc = "dmc"  # dm-control (uvpn_rl.envs.dmc)
+    street = "street"  # street views of a real city (uvpn_rl.envs.street; the [street] extra)
+
+    @property
+    def has_oracle(self) -> bool:
+        """Batched envs with an exact geodesic oracle (evaluation pairs, value accuracy, planning cost)."""
+        return self in (EnvKind.maze, EnvKind.street)
 
 
 class ObsMode(Choice):
@@ -44,16 +50,19 @@ class EnvConfig:
 
     kind: EnvKind = EnvKind.maze  # maze (the paper's point-mass Maze) | dmc (dm-control)
     layout: Any = "c_maze"  # maze: layout name, YAML path or {"size", "walls"} mapping
+    city: str = "manhattan"  # street: manhattan | helsinki | path of a .graphml / .osm.pbf street map
+    max_views: Optional[int] = None  # street: square sub-area around the centre holding about this many views
+    view_radius: float = 80.0  # street: how far the agent sees (metres)
     domain: str = "point_mass"  # dmc: domain name (point_mass, reacher)
     task: str = "easy"  # dmc: task name
     obs_mode: ObsMode = ObsMode.state  # state | pixels | both (the maze only)
     action_mode: ActionMode = ActionMode.discrete  # discrete (a fixed direction set) | continuous
     num_directions: int = 8  # size of the discrete action set
-    step_size: float = 0.1  # maze: length of one move (arena is [-1, 1]^2)
-    success_radius: Optional[float] = None  # arrival radius (maze default: step_size; dmc: task default)
+    step_size: float = 0.1  # length of one move: maze, arena units ([-1, 1]^2); street, metres between views
+    success_radius: Optional[float] = None  # arrival radius (maze: step_size; dmc: task default; street: the view)
     max_steps: int = 100  # episode length before truncation
     image_size: int = 64  # side of pixel observations
-    num_envs: int = 8  # maze: episodes batched in one env (dmc envs are single)
+    num_envs: int = 8  # maze, street: episodes batched in one env (dmc envs are single)
     seed: int = 0  # env seed (collectors offset it per worker)
 
     def __post_init__(self) -> None:
@@ -63,8 +72,12 @@ class EnvConfig:
         check(self.max_steps >= 1, f"env.max_steps must be >= 1, got {self.max_steps}")
         check(self.num_envs >= 1, f"env.num_envs must be >= 1, got {self.num_envs}")
         check(self.step_size > 0, f"env.step_size must be > 0, got {self.step_size}")
-        check(self.kind != EnvKind.dmc or self.obs_mode != ObsMode.both,
-              f"dm-control obs_mode must be 'state' or 'pixels', got {self.obs_mode!r}")
+        check(self.kind == EnvKind.maze or self.obs_mode != ObsMode.both,
+              f"{self.kind} obs_mode must be 'state' or 'pixels', got {self.obs_mode!r}")
+        check(self.kind != EnvKind.street or self.action_mode == ActionMode.discrete,
+              f"street env.action_mode must be 'discrete' (moves between views), got {self.action_mode!r}")
+        check(self.max_views is None or self.max_views >= 2, f"env.max_views must be >= 2 or null, got {self.max_views}")
+        check(self.view_radius > 0, f"env.view_radius must be > 0 metres, got {self.view_radius}")
 
 
 def as_config(cfg: Any, cls=EnvConfig):
@@ -90,6 +103,13 @@ def make_env(cfg: Any = None, *, seed: int | None = None, device: Any = "cpu") -
         return make_dmc_env(cfg.domain, cfg.task, from_pixels=cfg.obs_mode == "pixels", image_size=cfg.image_size,
                             max_steps=cfg.max_steps, num_directions=cfg.num_directions,
                             discrete=cfg.action_mode == "discrete", seed=seed, device=device, **kwargs)
+    if cfg.kind == "street":
+        from .street import StreetEnv
+
+        return StreetEnv(cfg.city, batch_size=[cfg.num_envs], obs_mode=cfg.obs_mode, num_directions=cfg.num_directions,
+                         spacing=cfg.step_size, max_views=cfg.max_views, view_radius=cfg.view_radius,
+                         success_radius=cfg.success_radius, max_steps=cfg.max_steps, image_size=cfg.image_size,
+                         seed=seed, device=device)
     raise ValueError(f"unknown env kind {cfg.kind!r}; expected one of {ENV_KINDS}")
 
 

@@ -1,8 +1,9 @@
-"""A gymnasium adapter of the Maze for single-env users, registered as ``uvpn_rl/PointMaze-v0``.
+"""gymnasium adapters for single-env users: the Maze as ``uvpn_rl/PointMaze-v0`` and the street views of a real
+city as ``uvpn_rl/StreetNav-v0``.
 
-It runs the same dynamics as :class:`~uvpn_rl.envs.maze.MazeEnv` (one episode, numpy in and out). Through
-TorchRL: ``GymEnv("uvpn_rl.envs:uvpn_rl/PointMaze-v0")`` — the ``module:id`` form makes spawned workers import
-the registering module first.
+They run the same dynamics as :class:`~uvpn_rl.envs.maze.MazeEnv` / :class:`~uvpn_rl.envs.street.StreetEnv` (one
+episode, numpy in and out). Through TorchRL: ``GymEnv("uvpn_rl.envs:uvpn_rl/PointMaze-v0")`` — the ``module:id``
+form makes spawned workers import the registering module first.
 """
 
 from __future__ import annotations
@@ -16,9 +17,10 @@ from tensordict import TensorDict
 
 from .maze import MazeEnv
 
-__all__ = ["PointMazeGymEnv", "GYM_ID"]
+__all__ = ["PointMazeGymEnv", "StreetGymEnv", "GYM_ID", "STREET_GYM_ID"]
 
 GYM_ID = "uvpn_rl/PointMaze-v0"
+STREET_GYM_ID = "uvpn_rl/StreetNav-v0"
 
 
 class PointMazeGymEnv(gym.Env):
@@ -93,6 +95,39 @@ class PointMazeGymEnv(gym.Env):
         return img.permute(1, 2, 0).numpy()
 
 
+class StreetGymEnv(PointMazeGymEnv):
+    """Goal-conditioned navigation between street views (``Dict`` observation: ``observation`` / ``goal`` in state
+    mode, ``pixels`` / ``goal_pixels`` in pixel mode; ``Discrete(num_directions)`` headings). Accepts every keyword
+    of :class:`~uvpn_rl.envs.street.StreetEnv` except ``batch_size``; the first positional argument is the city."""
+
+    def __init__(self, city: str = "manhattan", render_mode: str | None = None, **kwargs: Any) -> None:
+        if "batch_size" in kwargs:
+            raise ValueError("StreetGymEnv is a single env: batch_size is not accepted (use StreetEnv)")
+        from .street import StreetEnv
+
+        self._env = StreetEnv(city, batch_size=[1], **kwargs)
+        self.render_mode = render_mode
+        spec = self._env.observation_spec
+        spaces = {}
+        for k in (self._env.obs_key, self._env.goal_key):
+            leaf = spec[k]
+            shape = tuple(leaf.shape[1:])
+            if leaf.dtype == torch.uint8:
+                spaces[k] = gym.spaces.Box(0, 255, shape, np.uint8)
+            else:
+                spaces[k] = gym.spaces.Box(-np.inf, np.inf, shape, np.float32)
+        self.observation_space = gym.spaces.Dict(spaces)
+        self.action_space = gym.spaces.Discrete(self._env.num_directions)
+        self._td = None
+
+    def render(self):
+        if self._td is None or self._env.obs_mode != "pixels":
+            return None
+        return self._td["pixels"][0].permute(1, 2, 0).numpy()
+
+
 def register() -> None:
     if GYM_ID not in gym.registry:
         gym.register(id=GYM_ID, entry_point="uvpn_rl.envs.gym_maze:PointMazeGymEnv")
+    if STREET_GYM_ID not in gym.registry:
+        gym.register(id=STREET_GYM_ID, entry_point="uvpn_rl.envs.gym_maze:StreetGymEnv")

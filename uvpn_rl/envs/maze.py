@@ -29,6 +29,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite
 from torchrl.envs import EnvBase
 
+from ._common import GoalTaskMixin, batch_size_1d
+
 from .geometry import inside_walls, render_background, render_positions, sweep
 from .layout import Layout, load_layout
 
@@ -38,7 +40,7 @@ OBS_MODES = ("state", "pixels", "both")
 ACTION_MODES = ("discrete", "continuous")
 
 
-class MazeEnv(EnvBase):
+class MazeEnv(GoalTaskMixin, EnvBase):
     """Batched goal-conditioned point-mass maze.
 
     Args:
@@ -66,11 +68,7 @@ class MazeEnv(EnvBase):
                  success_radius: float | None = None, max_steps: int = 100, image_size: int = 64,
                  robot_half_extent: float = 0.06, slide: bool = True, seed: int | None = None,
                  device: Any = "cpu") -> None:
-        if isinstance(batch_size, int):
-            batch_size = (batch_size,)
-        batch_size = torch.Size(batch_size)
-        if len(batch_size) != 1 or batch_size[0] < 1:
-            raise ValueError(f"batch_size must be [B] with B >= 1, got {list(batch_size)}")
+        batch_size = batch_size_1d(batch_size)
         if obs_mode not in OBS_MODES:
             raise ValueError(f"unknown obs_mode {obs_mode!r}; expected one of {OBS_MODES}")
         if action_mode not in ACTION_MODES:
@@ -161,14 +159,7 @@ class MazeEnv(EnvBase):
         else:
             self.action_spec = Bounded(-self.step_size, self.step_size, shape=(*B, 2), dtype=torch.float32,
                                        device=dev)
-        self.reward_spec = Bounded(-1.0, 0.0, shape=(*B, 1), dtype=torch.float32, device=dev)
-        flag = lambda: Categorical(2, shape=(*B, 1), dtype=torch.bool, device=dev)  # noqa: E731
-        self.done_spec = Composite(done=flag(), terminated=flag(), truncated=flag(), shape=B, device=dev)
-
-    def _set_seed(self, seed: int | None) -> None:
-        self.rng = torch.Generator(device=self.device)
-        if seed is not None:
-            self.rng.manual_seed(int(seed))
+        self._set_task_specs()
 
     # ------------------------------------------------------------------ dynamics
     def _check_points(self, points: torch.Tensor, what: str) -> torch.Tensor:

@@ -15,6 +15,10 @@ name         priority              exact?
 
 Counters: ``nodes_expanded`` = nodes popped from the frontier and expanded (the goal's pop is not counted),
 ``nodes_generated`` = distinct nodes pushed on the frontier (the start included).
+
+Goal tests (:class:`GoalTest`): ``pop`` (default) stops when the goal is popped from the frontier, which keeps
+Dijkstra and A* exact; ``generate`` stops as soon as the goal is among the neighbours of the node being expanded
+(the paper's Fig. 5, step 4), which saves the expansions between the goal's generation and its pop.
 """
 
 from __future__ import annotations
@@ -23,10 +27,22 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
+from .._config import Choice
 from . import kernels as K
 from .priorities import PRIORITIES, Priority
 
-__all__ = ["PRIORITIES", "Priority", "plan", "shortest_lengths_from"]
+__all__ = ["PRIORITIES", "Priority", "GoalTest", "plan", "shortest_lengths_from"]
+
+
+class GoalTest(Choice):
+    """When the search stops (``goal_test``): the goal popped (exact) or generated (the paper's Fig. 5)."""
+
+    pop = "pop"
+    generate = "generate"
+
+    @property
+    def code(self) -> int:
+        return K.G_POP if self is GoalTest.pop else K.G_GENERATE
 
 
 def _as_index(x, name):
@@ -42,7 +58,8 @@ def _as_index(x, name):
 
 
 def plan(graph, start, goal, priority: Priority | str = "dijkstra", heuristic=None, heuristic_weight: float = 1.0,
-         mask_id=None, max_expansions: int | None = None, path_capacity: int = 256) -> TensorDict:
+         mask_id=None, max_expansions: int | None = None, path_capacity: int = 256,
+         goal_test: GoalTest | str = GoalTest.pop, record: bool = False) -> TensorDict:
     """Batched planning on ``graph`` (an :class:`~uvpn_rl.graph.EpisodicMemoryGraph`).
 
     Args:
@@ -53,6 +70,8 @@ def plan(graph, start, goal, priority: Priority | str = "dijkstra", heuristic=No
         heuristic_weight: ``w`` in ``D + w * H`` (weighted A*).
         mask_id: ``None`` (no visited-edge mask), an int, or ``[Q]`` ints: visited edges of that mask are skipped.
         max_expansions: stop a query (unreachable) after this many expansions.
+        goal_test: ``"pop"`` (stop when the goal is popped) or ``"generate"`` (when it is generated).
+        record: also return ``"search_state"`` int8 ``[Q, N]``: 2 for expanded, 1 for generated-only vertices.
 
     Returns:
         TensorDict with batch ``[Q]``: ``"path"`` int64 ``[Q, Lmax]`` (-1 padded), ``"path_hops"`` int64,
@@ -60,6 +79,7 @@ def plan(graph, start, goal, priority: Priority | str = "dijkstra", heuristic=No
         ``"nodes_expanded"`` and ``"nodes_generated"`` int64.
     """
     prio = Priority.parse(priority, "priority")
+    gt = GoalTest.parse(goal_test, "goal_test").code
     N = graph.capacity
     s = _as_index(start, "start")
     g = _as_index(goal, "goal")
@@ -100,18 +120,24 @@ def plan(graph, start, goal, priority: Priority | str = "dijkstra", heuristic=No
     if max_expansions is not None and me < 0:
         raise ValueError(f"max_expansions must be >= 0, got {max_expansions!r}")
     lcap = max(2, min(int(path_capacity), N))
-    paths, lengths, res = _run(graph, s, g, prio.code, h, hw, me, m, lcap)
+    rec = np.zeros((Q, N) if record else (0, 0), np.int8)
+    paths, lengths, res = _run(graph, s, g, prio.code, h, hw, me, m, lcap, gt, rec)
     over = np.nonzero(res[:, 4])[0]
     if over.size:  # rerun the queries whose path did not fit
+        rec2 = np.zeros((over.size, N) if record else (0, 0), np.int8)
         p2, l2, r2 = _run(graph, s[over], g[over], prio.code, h[over] if h.shape[0] == Q and Q > 1 else h,
-                          hw, me, m[over], N)
+                          hw, me, m[over], N, gt, rec2)
+        if record:
+            rec[over] = rec2
         paths = np.concatenate([paths, np.full((Q, N - lcap), -1, np.int64)], 1)
         paths[over] = p2
         lengths[over] = l2
         res[over] = r2
     hops = res[:, 1]
     lmax = int(max(hops.max(initial=-1) + 1, 1))
+    extra = {"search_state": torch.from_numpy(rec)} if record else {}
     return TensorDict(
+        **extra,
         path=torch.from_numpy(np.ascontiguousarray(paths[:, :lmax])),
         path_hops=torch.from_numpy(hops.copy()),
         path_length=torch.from_numpy(lengths),
@@ -122,15 +148,15 @@ def plan(graph, start, goal, priority: Priority | str = "dijkstra", heuristic=No
     )
 
 
-def _run(graph, s, g, code, h, hw, me, m, lcap):
+def _run(graph, s, g, code, h, hw, me, m, lcap, goal_test, rec):
     Q = s.shape[0]
     paths = np.full((Q, lcap), -1, np.int64)
     lengths = np.empty(Q, np.float64)
     res = np.zeros((Q, 5), np.int64)
     a = graph._arrays
     fn = K.search_serial if Q <= 2 else K.search_batch  # no thread launch for single queries
-    fn(a["nbr"], a["wgt"], a["dis"], a["visited"], m, a["live"], s, g, code, h, hw, me,
-                   paths, lengths, res)
+    fn(a["nbr"], a["wgt"], a["dis"], a["visited"], m, a["live"], s, g, code, h, hw, me, goal_test, rec,
+       paths, lengths, res)
     return paths, lengths, res
 
 

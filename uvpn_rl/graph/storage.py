@@ -1088,10 +1088,12 @@ class EpisodicMemoryGraph(LazyTensorStorage):
 
     # ------------------------------------------------------------------------------------------------ search
     def plan(self, start, goal, priority: Priority | str = "dijkstra", heuristic=None, heuristic_weight: float = 1.0,
-             mask_id=None, max_expansions: int | None = None) -> TensorDict:
+             mask_id=None, max_expansions: int | None = None, goal_test: str = "pop",
+             record: bool = False) -> TensorDict:
         """Batched planning; see :func:`uvpn_rl.graph.search.plan`."""
         return _search.plan(self, start, goal, priority=priority, heuristic=heuristic,
-                            heuristic_weight=heuristic_weight, mask_id=mask_id, max_expansions=max_expansions)
+                            heuristic_weight=heuristic_weight, mask_id=mask_id, max_expansions=max_expansions,
+                            goal_test=goal_test, record=record)
 
     def shortest_lengths_from(self, sources):
         """Full Dijkstra from each source: ``(dist, hops, parent)`` numpy ``[S, capacity]``."""

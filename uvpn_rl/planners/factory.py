@@ -8,6 +8,7 @@ from typing import Any
 
 from .._config import Choice, as_config, check
 from ..graph import EpisodicMemoryGraph, Priority
+from ..graph.search import GoalTest
 from .graph_planner import GraphPlanner
 from .plan_following import PlanFollowingPolicy
 
@@ -27,6 +28,7 @@ class PlannerConfig:
 
     priority: Priority = Priority.uvpn_star  # bfs | dijkstra | greedy | astar | uvpn | uvpn_star
     heuristic_weight: float = 1.0  # w in D + w * H
+    goal_test: GoalTest = GoalTest.pop  # stop the search when the goal is: pop (popped, exact) | generate (paper Fig. 5)
     low_level: LowLevel = LowLevel.inverse  # waypoint -> action: inverse (inverse model) | advantage (UVPN head)
     fail_steps: int = 4  # a waypoint not reached within this many steps: the edge is pruned
     reach_radius: float = 0.5  # local-metric distance that counts as reaching a waypoint
@@ -42,6 +44,7 @@ class PlannerConfig:
 
     def __post_init__(self) -> None:
         self.priority = Priority.parse(self.priority, "planner.priority")
+        self.goal_test = GoalTest.parse(self.goal_test, "planner.goal_test")
         self.low_level = LowLevel.parse(self.low_level, "planner.low_level")
         check(self.fail_steps >= 1, f"planner.fail_steps must be >= 1, got {self.fail_steps}")
         check(self.heuristic_weight >= 0, f"planner.heuristic_weight must be >= 0, got {self.heuristic_weight}")
@@ -52,13 +55,15 @@ class PlannerConfig:
 
 
 def make_planner(cfg: Any, graph: EpisodicMemoryGraph, embed, *, value=None, priority: str | Priority | None = None,
-                 observation_key="observation", goal_key="goal", chunk_size: int = 4096) -> GraphPlanner:
-    """A :class:`GraphPlanner` on ``graph`` from the ``planner`` slice (``priority`` overrides ``cfg.priority``).
-    Vertices store the observations under ``observation_key``."""
+                 observation_key="observation", goal_key="goal", chunk_size: int = 4096,
+                 goal_test: str | GoalTest | None = None) -> GraphPlanner:
+    """A :class:`GraphPlanner` on ``graph`` from the ``planner`` slice (``priority`` and ``goal_test`` override
+    the config's). Vertices store the observations under ``observation_key``."""
     p = as_config(cfg, PlannerConfig)
     return GraphPlanner(graph, embed, value=value, priority=priority or p.priority,
                         heuristic_weight=p.heuristic_weight, observation_key=observation_key, goal_key=goal_key,
-                        vertex_observation_key=observation_key, chunk_size=chunk_size)
+                        vertex_observation_key=observation_key, chunk_size=chunk_size,
+                        goal_test=goal_test or p.goal_test)
 
 
 def make_plan_following(cfg: Any, planner: GraphPlanner, low_level, *, num_envs: int, active_key=None,

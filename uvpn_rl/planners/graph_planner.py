@@ -14,6 +14,7 @@ from tensordict.utils import NestedKey
 from torch import nn
 
 from ..graph import EpisodicMemoryGraph, Priority
+from ..graph.search import GoalTest
 
 __all__ = ["GraphPlanner", "PLAN_KEYS"]
 
@@ -59,6 +60,8 @@ class GraphPlanner(TensorDictModuleBase):
         value: a value network with ``embed`` and ``distance_from_embeddings``; needed by ``uvpn``/``uvpn_star``.
         priority: a :class:`~uvpn_rl.graph.Priority` or its name.
         heuristic_weight: ``w`` in ``D + w * H``.
+        goal_test: ``"pop"`` (stop when the goal is popped: exact) or ``"generate"`` (as soon as it is generated,
+            the paper's Fig. 5 step 4); see :class:`~uvpn_rl.graph.search.GoalTest`.
         mask_key: optional key of an int64 ``[*B]`` entry choosing the visited-edge mask of each row.
         chunk_size: vertices per value-network call when caching ``phi``.
     """
@@ -67,9 +70,10 @@ class GraphPlanner(TensorDictModuleBase):
                  heuristic_weight: float = 1.0, observation_key: NestedKey = "observation",
                  goal_key: NestedKey = "goal", waypoint_key: NestedKey = "waypoint",
                  vertex_observation_key: NestedKey = "observation", mask_key: NestedKey | None = None,
-                 chunk_size: int = 4096) -> None:
+                 chunk_size: int = 4096, goal_test: str = "pop") -> None:
         super().__init__()
         priority = Priority.parse(priority, "planner priority")
+        self.goal_test = GoalTest.parse(goal_test, "planner goal_test")
         if priority.heuristic == "value" and value is None:
             raise ValueError(f"planner priority {priority!r} needs a trained value network (value=None given); "
                              f"use one of {[p.value for p in Priority if p.heuristic != 'value']} without it")
@@ -127,13 +131,15 @@ class GraphPlanner(TensorDictModuleBase):
         return None
 
     def plan_indices(self, start: torch.Tensor, goal: torch.Tensor, goal_obs: torch.Tensor | None = None,
-                     mask_id=None) -> TensorDictBase:
-        """Plan between vertex indices ``[Q]``; ``goal_obs`` defaults to the goal vertices' observations."""
+                     mask_id=None, record: bool = False) -> TensorDictBase:
+        """Plan between vertex indices ``[Q]``; ``goal_obs`` defaults to the goal vertices' observations. With
+        ``record``, the result also holds ``"search_state"`` (see :func:`uvpn_rl.graph.search.plan`)."""
         if goal_obs is None:
             goal_obs = self.vertex_observations(goal)
         h = self.heuristic(goal, goal_obs)
         return self.graph.plan(start, goal, priority=self.priority, heuristic=h,
-                               heuristic_weight=self.heuristic_weight, mask_id=mask_id)
+                               heuristic_weight=self.heuristic_weight, mask_id=mask_id, goal_test=self.goal_test,
+                               record=record)
 
     # ---------------------------------------------------------------------------------------------- forward
     @torch.no_grad()

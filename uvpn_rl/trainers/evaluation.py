@@ -2,8 +2,9 @@
 
 * success rate (and steps) of: the planner + low-level policy, UVPN's policy alone, GRED's policy alone, and the
   inverse model pointed at the goal (SPTM-style);
-* value accuracy: Pearson r and mean relative error of ``V`` against the Maze's exact geodesic oracle on
-  held-out pairs (dm-control: against hop distance on the graph). ``V`` is in local-metric steps, the geodesic
+* value accuracy: Pearson r and mean relative error of ``V`` against the env's exact geodesic oracle on
+  held-out pairs (the Maze: free-space geodesic; streets: shortest path along the streets in metres;
+  dm-control: against hop distance on the graph). ``V`` is in local-metric steps, the geodesic
   in arena units, so the relative error uses the least-squares scale ``s = <V, d> / <V, V>``:
   ``mean |s V - d| / d`` over pairs with ``d`` above one step;
 * planning cost per priority on the evaluation pairs: nodes expanded / generated per step of the returned path,
@@ -96,15 +97,16 @@ def success_at_k(episode_steps: dict, max_steps: int, ks=SUCCESS_AT) -> dict:
 
 
 def maze_eval_pairs(env, n: int, kind: str, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """``n`` seeded (start, goal) position pairs; ``kind="hard"`` keeps pairs whose geodesic is >= 1.3x the
-    straight line and >= 0.5 (for ``c_maze``: across the wall), topped up with random pairs if too few."""
+    """``n`` seeded (start, goal) position pairs at least five moves apart (geodesic >= 5 ``env.step_size``);
+    ``kind="hard"`` keeps pairs whose geodesic is >= 1.3x the straight line (for ``c_maze``: across the wall),
+    topped up with random pairs if too few. Works for every env with ``geodesic_oracle`` and ``sample_free``."""
     g = torch.Generator().manual_seed(seed)
     oracle = env.geodesic_oracle()
     cand_s, cand_g = env.sample_free(20 * n, generator=g, clearance=0.02), env.sample_free(20 * n, generator=g,
                                                                                         clearance=0.02)
     geo = oracle.distance(cand_s.double().numpy(), cand_g.double().numpy())
     euclid = (cand_s - cand_g).norm(dim=-1).double().numpy()
-    ok = np.isfinite(geo) & (geo >= 0.5)
+    ok = np.isfinite(geo) & (geo >= 5 * float(env.step_size) - 1e-9)
     if kind == "hard":
         hard = ok & (geo >= 1.3 * euclid)
         order = np.concatenate([np.nonzero(hard)[0], np.nonzero(ok & ~hard)[0]])
@@ -143,7 +145,7 @@ def run_episodes(env, policy, reset_td: TensorDict | None, max_steps: int) -> di
 def _eval_env(parts: "Parts", n: int):
     c = parts.cfg
     env_cfg = dataclasses.replace(c.env, num_envs=n, max_steps=max(c.env.max_steps, c.eval.max_steps))
-    if c.env.kind == EnvKind.maze:
+    if c.env.kind.has_oracle:
         return make_env(env_cfg, seed=c.eval.seed)
     from torchrl.envs import SerialEnv
 
@@ -170,11 +172,11 @@ def evaluate(parts: "Parts", run_dir: str | Path | None = None, details: dict | 
     episode_steps: dict = {}
     try:
         env = _eval_env(parts, n)
-        is_maze = c.env.kind == EnvKind.maze
+        is_maze, has_oracle = c.env.kind == EnvKind.maze, c.env.kind.has_oracle
         # graph quality before the evaluation's own pruning (which is undone anyway)
         out.update(graph_wall_stats(parts, env.walls if is_maze else None))
         reset_td = None
-        if is_maze:
+        if has_oracle:
             starts, goals = maze_eval_pairs(env, n, c.eval.pairs, c.eval.seed)
             reset_td = TensorDict(position=starts, goal_position=goals, batch_size=[n])
         planner_policy = parts.plan_following(n)
@@ -184,7 +186,7 @@ def evaluate(parts: "Parts", run_dir: str | Path | None = None, details: dict | 
             policies[b.label] = make_baseline_policy(b, advantage=nets.advantage, goal_policy=nets.goal_policy,
                                                      inverse=nets.inverse, num_actions=spec.num_actions, **keys)
         for name, pol in policies.items():
-            if not is_maze:
+            if not has_oracle:
                 env.set_seed(c.eval.seed)  # same start/goal draws for every policy
             res = run_episodes(env, pol, reset_td.clone() if reset_td is not None else None, c.eval.max_steps)
             out[f"success_{name}"] = res["success"]
@@ -199,10 +201,10 @@ def evaluate(parts: "Parts", run_dir: str | Path | None = None, details: dict | 
         out.update(success_at_k(episode_steps, c.eval.max_steps))
         graph.load_state_dict(snapshot)  # undo the evaluation's pruning before measuring the rest
         # value accuracy
-        value = _value_accuracy(parts, env if is_maze else None)
+        value = _value_accuracy(parts, env if has_oracle else None)
         out.update({k: v for k, v in value.items() if not k.startswith("_")})
         # planning cost per priority on the evaluation pairs
-        if is_maze:
+        if has_oracle:
             s_obs, g_obs = _obs_at(parts, env, starts), _obs_at(parts, env, goals)
         else:
             idx, info = parts.memory.path_sampler.sample(graph, n)
@@ -210,11 +212,16 @@ def evaluate(parts: "Parts", run_dir: str | Path | None = None, details: dict | 
             g_obs = graph.vertex_data(spec.obs_key, info["goal_index"])
         cost = planning_cost(parts, s_obs, g_obs, c.eval.priorities)
         out.update(cost)
+        if c.env.kind == EnvKind.street:  # the paper's Fig. 2: opposite corners, the map, the embedding
+            from ..experiments.street_planning import street_study
+
+            out.update(street_study(parts, env, run_dir))
         if run_dir is not None:
             from . import plots as P
 
             P.write_all(parts, Path(run_dir), env if is_maze else None, value, cost, s_obs, g_obs,
-                        episode_steps=episode_steps, max_steps=c.eval.max_steps)
+                        episode_steps=episode_steps, max_steps=c.eval.max_steps,
+                        truth_label="street distance (m)" if c.env.kind == EnvKind.street else None)
         if details is not None:
             details.update(episode_steps=episode_steps, max_steps=int(c.eval.max_steps),
                            value_v=value["_v"] * value["value_scale"], value_truth=value["_truth"])
@@ -225,18 +232,20 @@ def evaluate(parts: "Parts", run_dir: str | Path | None = None, details: dict | 
 
 
 def _obs_at(parts: "Parts", env, positions: torch.Tensor) -> torch.Tensor:
+    if hasattr(env, "observation_at"):  # envs whose observations are not their positions (streets)
+        return env.observation_at(positions, parts.spec.obs_key)
     return env.render_points(positions) if parts.spec.pixels else positions
 
 
 @torch.no_grad()
-def _value_accuracy(parts: "Parts", maze_env) -> dict:
+def _value_accuracy(parts: "Parts", oracle_env) -> dict:
     c, value, graph = parts.cfg, parts.nets.value, parts.graph
-    if maze_env is not None:
+    if oracle_env is not None:
         gen = torch.Generator().manual_seed(c.eval.seed + 1)
         m = c.eval.value_pairs
-        p, q = maze_env.sample_free(m, generator=gen), maze_env.sample_free(m, generator=gen)
-        truth = maze_env.geodesic_oracle().distance(p.double().numpy(), q.double().numpy())
-        v = value.distance(_obs_at(parts, maze_env, p), _obs_at(parts, maze_env, q)).double().numpy()
+        p, q = oracle_env.sample_free(m, generator=gen), oracle_env.sample_free(m, generator=gen)
+        truth = oracle_env.geodesic_oracle().distance(p.double().numpy(), q.double().numpy())
+        v = value.distance(_obs_at(parts, oracle_env, p), _obs_at(parts, oracle_env, q)).double().numpy()
         unit = parts.spec.step_size
     else:  # dm-control: against hop distance on the graph
         idx, info = parts.memory.path_sampler.sample(graph, c.eval.value_pairs)
@@ -285,7 +294,7 @@ def progress_metrics(parts: "Parts") -> dict:
         return {}
     out = graph_wall_stats(parts)
     n = c.eval.num_pairs
-    if c.env.kind == EnvKind.maze:
+    if c.env.kind.has_oracle:
         env = make_env(dataclasses.replace(c.env, num_envs=1), seed=c.eval.seed)
         starts, goals = maze_eval_pairs(env, n, c.eval.pairs, c.eval.seed)
         s_obs, g_obs = _obs_at(parts, env, starts), _obs_at(parts, env, goals)

@@ -209,12 +209,13 @@ class Parts:
         """The plan follower's waypoint -> action network (``planner.low_level``)."""
         return self.nets.inverse if self.cfg.planner.low_level == LowLevel.inverse else self.nets.advantage
 
-    def planner(self, priority=None, graph=None) -> GraphPlanner:
-        """A :class:`GraphPlanner` on the run's graph (or ``graph``) and networks; ``priority`` overrides the
-        config's."""
+    def planner(self, priority=None, graph=None, goal_test=None) -> GraphPlanner:
+        """A :class:`GraphPlanner` on the run's graph (or ``graph``) and networks; ``priority`` and ``goal_test``
+        override the config's."""
         return _make_planner(self.cfg.planner, self.graph if graph is None else graph, self.nets.metric,
                              value=self.nets.value, priority=priority, observation_key=self.spec.obs_key,
-                             goal_key=self.spec.goal_key, chunk_size=self.cfg.graph.embed_batch_size)
+                             goal_key=self.spec.goal_key, chunk_size=self.cfg.graph.embed_batch_size,
+                             goal_test=goal_test)
 
     def plan_following(self, num_envs: int, graph=None, **overrides) -> PlanFollowingPolicy:
         """A :class:`PlanFollowingPolicy` on the run's graph (or ``graph``), planner config and low level."""

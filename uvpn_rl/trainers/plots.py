@@ -23,13 +23,16 @@ def _plt():
 
 
 def write_all(parts, run_dir: Path, maze_env, value: dict, cost: dict, start_obs, goal_obs,
-              episode_steps: dict | None = None, max_steps: int | None = None) -> list[Path]:
+              episode_steps: dict | None = None, max_steps: int | None = None,
+              truth_label: str | None = None) -> list[Path]:
     """Every figure of an evaluation of ``parts`` into ``run_dir``; ``success_vs_steps.png`` needs
-    ``episode_steps`` (policy -> per-episode first-arrival steps, ``None`` = never arrived) and ``max_steps``."""
+    ``episode_steps`` (policy -> per-episode first-arrival steps, ``None`` = never arrived) and ``max_steps``.
+    ``truth_label`` names the value's ground truth (default: the Maze's geodesic, or graph hops without it)."""
     d = Path(run_dir)
+    if truth_label is None:
+        truth_label = "geodesic distance" if maze_env is not None else "hops on the graph"
     out = [plot_value(value["_v"] * value["value_scale"], value["_truth"], d / "value_vs_geodesic.png",
-                      xlabel="geodesic distance" if maze_env is not None else "hops on the graph",
-                      r=value["value_pearson_r"])]
+                      xlabel=truth_label, r=value["value_pearson_r"])]
     out.append(plot_planning_cost(cost, d / "planning_cost.png"))
     if episode_steps and max_steps:
         out.append(plot_success_vs_steps(episode_steps, max_steps, d / "success_vs_steps.png"))

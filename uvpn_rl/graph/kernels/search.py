@@ -12,11 +12,15 @@ INF = np.inf
 
 # priority codes of the search kernel (``uvpn_rl.graph.priorities.Priority.code`` maps names onto them)
 P_BFS, P_DIJKSTRA, P_GREEDY, P_ASTAR = 0, 1, 2, 3
+# goal tests: stop when the goal is popped from the frontier, or as soon as it is generated (paper Fig. 5, step 4)
+G_POP, G_GENERATE = 0, 1
 
 
 @njit(cache=True, nogil=True)
-def _search_one(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, hw, max_exp, path_row, res):
-    """One priority search s -> g. res = [reachable, hops, expanded, generated, overflow]; returns length."""
+def _search_one(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, hw, max_exp, goal_test, rec, rec_row,
+                path_row, res):
+    """One priority search s -> g. res = [reachable, hops, expanded, generated, overflow]; returns length.
+    With ``rec_row >= 0``, ``rec[rec_row, v]`` is set to 1 for generated and 2 for expanded vertices."""
     N = nbr.shape[0]
     K = nbr.shape[1]
     gc = np.full(N, INF)
@@ -41,8 +45,8 @@ def _search_one(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, h
         k0 = 0.0
     size = _push(hk, hc, hn, pos, 0, k0, 0.0, s)
     cnt += 1
-    found = False
-    while size > 0:
+    found = s == g and goal_test == G_GENERATE
+    while size > 0 and not found:
         u = hn[0]
         size = _pop(hk, hc, hn, pos, size)
         if u == g:
@@ -52,6 +56,8 @@ def _search_one(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, h
             break
         state[u] = 2
         expanded += 1
+        if rec_row >= 0:
+            rec[rec_row, u] = 2
         gu = gc[u]
         for k in range(K):
             v = nbr[u, k]
@@ -83,6 +89,8 @@ def _search_one(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, h
                     newkey = ng + hw * heur[hrow, v]  # a closed node is re-opened (inconsistent heuristics)
             if state[v] == 0:
                 generated += 1
+                if rec_row >= 0:
+                    rec[rec_row, v] = 1
             state[v] = 1
             gc[v] = ng
             hops[v] = hops[u] + 1
@@ -90,6 +98,11 @@ def _search_one(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, h
             tie = -ng if prio == P_ASTAR else float(cnt)
             size = _push(hk, hc, hn, pos, size, newkey, tie, v)
             cnt += 1
+            if goal_test == G_GENERATE and v == g:
+                found = True
+                break
+    if rec_row >= 0:
+        rec[rec_row, s] = max(rec[rec_row, s], 1)
     res[2] = expanded
     res[3] = generated
     if not found:
@@ -132,26 +145,30 @@ def _search_one(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, h
 
 
 @njit(cache=True, nogil=True)
-def _search_query(q, nbr, wgt, dis, visited, mask_ids, live, starts, goals, prio, heur, hw, max_exp, paths, lengths,
-                  res):
-    """Query ``q`` of a batch: a [Q, N] heuristic has one row per query, a [1, N] one is shared."""
+def _search_query(q, nbr, wgt, dis, visited, mask_ids, live, starts, goals, prio, heur, hw, max_exp, goal_test, rec,
+                  paths, lengths, res):
+    """Query ``q`` of a batch: a [Q, N] heuristic has one row per query, a [1, N] one is shared; ``rec`` is
+    [Q, N] (record what query q expands and generates) or [0, 0] (record nothing)."""
     hrow = np.int64(q) if heur.shape[0] == starts.shape[0] and starts.shape[0] > 1 else np.int64(0)
+    rec_row = np.int64(q) if rec.shape[0] == starts.shape[0] else np.int64(-1)
     lengths[q] = _search_one(nbr, wgt, dis, visited, mask_ids[q], live, starts[q], goals[q], prio, heur, hrow, hw,
-                             max_exp, paths[q], res[q])
+                             max_exp, goal_test, rec, rec_row, paths[q], res[q])
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def search_batch(nbr, wgt, dis, visited, mask_ids, live, starts, goals, prio, heur, hw, max_exp, paths, lengths, res):
+def search_batch(nbr, wgt, dis, visited, mask_ids, live, starts, goals, prio, heur, hw, max_exp, goal_test, rec, paths,
+                 lengths, res):
     for q in prange(starts.shape[0]):
-        _search_query(q, nbr, wgt, dis, visited, mask_ids, live, starts, goals, prio, heur, hw, max_exp, paths,
-                      lengths, res)
+        _search_query(q, nbr, wgt, dis, visited, mask_ids, live, starts, goals, prio, heur, hw, max_exp, goal_test,
+                      rec, paths, lengths, res)
 
 
 @njit(cache=True, nogil=True)
-def search_serial(nbr, wgt, dis, visited, mask_ids, live, starts, goals, prio, heur, hw, max_exp, paths, lengths, res):
+def search_serial(nbr, wgt, dis, visited, mask_ids, live, starts, goals, prio, heur, hw, max_exp, goal_test, rec, paths,
+                  lengths, res):
     for q in range(starts.shape[0]):
-        _search_query(q, nbr, wgt, dis, visited, mask_ids, live, starts, goals, prio, heur, hw, max_exp, paths,
-                      lengths, res)
+        _search_query(q, nbr, wgt, dis, visited, mask_ids, live, starts, goals, prio, heur, hw, max_exp, goal_test,
+                      rec, paths, lengths, res)
 
 
 @njit(cache=True, nogil=True)

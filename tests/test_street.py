@@ -1,0 +1,100 @@
+"""The street domain: real street networks as views, the env, its oracle, and the paper's goal test."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import networkx as nx
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import check_env_specs
+
+pytest.importorskip("momepy")
+pytest.importorskip("pyrosm")
+
+from uvpn_rl.envs import STREET_GYM_ID, StreetEnv, make_env  # noqa: E402
+from uvpn_rl.envs.streets import load_street_map  # noqa: E402
+from uvpn_rl.graph import EpisodicMemoryGraph  # noqa: E402
+
+
+def _grid_graphml(path, n=4, block=50.0, offset=(0.0, 0.0), crs="+proj=utm +zone=18 +units=m"):
+    """An n x n street grid (blocks of ``block`` metres) as an OSMnx-style GraphML file."""
+    G = nx.MultiDiGraph(crs=crs)
+    for i in range(n):
+        for j in range(n):
+            G.add_node(f"{i}_{j}", x=str(offset[0] + i * block), y=str(offset[1] + j * block))
+    for i in range(n):
+        for j in range(n):
+            for di, dj, name in ((1, 0, f"street {j}"), (0, 1, f"avenue {i}")):
+                if i + di < n and j + dj < n:
+                    G.add_edge(f"{i}_{j}", f"{i + di}_{j + dj}", name=name, length=str(block))
+                    G.add_edge(f"{i + di}_{j + dj}", f"{i}_{j}", name=name, length=str(block))
+    nx.write_graphml(G, path)
+    return str(path)
+
+
+def test_shipped_cities_and_user_files(tmp_path):
+    m = load_street_map("manhattan", 10.0)
+    assert 600 <= m.num_views <= 1000, m.num_views
+    lens = m.lengths[m.neighbours >= 0]
+    assert lens.min() >= 4.9 and lens.max() <= 16.0  # views about 10 m apart along the streets
+    assert np.isfinite(m.distances_from([0])).all()  # one connected component
+    h = load_street_map("helsinki", 10.0, 1500)
+    assert 1300 <= h.num_views <= 1900, h.num_views
+    # a user's GraphML: a 4 x 4 grid of 50 m blocks holds 24 streets of 5 views' spacing
+    g = load_street_map(_grid_graphml(tmp_path / "grid.graphml"), 10.0)
+    assert g.num_views == 16 + 24 * 4
+    assert math.isclose(g.total_length(), 24 * 50.0, rel_tol=1e-9)
+    # the oracle is the shortest path along the streets: L1 on a grid
+    a, _ = g.nearest(np.array([[0.0, 0.0]]))
+    b, _ = g.nearest(np.array([[150.0, 100.0]]))
+    assert g.geodesic(a, b)[0] == pytest.approx(250.0)
+    with pytest.raises(ValueError, match="unknown street map 'atlantis'"):
+        load_street_map("atlantis")
+
+
+def test_env_specs_actions_and_observations_without_coordinates(tmp_path):
+    for mode in ("state", "pixels"):
+        env = make_env({"kind": "street", "city": "manhattan", "obs_mode": mode, "step_size": 10.0, "num_envs": 3})
+        check_env_specs(env)
+    path = _grid_graphml(tmp_path / "a.graphml")
+    shifted = _grid_graphml(tmp_path / "b.graphml", offset=(1234.0, -987.0))
+    e1, e2 = StreetEnv(path, batch_size=[2]), StreetEnv(shifted, batch_size=[2])
+    # observations are what the agent sees: the same street layout elsewhere looks the same
+    assert torch.equal(e1._obs_table, e2._obs_table)
+    assert e1._obs_table.shape[1] == 75 and e1._obs_table.std(0).mean() > 0.05  # and places differ
+    # heading east (action 0) moves one view along the street; south from the bottom row is blocked
+    td = e1.reset(TensorDict(position=torch.tensor([[0.0, 0.0], [0.0, 0.0]]),
+                             goal_position=torch.tensor([[10.0, 0.0], [150.0, 150.0]]), batch_size=[2]))
+    nxt = e1.step(td.set("action", torch.tensor([0, 6])))["next"]
+    assert nxt["position"].tolist() == [[10.0, 0.0], [0.0, 0.0]]
+    assert nxt["success"].squeeze(-1).tolist() == [True, False] and nxt["reward"].squeeze(-1).tolist() == [0.0, -1.0]
+    with pytest.raises(ValueError, match=r"start position \[500.0, 500.0\] \(row 1\) is .* m from the nearest street"):
+        e1.reset(TensorDict(position=torch.tensor([[0.0, 0.0], [500.0, 500.0]]), batch_size=[2]))
+    with pytest.raises(ValueError, match="street env.action_mode must be 'discrete'"):
+        make_env({"kind": "street", "action_mode": "continuous"})
+    g = gym.make(STREET_GYM_ID, city=path)
+    obs, info = g.reset(seed=0)
+    assert obs["observation"].shape == (75,) and obs["goal"].shape == (75,)
+    obs, r, term, trunc, info = g.step(0)
+    assert r in (-1.0, 0.0)
+
+
+def test_paper_goal_test_stops_when_the_goal_is_generated():
+    # 0 -> 1 -> 3 (the goal) and 0 -> 2, unit edges: popping the goal first expands 2 as well
+    g = EpisodicMemoryGraph(4, max_degree=4, r_min=0.0, r_max=0.0)
+    g.set(torch.arange(4), TensorDict(embedding=torch.zeros(4, 2), batch_size=[4]))
+    g.add_edges(np.array([0, 0, 1]), np.array([1, 2, 3]), np.ones(3), kind="metric")
+    s, t = torch.tensor([0, 2]), torch.tensor([3, 2])
+    pop = g.plan(s, t, "dijkstra", record=True)
+    gen = g.plan(s, t, "dijkstra", goal_test="generate", record=True)
+    assert pop["path"][0].tolist() == gen["path"][0].tolist() == [0, 1, 3]
+    assert pop["nodes_expanded"].tolist() == [3, 0] and gen["nodes_expanded"].tolist() == [2, 0]
+    assert gen["path_hops"].tolist() == [2, 0] and gen["path_length"][0] == 2.0
+    assert gen["search_state"][0].tolist() == [2, 2, 1, 1]  # 0, 1 expanded; 2 and the goal generated only
+    assert pop["search_state"][0].tolist() == [2, 2, 2, 1]
+    with pytest.raises(ValueError, match="unknown goal_test 'early'"):
+        g.plan(s, t, "dijkstra", goal_test="early")

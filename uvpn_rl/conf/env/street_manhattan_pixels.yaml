@@ -1,0 +1,6 @@
+# @package _global_
+# Street views of Manhattan, pixel observations (a 3 x 64 x 64 north-up render of the 160 m around the agent).
+defaults:
+  - street_manhattan
+env:
+  obs_mode: pixels

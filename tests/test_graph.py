@@ -243,6 +243,16 @@ def test_novelty_writer():
     d = torch.cdist(e, e) + torch.eye(len(e)) * 10
     assert d.min() >= 0.2 - 1e-5  # uniform: no two vertices closer than r_min
     assert (rb.extend(td[idx >= 0]) == -1).all()  # nothing novel the second time
+    # a revisit is not stored, but the trajectory links through the vertex it duplicates: a -> b -> (a) -> c
+    pts = torch.tensor([[0.0, 0, 0, 0], [0.3, 0, 0, 0], [0.0, 0, 0, 0.001], [0.0, 0.3, 0, 0]])
+    walk = TensorDict(embedding=pts, observation=pts, episode=torch.zeros(4, dtype=torch.long), step=torch.arange(4),
+                      action=torch.tensor([1, 2, 3, 4]), batch_size=[4])
+    rw = make_rb(10, writer=NoveltyWriter(0.01), r_max=0.0)  # no metric edges: only the trajectory's
+    out = rw.extend(walk)
+    assert out[2] == -1 and (out[[0, 1, 3]] >= 0).all()
+    src, dst, _, act = rw.storage.edge_list(kind="trajectory")
+    a, b, c = (int(out[i]) for i in (0, 1, 3))
+    assert sorted(zip(src.tolist(), dst.tolist(), act.tolist())) == sorted([(a, b, 1), (b, a, 2), (a, c, 3)])
     full = make_rb(5, writer=NoveltyWriter(0.01, when_full="skip"))
     out = full.extend(make_td(rng, 10))
     assert (out[:5] >= 0).all() and (out[5:] == -1).all() and full.storage.num_vertices == 5

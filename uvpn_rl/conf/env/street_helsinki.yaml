@@ -6,8 +6,9 @@ env:
   city: helsinki
   max_views: 1500
   step_size: 10.0
-  max_steps: 300
+  max_steps: 50     # collection episodes: short, so that starts (uniform over the views) cover the map
 eval:
-  max_steps: 300
+  max_steps: 300    # evaluation episodes
 graph:
-  r_min: 0.1        # views are discrete: an observation seen before is not stored again (and no zero-length edge)
+  writer: novelty   # views are discrete: a view already in the graph is not stored again (an exact duplicate
+  r_min: 0.1        # has no metric edge, so density eviction would see it as isolated and keep it forever)

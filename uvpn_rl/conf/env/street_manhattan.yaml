@@ -5,8 +5,9 @@ env:
   kind: street
   city: manhattan
   step_size: 10.0   # metres between views (StreetLearn's panoramas are about 10 m apart)
-  max_steps: 300    # opposite corners are about 160 moves apart
+  max_steps: 50     # collection episodes: short, so that starts (uniform over the views) cover the map
 eval:
-  max_steps: 300
+  max_steps: 300    # evaluation episodes: opposite corners are about 160 moves apart
 graph:
-  r_min: 0.1        # views are discrete: an observation seen before is not stored again (and no zero-length edge)
+  writer: novelty   # views are discrete: a view already in the graph is not stored again (an exact duplicate
+  r_min: 0.1        # has no metric edge, so density eviction would see it as isolated and keep it forever)

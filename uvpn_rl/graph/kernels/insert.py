@@ -85,6 +85,7 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
     slot_row = np.full(N, -1, np.int64)
     cand = np.empty(M + 1, np.int64)
     cand_d = np.empty(M + 1, np.float64)
+    alias = np.full(B, -1, np.int64)  # the live vertex a novelty-skipped row is a duplicate of
     hiwater = -1
     for b in range(B):
         out[b] = -1
@@ -93,6 +94,7 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
         # ---- scan: M+1 nearest live vertices within (r_min, r_max), and the nearest overall
         nc = 0
         dmin = INF
+        tmin = -1
         fs = forced[b]
         full = True
         if use_top:
@@ -137,6 +139,7 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
                 d = _sq32(x, table, t)
             if d < dmin:
                 dmin = d
+                tmin = t
             if d <= rlo or d >= rhi:
                 continue
             nc = _offer(cand, cand_d, nc, M + 1, d, t)
@@ -145,6 +148,13 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
             for c in range(nc):
                 cand_d[c] = np.sqrt(cand_d[c])
         if novelty_r > 0.0 and dmin < novelty_r:
+            # a duplicate: not stored, but the experience still links through the vertex it duplicates, so
+            # that trajectories keep their edges (prev -> duplicate here, duplicate -> next at the next row)
+            alias[b] = tmin
+            if link_traj and K > M:
+                _link_trajectory(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, table,
+                                 vert_action, new_action, prev_ref, dmat, dbat, use_pre, exact_l2, out, slot_row,
+                                 alias, x, b, tmin, M, K)
             continue
         # ---- choose the slot
         s = -1
@@ -206,29 +216,45 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
         density[s] = _row_density(nbr, wgt, M, s, p, eps)
         # ---- trajectory edge prev -> s, carrying the previous step's action
         if link_traj and K > M:
-            pr = prev_ref[b]
-            pv = -1
-            d = 0.0
-            if pr >= 0:
-                if live[pr] and slot_row[pr] < 0 and pr != s:
-                    pv = pr
-                    if use_pre and not exact_l2:
-                        d = dmat[b, pr]
-                    else:
-                        d = _l2(x, table, pr)
-            elif pr <= -2:
-                bb = -2 - pr
-                q = out[bb]
-                if q >= 0 and q != s and live[q] and slot_row[q] == bb:
-                    pv = q
-                    if use_pre and not exact_l2:
-                        d = dbat[b, bb]
-                    else:
-                        d = _l2(x, table, q)
-            if pv >= 0:
-                _add_edge(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, pv, s, d,
-                          vert_action[pv], 1, M, K)
+            _link_trajectory(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, table,
+                             vert_action, new_action, prev_ref, dmat, dbat, use_pre, exact_l2, out, slot_row, alias,
+                             x, b, s, M, K)
     return hiwater
+
+
+@njit(cache=True, nogil=True)
+def _link_trajectory(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, table, vert_action,
+                     new_action, prev_ref, dmat, dbat, use_pre, exact_l2, out, slot_row, alias, x, b, s, M, K):
+    """The trajectory edge prev -> s of batch row ``b`` (``s``: its slot, or the vertex it duplicates), carrying
+    the previous step's action; a previous row that was a duplicate links through its ``alias``."""
+    pr = prev_ref[b]
+    pv = -1
+    d = 0.0
+    a = -1
+    if pr >= 0:
+        if live[pr] and slot_row[pr] < 0 and pr != s:
+            pv = pr
+            a = vert_action[pr]
+            if use_pre and not exact_l2:
+                d = dmat[b, pr]
+            else:
+                d = _l2(x, table, pr)
+    elif pr <= -2:
+        bb = -2 - pr
+        q = out[bb]
+        if q >= 0 and q != s and live[q] and slot_row[q] == bb:
+            pv = q
+            a = vert_action[q]
+            if use_pre and not exact_l2:
+                d = dbat[b, bb]
+            else:
+                d = _l2(x, table, q)
+        elif q < 0 and alias[bb] >= 0 and alias[bb] != s and live[alias[bb]]:
+            pv = alias[bb]
+            a = new_action[bb]  # the action taken at that step, not the one stored with the vertex
+            d = _l2(x, table, pv)
+    if pv >= 0:
+        _add_edge(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, pv, s, d, a, 1, M, K)
 
 
 @njit(cache=True, nogil=True)

@@ -56,6 +56,21 @@ def test_shipped_cities_and_user_files(tmp_path):
         load_street_map("atlantis")
 
 
+def test_every_process_builds_the_same_views():
+    # workers and learner build their maps in separate processes: the views must not depend on hash seeds
+    import hashlib
+    import os
+    import subprocess
+    import sys
+
+    code = ("import hashlib; from uvpn_rl.envs.street import StreetEnv; e = StreetEnv('manhattan'); "
+            "print(hashlib.md5(e._obs_table.numpy().tobytes()).hexdigest())")
+    out = {subprocess.run([sys.executable, "-c", code], env={**os.environ, "PYTHONHASHSEED": str(h)},
+                          capture_output=True, text=True, check=True).stdout.strip() for h in (1, 2)}
+    local = StreetEnv("manhattan")
+    assert out == {hashlib.md5(local._obs_table.numpy().tobytes()).hexdigest()}
+
+
 def test_env_specs_actions_and_observations_without_coordinates(tmp_path):
     for mode in ("state", "pixels"):
         env = make_env({"kind": "street", "city": "manhattan", "obs_mode": mode, "step_size": 10.0, "num_envs": 3})

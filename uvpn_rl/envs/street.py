@@ -67,33 +67,63 @@ def _street_points(smap: StreetMap, step: float = 1.0) -> tuple[np.ndarray, np.n
     return pts, street[seg]
 
 
-def street_state_features(smap: StreetMap, colours: np.ndarray, view_radius: float = 80.0, num_bearings: int = 8,
-                          num_rings: int = 3) -> np.ndarray:
-    """float32 ``[V, num_bearings * num_rings * 3 + 3]``: the state observation of every view (module doc)."""
-    pts, street = _street_points(smap, step=2.0)
+def _landmarks(smap: StreetMap, seed: int, every: float = 25.0, margin: float = 0.0):
+    """Seeded landmarks (buildings, trees) over the map: positions ``[L, 2]``, colours ``[L, 3]``, radii ``[L]``
+    (metres), about one per ``every`` x ``every`` metres, none on a street."""
     from scipy.spatial import cKDTree
 
-    tree = cKDTree(pts)
+    lo, hi = smap.positions.min(0) - margin, smap.positions.max(0) + margin
+    rng = np.random.default_rng(seed + 7919)
+    n = int(np.prod(hi - lo) / every ** 2)
+    pos = np.stack([rng.uniform(lo[0], hi[0], n), rng.uniform(lo[1], hi[1], n)], 1)
+    col = rng.uniform(0.15, 0.6, (n, 3))
+    rad = rng.uniform(2.0, 6.0, n)
+    pts, _ = _street_points(smap, step=2.0)
+    d, _ = cKDTree(pts).query(pos)
+    off = d > rad + 4.0
+    return pos[off], col[off], rad[off]
+
+
+def _polar(rel: np.ndarray, feat: np.ndarray, view_radius: float, num_bearings: int, num_rings: int) -> np.ndarray:
+    """``[num_bearings, num_rings, C]``: soft polar histogram of points ``rel`` (relative metres) carrying ``feat``."""
     centres = (np.arange(num_rings) + 0.5) * (view_radius / num_rings)
     sigma = view_radius / num_rings / 2
     bearings = np.arange(num_bearings) * (2 * math.pi / num_bearings)
+    r = np.linalg.norm(rel, axis=1)
+    theta = np.arctan2(rel[:, 1], rel[:, 0])
+    ring = np.exp(-0.5 * ((r[:, None] - centres) / sigma) ** 2)  # [P, R]
+    bear = np.clip(np.cos(theta[:, None] - bearings), 0, None) ** 4  # [P, B]
+    bear[r < 1e-6] = 1.0 / num_bearings
+    return np.einsum("pb,pr,pc->brc", bear, ring, feat) * (2.0 / (view_radius / num_rings))
+
+
+def street_state_features(smap: StreetMap, colours: np.ndarray, view_radius: float = 80.0, num_bearings: int = 8,
+                          num_rings: int = 3, seed: int = 0) -> np.ndarray:
+    """float32 ``[V, 2 * num_bearings * num_rings * 3 + 3]``: the state observation of every view (module doc):
+    the streets and the landmarks around the agent as soft polar histograms of their colours, and the colour of
+    the street it stands on."""
+    from scipy.spatial import cKDTree
+
+    pts, street = _street_points(smap, step=2.0)
+    tree = cKDTree(pts)
+    land, land_col, land_rad = _landmarks(smap, seed, margin=view_radius)
+    land_tree = cKDTree(land)
+    reach = view_radius * (1 + 1 / num_rings)
     V = smap.num_views
-    out = np.zeros((V, num_bearings, num_rings, 3), np.float64)
-    own = np.zeros((V, 3), np.float64)
+    out = []
     for v in range(V):
-        idx = np.asarray(tree.query_ball_point(smap.positions[v], view_radius + 2 * sigma), np.int64)
-        rel = pts[idx] - smap.positions[v]
+        p = smap.positions[v]
+        idx = np.asarray(tree.query_ball_point(p, reach), np.int64)
+        rel = pts[idx] - p
+        col = colours[street[idx]]
+        streets = _polar(rel, col, view_radius, num_bearings, num_rings)
+        li = np.asarray(land_tree.query_ball_point(p, reach), np.int64)
+        marks = _polar(land[li] - p, land_col[li] * land_rad[li, None] / 4.0, view_radius, num_bearings, num_rings)
         r = np.linalg.norm(rel, axis=1)
-        theta = np.arctan2(rel[:, 1], rel[:, 0])
-        ring = np.exp(-0.5 * ((r[:, None] - centres) / sigma) ** 2)  # [P, R]
-        bear = np.clip(np.cos(theta[:, None] - bearings), 0, None) ** 4  # [P, B]
-        bear[r < 1e-6] = 1.0 / num_bearings
-        col = colours[street[idx]]  # [P, 3]
-        out[v] = np.einsum("pb,pr,pc->brc", bear, ring, col)
         near = r < 0.5 * smap.spacing
-        own[v] = col[near].mean(0) if near.any() else col[np.argmin(r)]
-    out *= 2.0 / (view_radius / num_rings)  # ~1 per street crossing a bin
-    return np.concatenate([out.reshape(V, -1), own], 1).astype(np.float32)
+        own = col[near].mean(0) if near.any() else col[np.argmin(r)]
+        out.append(np.concatenate([streets.reshape(-1), 4.0 * marks.reshape(-1), own]))
+    return np.asarray(out, np.float32)
 
 
 def render_street_views(smap: StreetMap, colours: np.ndarray, view_radius: float = 80.0, image_size: int = 64,
@@ -116,15 +146,9 @@ def render_street_views(smap: StreetMap, colours: np.ndarray, view_radius: float
     pts, street = _street_points(smap, step=min(1.0, mpp / 2))
     d, i = cKDTree(pts).query(grid, distance_upper_bound=3 * street_width)
     img = np.full((H * W, 3), 0.08)
-    # seeded landmarks (buildings, trees): coloured blobs off the streets
-    rng = np.random.default_rng(seed + 7919)
-    area = (hi[0] - lo[0] + 2 * pad * mpp) * (hi[1] - lo[1] + 2 * pad * mpp)
-    n_land = int(area / landmark_every ** 2)
-    land = np.stack([rng.uniform(lo[0] - pad * mpp, hi[0] + pad * mpp, n_land),
-                     rng.uniform(lo[1] - pad * mpp, hi[1] + pad * mpp, n_land)], 1)
-    land_col = rng.uniform(0.15, 0.6, (n_land, 3))
-    land_rad = rng.uniform(2.0, 6.0, n_land)
-    if n_land:
+    # seeded landmarks (buildings, trees): coloured blobs off the streets (the same as the state's)
+    land, land_col, land_rad = _landmarks(smap, seed, landmark_every, margin=view_radius)
+    if len(land):
         dl, il = cKDTree(land).query(grid)
         hit = dl < land_rad[il]
         img[hit] = land_col[il[hit]]
@@ -205,7 +229,7 @@ class StreetEnv(GoalTaskMixin, EnvBase):
         self._pos = torch.as_tensor(self.map.positions, dtype=torch.float32, device=self.device)
         self._next = torch.as_tensor(self.map.transitions(num_directions), device=self.device)
         if obs_mode == "state":
-            table = street_state_features(self.map, colours, self.view_radius)
+            table = street_state_features(self.map, colours, self.view_radius, seed=appearance_seed)
         else:
             table = render_street_views(self.map, colours, self.view_radius, image_size, seed=appearance_seed)
         self._obs_table = torch.as_tensor(table, device=self.device)

@@ -217,7 +217,9 @@ def _chains(xy: dict, edges: list):
                 return node, np.concatenate(pts), name
             i = nxt[0]
 
-    for n in list(junction) + [n for n in adj if n not in junction]:  # then pure cycles
+    # junctions in a fixed order (a set's order changes with PYTHONHASHSEED: every process must build the same
+    # map, or workers and learner would see different views), then the nodes of pure cycles
+    for n in sorted(junction, key=str) + [n for n in adj if n not in junction]:
         for i in adj[n]:
             if not used[i]:
                 end, line, name = walk(n, i)

@@ -11,3 +11,5 @@ eval:
 graph:
   writer: novelty   # views are discrete: a view already in the graph is not stored again (an exact duplicate
   r_min: 0.1        # has no metric edge, so density eviction would see it as isolated and keep it forever)
+algo:
+  metric_steps: 600 # a local metric over rich views (no coordinates) needs more fitting than the maze's x, y

@@ -113,3 +113,25 @@ def test_paper_goal_test_stops_when_the_goal_is_generated():
     assert pop["search_state"][0].tolist() == [2, 2, 2, 1]
     with pytest.raises(ValueError, match="unknown goal_test 'early'"):
         g.plan(s, t, "dijkstra", goal_test="early")
+
+
+def test_the_loop_learns_a_small_city(tmp_path):
+    from uvpn_rl.trainers import UVPNTrainer
+
+    city = _grid_graphml(tmp_path / "grid.graphml", n=5, block=40.0)  # 145 views
+    cfg = {"run_dir": str(tmp_path / "run"), "iterations": 4, "progress": False, "plots": False, "threads": 1,
+           "seed": 0,
+           "env": {"kind": "street", "city": city, "step_size": 10.0, "num_envs": 8, "max_steps": 30},
+           "collector": {"kind": "single", "frames_per_batch": 800},
+           "graph": {"capacity": 400, "writer": "novelty", "r_min": 0.1},
+           "algo": {"hidden": 64, "metric_steps": 300, "value_steps": 200, "uvpn_steps": 40, "inverse_steps": 100,
+                    "gred_steps": 10, "gred_paths": 8, "batch_size": 128},
+           "eval": {"num_pairs": 20, "value_pairs": 300, "max_steps": 100, "priorities": ["dijkstra", "uvpn_star"]}}
+    s = UVPNTrainer(cfg).train()
+    print({k: round(v, 3) for k, v in s.items() if isinstance(v, float) and not k.startswith("success_at")})
+    assert s["value_pearson_r"] > 0.9  # V against the street distance
+    assert s["success_planner"] >= 0.8
+    assert s["corner_plan_length_ratio_dijkstra"] < 1.1
+    assert s["corner_expanded_per_step_uvpn_star"] < s["corner_expanded_per_step_dijkstra"]
+    assert {"corner_expanded_per_step_astar_l1", "corner_generated_per_step_uvpn_star_generate",
+            "embedding_procrustes_error_m"} <= set(s)

@@ -13,4 +13,5 @@ graph:
   writer: novelty   # views are discrete: a view already in the graph is not stored again (an exact duplicate
   r_min: 0.1        # has no metric edge, so density eviction would see it as isolated and keep it forever)
 algo:
-  metric_steps: 600 # a local metric over rich views (no coordinates) needs more fitting than the maze's x, y
+  metric_steps: 1000  # a local metric over rich views (no coordinates) needs more fitting than the maze's x, y
+iterations: 16      # more acting: each failed shortcut is pruned only once the agent has tried it

@@ -11,10 +11,9 @@ BIN := $(VENV)/bin
 # The main job: csv logger, multi-process collector: no extra.
 RUN_EXTRAS :=
 # The tests: pytest & co (test), Ray for the `ray`-marked tests (distributed), the Hydra joblib launcher
-# (launchers) and the Optuna sweeper (optuna) for tests/test_sweeps.py.
-# The street-map tests will need `street` here once pyproject.toml defines that extra (not before: pip would
-# warn about an extra that does not exist).
-TEST_EXTRAS := test,distributed,launchers,optuna
+# (launchers) and the Optuna sweeper (optuna) for tests/test_sweeps.py, the street-map readers (street) for
+# tests/test_street.py.
+TEST_EXTRAS := test,distributed,launchers,optuna,street
 # The benchmarks: scripts/bench_envs.py measures the Ray collector too.
 BENCH_EXTRAS := distributed
 

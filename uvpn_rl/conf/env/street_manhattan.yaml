@@ -1,0 +1,16 @@
+# @package _global_
+# Street views of Manhattan (momepy's OSMnx street graph, 46 intersections: about 830 views 10 m apart), state
+# observations that hold no coordinate (what the agent sees around it); the [street] extra.
+env:
+  kind: street
+  city: manhattan
+  step_size: 10.0   # metres between views (StreetLearn's panoramas are about 10 m apart)
+  max_steps: 50     # collection episodes: short, so that starts (uniform over the views) cover the map
+eval:
+  max_steps: 300    # evaluation episodes: opposite corners are about 160 moves apart
+graph:
+  writer: novelty   # views are discrete: a view already in the graph is not stored again (an exact duplicate
+  r_min: 0.1        # has no metric edge, so density eviction would see it as isolated and keep it forever)
+algo:
+  metric_steps: 1000  # a local metric over rich views (no coordinates) needs more fitting than the maze's x, y
+iterations: 16      # more acting: each failed shortcut is pruned only once the agent has tried it

@@ -3,6 +3,7 @@
 Sign convention: values are distances (``V(o, g) = ||phi(o) - phi(g)||_p >= 0``); the paper's value is the negative.
 """
 
+from uvpn_rl.modules.baselines import VAE, ConvDecoder, ReachabilityNetwork, make_decoder
 from uvpn_rl.modules.encoders import ENCODER_KINDS, Encoder, AddCoords, ConvEncoder, MLPEncoder, ResNet18Encoder, make_encoder
 from uvpn_rl.modules.networks import (
     AdvantageHead,
@@ -20,5 +21,5 @@ from uvpn_rl.modules.networks import (
 __all__ = [
     "ENCODER_KINDS", "Encoder", "EmbeddingDistance", "AddCoords", "ConvEncoder", "MLPEncoder", "ResNet18Encoder", "make_encoder",
     "AdvantageHead", "DistanceValue", "GoalPolicy", "InverseModel", "LocalMetric", "PairHead", "UVPNPolicy",
-    "check_same_shape", "make_categorical_policy",
+    "check_same_shape", "make_categorical_policy", "VAE", "ConvDecoder", "ReachabilityNetwork", "make_decoder",
 ]

@@ -239,6 +239,11 @@ class ValueDistillationLoss(_UVPNLossBase):
     ``min_target_length`` / ``mask`` (no gradient there). Its sum equals the ``"sum"`` output; the ``"mean"``
     output is the mean over the ``num_pairs`` kept rows (``loss_value.sum() / num_pairs``, 0 if none is kept),
     which equals ``loss_value.mean()`` when no row is dropped.
+
+    ``pairwise=True``: every start against every goal, each observation encoded once. ``observation`` is
+    ``[B, *obs]``, ``goal`` ``[G, *obs]`` (any tensordict batch size, e.g. ``[]``), and ``target_length``,
+    ``target_hops`` and ``mask`` are ``[B, G]``; ``loss_value`` (``"none"``) is ``[B, G]``. Targets of rows dropped by
+    ``mask`` may be non-finite (e.g. unreachable pairs of an all-pairs table); the kept ones must be finite.
     """
 
     @dataclass
@@ -272,8 +277,10 @@ class ValueDistillationLoss(_UVPNLossBase):
     TARGETS = ("length", "discounted")
 
     def __init__(self, value_network: DistanceValue, *, loss_function: str = "l1", target: str = "length",
-                 gamma: float = 0.99, min_target_length: float | None = None, reduction: str = "mean"):
+                 gamma: float = 0.99, min_target_length: float | None = None, pairwise: bool = False,
+                 reduction: str = "mean"):
         super().__init__()
+        self.pairwise = bool(pairwise)
         if loss_function not in self.LOSS_FUNCTIONS:
             raise ValueError(f"unknown loss_function {loss_function!r}; expected one of {self.LOSS_FUNCTIONS}")
         if target not in self.TARGETS:
@@ -295,11 +302,35 @@ class ValueDistillationLoss(_UVPNLossBase):
             keys.append(k.mask)
         return keys
 
-    def regression_target(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """The (validated) regression target ``[*B]`` for ``tensordict``."""
+    def _pair_shape(self, tensordict: TensorDictBase) -> tuple[torch.Size, str]:
+        """The shape of targets / values and what it comes from."""
+        if not self.pairwise:
+            return tensordict.batch_size, "the tensordict batch"
         k = self.tensor_keys
+        b = get_key(tensordict, k.observation, "ValueDistillationLoss").shape[0]
+        g = get_key(tensordict, k.goal, "ValueDistillationLoss").shape[0]
+        return torch.Size([b, g]), f"[{k.observation} rows, {k.goal} rows] (pairwise)"
+
+    def _keep(self, tensordict: TensorDictBase, shape: torch.Size, ref: str) -> torch.Tensor | None:
+        """The ``mask`` entry (bool, ``shape``) or None when no mask key is set."""
+        k = self.tensor_keys
+        if k.mask is None:
+            return None
+        m = get_key(tensordict, k.mask, "ValueDistillationLoss")
+        check_batch(m, shape, str(k.mask), ref)
+        if m.dtype != torch.bool:
+            raise ValueError(f"{k.mask} must be a bool mask, got dtype {m.dtype}")
+        return m
+
+    def regression_target(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """The (validated) regression target ``[*B]`` (pairwise: ``[B, G]``) for ``tensordict``."""
+        k = self.tensor_keys
+        shape, ref = self._pair_shape(tensordict)
         length = get_key(tensordict, k.target_length, "ValueDistillationLoss")
-        check_batch(length, tensordict.batch_size, str(k.target_length), "the tensordict batch")
+        check_batch(length, shape, str(k.target_length), ref)
+        m = self._keep(tensordict, shape, ref) if self.pairwise else None
+        if m is not None:  # pairwise: dropped pairs may hold anything (e.g. inf for unreachable)
+            length = torch.where(m, length, torch.zeros((), dtype=length.dtype))
         check_finite(length, str(k.target_length))
         if (length < 0).any():
             raise ValueError(f"{k.target_length} holds negative path lengths (min {length.min().item()})")
@@ -309,8 +340,10 @@ class ValueDistillationLoss(_UVPNLossBase):
         if hops is None:
             hops = length
         else:
-            check_batch(hops, tensordict.batch_size, str(k.target_hops), "the tensordict batch")
+            check_batch(hops, shape, str(k.target_hops), ref)
             hops = hops.to(length.dtype)
+            if m is not None:
+                hops = torch.where(m, hops, torch.zeros((), dtype=hops.dtype))
             check_finite(hops, str(k.target_hops))
         return (1.0 - self.gamma ** hops) / (1.0 - self.gamma)
 
@@ -319,19 +352,23 @@ class ValueDistillationLoss(_UVPNLossBase):
         k = self.tensor_keys
         obs = get_key(tensordict, k.observation, "ValueDistillationLoss")
         goal = get_key(tensordict, k.goal, "ValueDistillationLoss")
-        check_same_shape(obs, goal, str(k.observation), str(k.goal))
+        if self.pairwise:
+            check_same_shape(obs[:1], goal[:1], str(k.observation), str(k.goal))
+        else:
+            check_same_shape(obs, goal, str(k.observation), str(k.goal))
         target = self.regression_target(tensordict)
         keep = torch.ones_like(target, dtype=torch.bool)
         if self.min_target_length is not None:
             keep &= get_key(tensordict, k.target_length, "ValueDistillationLoss") > self.min_target_length
-        if k.mask is not None:
-            m = get_key(tensordict, k.mask, "ValueDistillationLoss")
-            check_batch(m, tensordict.batch_size, str(k.mask), "the tensordict batch")
-            if m.dtype != torch.bool:
-                raise ValueError(f"{k.mask} must be a bool mask, got dtype {m.dtype}")
+        m = self._keep(tensordict, *self._pair_shape(tensordict))
+        if m is not None:
             keep &= m
         with self.value_network_params.to_module(self.value_network):
-            value = self.value_network.distance(obs, goal)
+            if self.pairwise:
+                net = self.value_network
+                value = net.distance_from_embeddings(net.embed(obs).unsqueeze(1), net.embed(goal).unsqueeze(0))
+            else:
+                value = self.value_network.distance(obs, goal)
         check_batch(value, target.shape, "value prediction", str(k.target_length))
         if self.loss_function == "l1":
             err = (value - target).abs()

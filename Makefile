@@ -17,7 +17,7 @@ TEST_EXTRAS := test,distributed,launchers,optuna,street
 # The benchmarks: scripts/bench_envs.py measures the Ray collector too.
 BENCH_EXTRAS := distributed
 
-.PHONY: run explore test bench venv clean
+.PHONY: run explore test bench figures venv clean
 
 # $(call install,EXTRAS): the venv, torch first, then the project (editable) with EXTRAS; the target is a stamp.
 define install
@@ -55,6 +55,21 @@ bench: $(VENV)/.installed-bench
 	MUJOCO_GL=egl $(BIN)/python scripts/bench_envs.py --quick
 	MUJOCO_GL=egl $(BIN)/python scripts/bench_graph.py --quick
 	MUJOCO_GL=egl $(BIN)/python scripts/bench_losses.py --quick
+
+# Every figure the README quotes, regenerated into docs/ (hours on 2 CPU cores: the runs behind each table, one
+# after the other). Each step writes its JSON and PNGs into its own folder; docs/README.md says which is which.
+figures: $(VENV)/.installed-test
+	MUJOCO_GL=egl $(BIN)/uvpn-train hydra.run.dir=docs/default
+	MUJOCO_GL=egl $(BIN)/uvpn-train env=maze_four_rooms hydra.run.dir=docs/four_rooms
+	MUJOCO_GL=egl $(BIN)/python scripts/tight_loop.py --out docs/tight_loop
+	MUJOCO_GL=egl $(BIN)/python scripts/adaptation.py --run-dir docs/default --out docs/adaptation
+	MUJOCO_GL=egl $(BIN)/python scripts/value_comparison.py --out docs/value_comparison
+	MUJOCO_GL=egl $(BIN)/uvpn-train env=street_manhattan hydra.run.dir=docs/street_manhattan
+	MUJOCO_GL=egl $(BIN)/uvpn-train env=street_helsinki hydra.run.dir=docs/street_helsinki
+	MUJOCO_GL=egl $(BIN)/uvpn-train env=maze_c_pixels hydra.run.dir=docs/pixels
+	MUJOCO_GL=egl $(BIN)/python scripts/bench_envs.py --out docs/bench/envs.json
+	MUJOCO_GL=egl $(BIN)/python scripts/bench_graph.py --out docs/bench/graph.json
+	MUJOCO_GL=egl $(BIN)/python scripts/bench_losses.py --out docs/bench/losses.json
 
 clean:
 	rm -rf $(VENV) outputs results .pytest_cache

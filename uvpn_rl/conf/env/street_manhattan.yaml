@@ -11,6 +11,9 @@ eval:
 graph:
   writer: novelty   # views are discrete: a view already in the graph is not stored again (an exact duplicate
   r_min: 0.1        # has no metric edge, so density eviction would see it as isolated and keep it forever)
+  fail_threshold: 3 # a pair is blocked for good after 3 failed traversals (one failure is often the low level's)
+planner:
+  evict_after: 0    # streets do not move: a view the agent failed to reach stays in the memory
 algo:
   metric_steps: 1000  # a local metric over rich views (no coordinates) needs more fitting than the maze's x, y
 iterations: 16      # more acting: each failed shortcut is pruned only once the agent has tried it

@@ -36,6 +36,8 @@ __all__ = ["StreetMap", "load_street_map", "CITIES"]
 CITIES = {"manhattan": "graphml", "helsinki": "pbf"}
 
 EARTH_RADIUS_M = 6_371_008.8
+#: Maps up to this many views keep an all-pairs street-distance table (4,000 views: 128 MB of float64).
+APSP_MAX_VIEWS = 4000
 
 
 def _package_file(package: str, relative: str) -> Path:
@@ -381,13 +383,20 @@ class StreetMap:
         return dijkstra(self._csgraph, directed=False, indices=np.asarray(sources, np.int64).reshape(-1))
 
     @functools.cached_property
+    def _all_pairs(self) -> np.ndarray:
+        return self.distances_from(np.arange(self.num_views))
+
+    @functools.cached_property
     def _csgraph(self):
         return self.csgraph()
 
     def geodesic(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """Street distance (metres) between views ``a[i]`` and ``b[i]``."""
+        """Street distance (metres) between views ``a[i]`` and ``b[i]`` (from one all-pairs table, computed once,
+        on maps of at most :data:`APSP_MAX_VIEWS` views; else by Dijkstra from each distinct source)."""
         a = np.asarray(a, np.int64).reshape(-1)
         b = np.asarray(b, np.int64).reshape(-1)
+        if self.num_views <= APSP_MAX_VIEWS:
+            return self._all_pairs[a, b]
         src, inv = np.unique(a, return_inverse=True)
         out = np.empty(a.shape[0], np.float64)
         for lo in range(0, src.size, 512):  # bounded [512, V] blocks

@@ -141,7 +141,7 @@ def _position_colours(p: np.ndarray) -> np.ndarray:
     return np.stack([u[:, 0], 0.35 + 0.3 * (1 - u[:, 0]) * u[:, 1], u[:, 1]], 1).clip(0, 1)
 
 
-def _plot(env, parts, searches: dict, figures: dict, aligned: np.ndarray, run_dir: Path, priorities) -> list[Path]:
+def _plot(env, parts, searches: dict, figures: dict, aligned: np.ndarray, run_dir: Path) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -231,5 +231,5 @@ def street_study(parts: "Parts", env: "StreetEnv", run_dir: str | Path | None = 
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / "street_planning.json").write_text(json.dumps(figures, indent=2, sort_keys=True))
         if plots:
-            _plot(env, parts, searches, figures, aligned, run_dir, c.eval.priorities)
+            _plot(env, parts, searches, figures, aligned, run_dir)
     return figures

@@ -83,7 +83,7 @@ def _table(runs: dict, names: list[tuple[str, str]]) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--run-dir", help="a finished trainer run (config.json + checkpoint.pt); default: train one")
+    ap.add_argument("--run-dir", help="a finished trainer run (config.json + checkpoints/); default: train one")
     ap.add_argument("--out", default="results/adaptation", help="output folder (default results/adaptation)")
     ap.add_argument("--quick", action="store_true", help="smaller training and fewer episodes")
     ap.add_argument("--episodes", type=int, default=None, help="episodes per run (default 20, quick 8)")

@@ -48,7 +48,7 @@ def test_smoke_maze_outputs(tmp_path):
         assert f"expanded_per_step_{p}" in summary and f"generated_per_step_{p}" in summary
     assert summary["env_frames"] == 800 and summary["graph_size"] == 300
     assert json.loads((tmp_path / "summary.json").read_text())["env_frames"] == 800
-    for f in ("checkpoint.pt", "config.json", "value_vs_geodesic.png", "embedding.png", "planning_cost.png",
+    for f in ("checkpoints/manifest.json", "checkpoints/000002/state.pt", "config.json", "value_vs_geodesic.png", "embedding.png", "planning_cost.png",
               "graph_plan.png"):
         assert (tmp_path / f).exists(), f
     rows = (tmp_path / "uvpn" / "scalars" / "train" / "value" / "loss_value.csv").read_text().strip().splitlines()
@@ -90,24 +90,41 @@ def test_resume_continues_counters_and_graph(tmp_path):
     assert episode[live].max() > episode[live].min()
 
 
-def test_sigkill_mid_training_resumes_and_finishes(tmp_path):
-    cfg = tiny(tmp_path, iterations=4)
+def _same_summary(a: dict, b: dict) -> dict:
+    """The keys on which two summaries differ, timings aside (NaN equals NaN)."""
+    def same(x, y):
+        return x == y or (isinstance(x, float) and isinstance(y, float) and x != x and y != y)
+    return {k: (a.get(k), b.get(k)) for k in set(a) | set(b) if k != "wall_time_s" and not same(a.get(k), b.get(k))}
+
+
+def test_sigkill_at_a_random_point_resumes_exactly(tmp_path):
+    """SIGKILL at a seeded random moment (mid-iteration or mid-save), resume: the same summary.json as the
+    uninterrupted run on every figure but the timings."""
+    cfg = tiny(tmp_path / "killed", iterations=4)
     cfg["algo"]["value_steps"] = 150  # slow enough to be killed mid-iteration
+    cfg["eval"]["priorities"] = ["uvpn_star", "dijkstra"]
     script = ("import json, sys\nfrom uvpn_rl.trainers import UVPNTrainer\n"
               "if __name__ == '__main__':\n    UVPNTrainer(json.loads(sys.argv[1])).train()\n")
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen([sys.executable, "-c", script, json.dumps(cfg)], env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
-    ck = tmp_path / "checkpoint.pt"
+    manifest = tmp_path / "killed" / "checkpoints" / "manifest.json"
     deadline = time.time() + 240
-    while time.time() < deadline and not (ck.exists() and load_checkpoint(ck)["counters"]["iteration"] >= 1):
-        time.sleep(0.5)
+    while time.time() < deadline and not manifest.exists():
+        time.sleep(0.05)
+    time.sleep(np.random.default_rng(13).uniform(0.0, 2.0))  # a seeded random point of the next iterations
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    done = load_checkpoint(ck)["counters"]["iteration"]
-    assert 1 <= done < 4
-    summary = UVPNTrainer({**cfg, "resume": True}).train()
+    done = load_checkpoint(tmp_path / "killed")["counters"]["iteration"]
+    assert 1 <= done < 4, done  # killed before the end
+    resumed = UVPNTrainer({**cfg, "resume": True})
+    assert resumed.counters.iteration == done
+    summary = resumed.train()
     assert summary["iterations"] == 4 and summary["env_frames"] == 4 * 400
+    straight = UVPNTrainer({**cfg, "run_dir": str(tmp_path / "straight")}).train()
+    assert _same_summary(summary, straight) == {}
+    saved = json.loads((tmp_path / "killed" / "summary.json").read_text())
+    assert _same_summary(saved, json.loads((tmp_path / "straight" / "summary.json").read_text())) == {}
 
 
 def test_bad_config_and_checkpoints(tmp_path):
@@ -125,16 +142,57 @@ def test_bad_config_and_checkpoints(tmp_path):
         load_config({"graph": {"r_min": 2.0, "r_max": 1.0}})
     with pytest.raises(FileNotFoundError, match="no checkpoint to resume from"):
         UVPNTrainer(tiny(tmp_path / "empty", resume=True))
-    # a corrupt checkpoint: a clear error; saving never replaces the last good one with a bad write
-    trainer = UVPNTrainer(tiny(tmp_path / "run"))
-    path = trainer.save(tmp_path / "run")
-    good = path.read_bytes()
-    path.write_bytes(good[: len(good) // 3])
-    with pytest.raises(RuntimeError, match="is corrupt or unreadable"):
-        UVPNTrainer(tiny(tmp_path / "run", resume=True))
-    path.write_bytes(good)
-    trainer.save(tmp_path / "run")
-    assert (tmp_path / "run" / "checkpoint.pt.prev").read_bytes() == good
+
+
+def test_corrupt_checkpoint_falls_back_and_failed_save_keeps_the_last(tmp_path, monkeypatch):
+    from uvpn_rl.trainers import checkpoint as ckpt
+
+    run = tmp_path / "run"
+    trainer = UVPNTrainer(tiny(run))
+    first = trainer.save(run)
+    trainer.counters.iteration = 1
+    newest = trainer.save(run)
+    assert newest != first and newest.parent.name == "000001"
+    good = newest.read_bytes()
+    newest.write_bytes(good[: len(good) // 3])  # truncated newest: warned by name, the previous one is used
+    with pytest.warns(RuntimeWarning, match=r"000001/state.pt is unusable .*falling back to .*000000/state.pt"):
+        assert UVPNTrainer(tiny(run, resume=True)).counters.iteration == 0
+    newest.write_bytes(b"x" * len(good))  # same size, wrong bytes: the hash catches it
+    with pytest.warns(RuntimeWarning, match="SHA-256 does not match"):
+        assert ckpt.load(run)["counters"]["iteration"] == 0
+    first.write_bytes(b"")
+    with pytest.raises(RuntimeError, match="no good checkpoint"), pytest.warns(RuntimeWarning):
+        ckpt.load(run)
+    (run / "checkpoints" / "manifest.json").write_text("{not json")  # a broken manifest: the directories are tried
+    newest.write_bytes(good)
+    with pytest.warns(RuntimeWarning, match="manifest .* is unreadable"):
+        assert ckpt.load(run)["counters"]["iteration"] == 1
+
+    # a save that fails half-way (no space left) never touches the last good checkpoint, and training goes on
+    run2 = tmp_path / "run2"
+    t2 = UVPNTrainer(tiny(run2, iterations=1))
+    t2.save(run2)
+    manifest = (run2 / "checkpoints" / "manifest.json").read_text()
+    real_save = torch.save
+
+    def full_disk(obj, f, *a, **k):
+        f.write(b"partial bytes")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(ckpt.torch, "save", full_disk)
+    t2.counters.iteration = 5
+    with pytest.raises(ckpt.CheckpointSaveError, match=r"000005/state.pt failed .*No space left.*"
+                                                       r"000000/state.pt is intact"):
+        t2.save(run2)
+    assert (run2 / "checkpoints" / "manifest.json").read_text() == manifest
+    assert sorted(p.name for p in (run2 / "checkpoints").iterdir()) == ["000000", "manifest.json"]
+    assert ckpt.load(run2)["counters"]["iteration"] == 0
+    with pytest.warns(RuntimeWarning, match="No space left"):
+        t2._save_or_warn()
+    assert t2.checkpoint_failures == 1
+    monkeypatch.setattr(ckpt.torch, "save", real_save)
+    t2._save_or_warn()
+    assert ckpt.load(run2)["counters"]["iteration"] == 5
 
 
 def _compose(overrides):
@@ -248,7 +306,7 @@ def test_smoke_maze_pixels_defaults_memmap_replay_by_reference(tmp_path):
     assert isinstance(memory.replay.storage, LazyMemmapStorage) and memory.replay_by_reference
     assert trainer.train() == {"stopped_at": 1}
     assert (tmp_path / "replay" / "transitions" / "pixels.memmap").exists()
-    sd = load_checkpoint(tmp_path / "checkpoint.pt")
+    sd = load_checkpoint(tmp_path)
     assert set(sd["replay"]) >= {"memmap_dir", "length", "writer"} and sd["replay"]["length"] == 400
     assert not any(isinstance(v, torch.Tensor) and v.numel() > 1000 for v in sd["replay"].values())
     frames = memory.replay[:400]["pixels"].clone()

@@ -35,7 +35,8 @@ from torchrl.envs.utils import ExplorationType
 
 from ._config import Choice, as_config, check
 
-__all__ = ["CollectorConfig", "CollectorKind", "Exploration", "KINDS", "make_collector", "shutdown"]
+__all__ = ["CollectorConfig", "CollectorKind", "Exploration", "KINDS", "make_collector", "reseed", "shutdown",
+           "CollectorWorkerError", "DETERMINISTIC_KINDS"]
 
 
 class CollectorKind(Choice):
@@ -292,6 +293,53 @@ def _make_ray(cfg, create_env_fn, policy, replay_buffer, common) -> BaseCollecto
         raise
     setattr(collector, _OWNS_RAY, owns_ray)
     return collector
+
+
+#: Kinds whose batches are a function of the seeds and the policy weights alone: :func:`reseed` makes them start
+#: over exactly. ``multi_async`` hands out whichever worker's batch is ready first, so its order (and with it what
+#: the learner sees) depends on timing even in an uninterrupted run; so does asynchronous Ray.
+DETERMINISTIC_KINDS = ("single", "multi_sync", "ray (ray_sync=true)")
+
+
+def _seed_process(seed: int) -> None:
+    """Seed torch, numpy and python RNGs of the calling process (run inside Ray worker actors)."""
+    import random
+
+    import numpy as np
+
+    torch.manual_seed(seed)
+    np.random.seed(seed % 2**32)
+    random.seed(seed)
+
+
+def reseed(collector: BaseCollector, seed: int) -> None:
+    """Start ``collector`` over from ``seed``: every env reseeded (worker ``i`` from a seed derived from ``seed``
+    and ``i``), the torch / numpy RNGs of the worker processes and Ray actors seeded the same way, and every env
+    reset. Call it between batches.
+
+    What a deterministic collector (:data:`DETERMINISTIC_KINDS`) yields after ``reseed(c, s)`` then depends only
+    on ``s`` and the policy's weights, not on what it collected before; the trainer calls it at the start of each
+    iteration (a documented reset point), which is how a resumed run continues exactly. With ``kind="single"`` the
+    policy runs in this process on its torch RNG, which is the caller's to restore.
+    """
+    remote = getattr(collector, "remote_collectors", None)
+    if remote is not None:  # RayCollector: one Collector per actor
+        import ray
+
+        refs, s = [], int(seed)
+        for i, actor in enumerate(remote):
+            s = ray.get(actor.set_seed.remote(s))  # envs (Collector.set_seed returns the next free seed)
+            refs.append(actor.__ray_call__.remote(lambda self, v: _seed_process(v), int(seed) + 7919 * (i + 1)))
+        ray.get(refs)
+        ray.get([actor.reset.remote() for actor in remote])
+        return
+    collector.set_seed(int(seed))  # multi-process kinds: envs and the workers' torch/numpy RNGs, then a reset
+    if isinstance(collector, Collector):
+        collector.reset()
+
+
+class CollectorWorkerError(RuntimeError):
+    """A collector worker (process or Ray actor) died or stopped answering; the message names it."""
 
 
 def shutdown(collector: BaseCollector) -> None:

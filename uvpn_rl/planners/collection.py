@@ -103,19 +103,29 @@ class PlanCollectionPolicy(TensorDictModuleBase):
         self.fraction, self.epsilon, self.max_reports = float(fraction), float(epsilon), int(max_reports)
         self.in_keys = list(learned.in_keys)
         self.out_keys = list(learned.out_keys) + ["plan_row"] + [("graph_report", k) for k in REPORT_KEYS]
+        # bumped by start_epoch() (a buffer: weight sync carries it to the workers)
+        self.register_buffer("epoch", torch.zeros((), dtype=torch.int64))
         self._reset_local()
 
     def _reset_local(self) -> None:
         object.__setattr__(self, "_follower", None)
         object.__setattr__(self, "_graph", None)
         self._loaded = -1
+        self._epoch_seen = -1
         self._rows: torch.Tensor | None = None
         self._goal: torch.Tensor | None = None
+
+    def start_epoch(self) -> None:
+        """Mark a reset point: each process drops its local state (plans in progress, which episodes follow
+        plans) at its next call after the new :attr:`epoch` reached it (``update_policy_weights_()``). The trainer
+        calls it at each iteration, where it also resets the envs, so that what the previous calls left (even a
+        collector's probing call at construction) never shapes the next batch."""
+        self.epoch += 1
 
     def __getstate__(self):
         state = self.__dict__.copy()
         state["_follower"] = state["_graph"] = None  # local state stays in each process
-        state["_loaded"] = -1
+        state["_loaded"] = state["_epoch_seen"] = -1
         return state
 
     @property
@@ -139,6 +149,9 @@ class PlanCollectionPolicy(TensorDictModuleBase):
         if td.batch_dims != 1:
             raise ValueError(f"PlanCollectionPolicy expects a batch [B] or [], got {list(tensordict.batch_size)}")
         n = td.batch_size[0]
+        if int(self.epoch) != self._epoch_seen:
+            self._reset_local()
+            self._epoch_seen = int(self.epoch)
         key = self.learned.out_keys[0]
         explore = explores(type(self).__name__)
         action = self.learned(td.copy()).get(key)

@@ -1,48 +1,218 @@
-"""Atomic checkpoints: write to a temporary file, keep the previous good one, then rename."""
+"""Versioned checkpoints with a manifest: a save never breaks the last good checkpoint.
+
+Layout of a run directory::
+
+    checkpoints/
+        manifest.json          # {"format": 1, "checkpoints": [{"name", "iteration", "file", "bytes", "sha256"}]}
+        000003/state.pt        # one directory per saved version, oldest first in the manifest
+        000004/state.pt
+
+:func:`save` writes the new version into ``<name>.tmp/`` (fsynced, hashed while written), renames it into place,
+then rewrites the manifest atomically (``manifest.json.tmp`` -> ``manifest.json``) and only then deletes the
+versions beyond ``keep``. A crash (even SIGKILL) or a failed write (no space left, ...) at any point leaves the
+manifest naming complete versions only; a failed save removes its partial directory and raises
+:class:`CheckpointSaveError` naming the file and the intact version.
+
+:func:`load` takes the newest version whose size and SHA-256 match the manifest and that unpickles; a truncated or
+corrupt one is skipped with a warning naming its file (and the version it falls back to). Without a readable
+manifest the version directories are tried newest first. Runs of earlier releases (``checkpoint.pt`` and
+``checkpoint.pt.prev`` in the run directory) load the same way.
+
+Memory-mapped replay buffers are not in ``state.pt``: the checkpoint refers to their files (see
+:mod:`uvpn_rl.trainers.memory`), so a save writes megabytes, not the gigabytes of a pixel replay.
+"""
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
+import shutil
+import warnings
 from pathlib import Path
 
 import torch
 
-__all__ = ["save_atomic", "load", "CHECKPOINT_NAME"]
+__all__ = ["save", "load", "latest", "CheckpointSaveError", "CHECKPOINT_DIR", "MANIFEST", "STATE_FILE",
+           "FORMAT"]
 
-CHECKPOINT_NAME = "checkpoint.pt"
+CHECKPOINT_DIR = "checkpoints"
+MANIFEST = "manifest.json"
+STATE_FILE = "state.pt"
+FORMAT = 1
+_LEGACY = ("checkpoint.pt", "checkpoint.pt.prev")  # before versioned directories
 
 
-def save_atomic(state: dict, path: str | Path) -> Path:
-    """``torch.save`` to ``path.tmp``, fsync, check it loads, then ``path -> path.prev`` and ``path.tmp -> path``.
+class CheckpointSaveError(OSError):
+    """Writing a checkpoint failed; the previous good version is untouched (the message names both)."""
 
-    A crash (even SIGKILL) at any point leaves ``path`` or ``path.prev`` a complete checkpoint; a write that
-    fails the check never replaces the last good one.
-    """
-    path = Path(path)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    with open(tmp, "wb") as f:
-        torch.save(state, f)
+
+class _HashingWriter:
+    """A binary file wrapper that hashes and counts what goes through ``write``."""
+
+    def __init__(self, f) -> None:
+        self.f, self.sha, self.bytes = f, hashlib.sha256(), 0
+
+    def write(self, b) -> int:
+        n = self.f.write(b)
+        self.sha.update(memoryview(b)[:n] if n is not None else b)
+        self.bytes += n if n is not None else len(b)
+        return n
+
+    def flush(self) -> None:
+        self.f.flush()
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:  # pragma: no cover - platforms without directory fds
+        return
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _sha256(path: Path, chunk: int = 1 << 22) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _read_manifest(root: Path) -> list[dict] | None:
+    """The manifest's entries, oldest first; ``None`` when it is missing or unreadable (warned)."""
+    path = root / MANIFEST
+    if not path.exists():
+        return None
+    try:
+        data = json.loads(path.read_text())
+        entries = list(data["checkpoints"])
+        for e in entries:
+            e["name"], e["iteration"], e["file"] = str(e["name"]), int(e["iteration"]), str(e["file"])
+        return entries
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        warnings.warn(f"checkpoint manifest {path} is unreadable ({type(e).__name__}: {e}); trying the version "
+                      f"directories in {root} newest first", RuntimeWarning, stacklevel=3)
+        return None
+
+
+def _write_manifest(root: Path, entries: list[dict]) -> None:
+    tmp = root / (MANIFEST + ".tmp")
+    with open(tmp, "w") as f:
+        json.dump({"format": FORMAT, "checkpoints": entries}, f, indent=1)
         f.flush()
         os.fsync(f.fileno())
-    torch.load(tmp, map_location="cpu", weights_only=False)  # a torn or corrupt write raises here
-    if path.exists():
-        os.replace(path, path.with_suffix(path.suffix + ".prev"))
-    os.replace(tmp, path)
-    return path
+    os.replace(tmp, root / MANIFEST)
+    _fsync_dir(root)
 
 
-def load(path: str | Path) -> dict:
-    """Load a checkpoint; a missing or unreadable file raises ``FileNotFoundError`` / ``RuntimeError`` naming it."""
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"no checkpoint to resume from at {path} (run without resume, or point resume= "
-                                f"at a run directory that holds {CHECKPOINT_NAME})")
+def save(state: dict, run_dir: str | Path, iteration: int, keep: int = 2) -> Path:
+    """Write ``state`` as version ``iteration`` of ``run_dir``'s checkpoints; keep the newest ``keep`` versions.
+
+    Returns the path of the new ``state.pt``. Raises :class:`CheckpointSaveError` (the partial version removed,
+    the manifest unchanged) when writing fails, e.g. for lack of space.
+    """
+    if keep < 1:
+        raise ValueError(f"keep={keep!r}: at least one checkpoint version must be kept")
+    root = Path(run_dir) / CHECKPOINT_DIR
+    root.mkdir(parents=True, exist_ok=True)
+    name = f"{int(iteration):06d}"
+    final, tmp = root / name, root / (name + ".tmp")
+    entries = [e for e in (_read_manifest(root) or []) if e["name"] != name]
     try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as e:  # noqa: BLE001 - any unpickling failure means a corrupt file
-        prev = path.with_suffix(path.suffix + ".prev")
-        hint = f"; the previous checkpoint {prev} may be intact" if prev.exists() else ""
-        raise RuntimeError(f"checkpoint {path} is corrupt or unreadable ({type(e).__name__}: {e}){hint}") from e
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        with open(tmp / STATE_FILE, "wb") as f:
+            w = _HashingWriter(f)
+            torch.save(state, w)
+            f.flush()
+            os.fsync(f.fileno())
+        _fsync_dir(tmp)
+        if final.exists():  # the same iteration saved again (a resumed run redoing it): replace it
+            shutil.rmtree(final)
+        os.replace(tmp, final)
+        _fsync_dir(root)
+        entry = {"name": name, "iteration": int(iteration), "file": f"{name}/{STATE_FILE}", "bytes": w.bytes,
+                 "sha256": w.sha.hexdigest()}
+        kept_entries = (entries + [entry])[-keep:]
+        _write_manifest(root, kept_entries)
+    except Exception as e:
+        shutil.rmtree(tmp, ignore_errors=True)
+        good = entries[-1]["file"] if entries else None
+        kept = f"the last good checkpoint {root / good} is intact" if good else "no earlier checkpoint exists"
+        raise CheckpointSaveError(f"saving checkpoint {final / STATE_FILE} failed ({type(e).__name__}: {e}); "
+                                  f"{kept}") from e
+    names = {e["name"] for e in kept_entries}
+    for d in root.iterdir():  # deleted only now that the manifest no longer names them (and crashed saves' leftovers)
+        if d.is_dir() and d.name not in names and (d.name.isdigit() or d.name.endswith(".tmp")):
+            shutil.rmtree(d, ignore_errors=True)
+    return final / STATE_FILE
+
+
+def _candidates(run_dir: Path) -> list[tuple[Path, dict | None]]:
+    """Checkpoint files newest first, with their manifest entry (``None``: unverified)."""
+    root = run_dir / CHECKPOINT_DIR
+    out: list[tuple[Path, dict | None]] = []
+    if root.is_dir():
+        entries = _read_manifest(root)
+        if entries is not None:
+            out += [(root / e["file"], e) for e in reversed(entries)]
+        else:
+            dirs = sorted((d for d in root.iterdir() if d.is_dir() and d.name.isdigit()), key=lambda d: int(d.name))
+            out += [(d / STATE_FILE, None) for d in reversed(dirs)]
+    out += [(run_dir / n, None) for n in _LEGACY if (run_dir / n).exists()]
+    return out
+
+
+def _read(path: Path, entry: dict | None) -> dict:
+    if not path.exists():
+        raise FileNotFoundError("the file is missing")
+    if entry is not None:
+        size = path.stat().st_size
+        if size != entry.get("bytes", size):
+            raise RuntimeError(f"it holds {size} bytes, the manifest says {entry['bytes']} (truncated?)")
+        if "sha256" in entry and _sha256(path) != entry["sha256"]:
+            raise RuntimeError("its SHA-256 does not match the manifest (corrupt)")
+    state = torch.load(path, map_location="cpu", weights_only=False)
     if not isinstance(state, dict) or "counters" not in state:
-        raise RuntimeError(f"checkpoint {path} is not a uvpn_rl trainer checkpoint")
+        raise RuntimeError("it is not a uvpn_rl trainer checkpoint")
     return state
+
+
+def latest(run_dir: str | Path) -> Path | None:
+    """The newest checkpoint file the manifest (or the directory) names, unverified; ``None`` if there is none."""
+    c = _candidates(Path(run_dir))
+    return c[0][0] if c else None
+
+
+def load(run_dir: str | Path) -> dict:
+    """The newest good checkpoint of ``run_dir``.
+
+    A version that is missing, truncated, corrupt or not a trainer checkpoint is skipped with a ``RuntimeWarning``
+    naming its file. Raises ``FileNotFoundError`` when ``run_dir`` holds no checkpoint, ``RuntimeError`` naming
+    every file tried when none is good.
+    """
+    run_dir = Path(run_dir)
+    if run_dir.suffix == ".pt" or run_dir.is_file():  # a checkpoint file given directly
+        return _read(run_dir, None)
+    candidates = _candidates(run_dir)
+    if not candidates:
+        raise FileNotFoundError(f"no checkpoint to resume from in {run_dir} (no {CHECKPOINT_DIR}/{MANIFEST}; run "
+                                f"without resume, or point resume= at a run directory that holds one)")
+    failures = []
+    for i, (path, entry) in enumerate(candidates):
+        try:
+            state = _read(path, entry)
+        except Exception as e:  # noqa: BLE001 - any failure means this version is unusable
+            failures.append(f"{path}: {type(e).__name__}: {e}")
+            nxt = candidates[i + 1][0] if i + 1 < len(candidates) else None
+            warnings.warn(f"checkpoint {path} is unusable ({type(e).__name__}: {e}); "
+                          + (f"falling back to {nxt}" if nxt else "no earlier checkpoint to fall back to"),
+                          RuntimeWarning, stacklevel=2)
+            continue
+        return state
+    raise RuntimeError(f"no good checkpoint in {run_dir}; every one is corrupt or unreadable:\n  "
+                       + "\n  ".join(failures))

@@ -226,6 +226,7 @@ class TrainConfig:
     iterations: int = 10  # think-act-learn iterations: one collected batch of collector.frames_per_batch each
     run_dir: Optional[str] = None  # where outputs go (the Hydra app sets it to Hydra's run dir)
     checkpoint_every: int = 1  # iterations between checkpoints (0: only at the end)
+    checkpoint_keep: int = 2  # checkpoint versions kept in run_dir/checkpoints (a corrupt newest falls back)
     resume: Any = False  # true: continue the run in run_dir; a path: continue that run directory
     progress: bool = True  # progress bar
     threads: int = 0  # torch threads in the learner (0: torch's default)
@@ -237,6 +238,7 @@ class TrainConfig:
     def __post_init__(self) -> None:
         check(self.iterations >= 1, f"iterations must be >= 1, got {self.iterations}")
         check(self.checkpoint_every >= 0, f"checkpoint_every must be >= 0, got {self.checkpoint_every}")
+        check(self.checkpoint_keep >= 1, f"checkpoint_keep must be >= 1, got {self.checkpoint_keep}")
         check(self.collector.total_frames is None,
               f"collector.total_frames={self.collector.total_frames} is not used by the trainer: iterations rules "
               f"(iterations x collector.frames_per_batch frames); leave collector.total_frames null")

@@ -6,15 +6,24 @@
 The trainer is a loop over its :class:`~uvpn_rl.trainers.parts.Parts` (``make_parts(cfg)``, or parts you built).
 One iteration, top to bottom (:meth:`UVPNTrainer.train` and :meth:`UVPNTrainer.learn`):
 
-1. *act*: collect one batch with the configured TorchRL collector (the learned goal-conditioned policy with
-   epsilon-uniform exploration; uniform at the first batch);
+1. *think*, then *act*: at the iteration's reset point the latest weights (and graph snapshot) go to the
+   collector's workers, every env is reset and every worker RNG seeded from the iteration; then collect one batch
+   with the configured TorchRL collector (the learned goal-conditioned policy with epsilon-uniform exploration,
+   uniform at the first batch; a share of the episodes follows plans on the graph snapshot);
 2. store the transitions in the trajectory replay buffer and insert them into the episodic memory graph
    (density eviction keeps it at constant size; trajectory edges carry the actions);
 3. *learn*: train the local metric; refresh the cached embeddings and rebuild the metric edges;
 4. distil the value ``V`` from graph shortest paths (Eq. 1);
 5. train the UVPN advantage + inverse term (Eq. 3-4, relabelled goals), the stand-alone inverse model and GRED;
-6. push the new weights to the collector's workers (*think*: the next batch is collected by the updated policy);
-7. evaluate (every ``eval.every`` iterations and at the end), log, checkpoint.
+6. evaluate (every ``eval.every`` iterations and at the end), log, checkpoint (versioned, see
+   :mod:`~uvpn_rl.trainers.checkpoint`).
+
+Resume is exact: everything that shapes the future is in the checkpoint (networks, optimisers, target networks,
+the graph with its edge records, the replays, counters, history, the learner's torch / numpy / python RNGs, the
+collection policy's epoch), and the collectors' state is rebuilt at the reset point from the iteration's seed. A run
+killed at any moment and resumed writes the same ``summary.json`` as the uninterrupted run (timings aside) with
+the deterministic collectors (``single``, ``multi_sync``, synchronous Ray); ``multi_async`` is not deterministic
+even uninterrupted (batches come from whichever worker is ready first).
 """
 
 from __future__ import annotations
@@ -24,6 +33,7 @@ import json
 import math
 import random
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +42,7 @@ import torch
 from tensordict import TensorDictBase
 
 from .._timing import Timer
-from ..collectors import make_collector, shutdown
+from ..collectors import make_collector, reseed, shutdown
 from ..envs.factory import EnvFactory
 from . import checkpoint as ckpt
 from .config import SUMMARY_KEYS, TrainConfig, load_config
@@ -81,6 +91,7 @@ class UVPNTrainer:
         self.counters = Counters()
         self._episode_offset = 0  # added to the collector's trajectory ids (set at each start of train())
         self.history: list[dict] = []  # progress measurements per iteration (checkpointed)
+        self.checkpoint_failures = 0  # saves that failed (warned) in this process
         self.timer = Timer()
         self.logger = make_logger(c.logger, self.run_dir)
         if c.resume:
@@ -102,23 +113,23 @@ class UVPNTrainer:
             while n.iteration < c.iterations:
                 with self.timer("iteration"):
                     with self.timer("collect"):
+                        self._reset_point(collector)
                         batch = next(batches)  # 1. act
                     metrics = self.learn(batch)  # 2-5. store, learn
-                    collector.update_policy_weights_()  # 6. think: workers act with the new weights next
                     n.iteration += 1
                     n.elapsed = time.perf_counter() - t_start
-                    with self.timer("progress_eval"):  # 7. cheap measurements every iteration (Fig. 3 curve)
+                    with self.timer("progress_eval"):  # 6. cheap measurements every iteration (Fig. 3 curve)
                         progress = progress_metrics(self.parts)
                     metrics.update({f"eval/{k}": v for k, v in progress.items()})
                     self.history.append({"iteration": n.iteration, "env_frames": n.env_frames, **progress})
                     if c.eval.every and n.iteration % c.eval.every == 0 and n.iteration < c.iterations:
-                        metrics.update({f"eval/{k}": v for k, v in self.evaluate(plots=False).items()})  # 7.
+                        metrics.update({f"eval/{k}": v for k, v in self.evaluate(plots=False).items()})  # 6.
                 metrics.update(self.timer.pop())
                 metrics.update({"time/elapsed_s": n.elapsed, "train/env_frames": n.env_frames,
                                 "train/graph_size": self.parts.graph.num_vertices})
                 self._log(metrics, n.iteration)
                 if (c.checkpoint_every and n.iteration % c.checkpoint_every == 0) or n.iteration == c.iterations:
-                    self.save(self.run_dir)
+                    self._save_or_warn()
                 bar.set_postfix(frames=n.env_frames, graph=self.parts.graph.num_vertices,
                                 v_loss=f"{metrics.get('train/value/loss_value', float('nan')):.3f}", refresh=False)
                 bar.update(1)
@@ -147,15 +158,38 @@ class UVPNTrainer:
         print_summary(summary)
         return summary
 
+    def _reset_point(self, collector) -> None:
+        """Where every iteration starts: the policy's new epoch and the latest weights pushed to the workers (6.
+        *think*: this batch is collected by the updated policy), then every env reset and every worker RNG seeded
+        from the iteration (:func:`~uvpn_rl.collectors.reseed`)."""
+        self.parts.collect_policy.start_epoch()
+        collector.update_policy_weights_()
+        reseed(collector, self._collector_seed(self.counters.iteration))
+
+    def _collector_seed(self, iteration: int) -> int:
+        """Seed of the envs and workers at the start of ``iteration``: ``collector.seed`` (default: the run's seed)
+        plus ``1000 x iteration``."""
+        c = self.cfg
+        return (c.collector.seed if c.collector.seed is not None else c.seed) + 1000 * iteration
+
     def _collector(self):
-        """The collector for the remaining iterations: exactly ``iterations - done`` batches. Worker seeds derive
-        from ``collector.seed`` (default: the run's seed) and the iteration, so a resumed run draws new episodes."""
+        """The collector for the remaining iterations: exactly ``iterations - done`` batches.
+
+        Each iteration starts from a reset point (:func:`~uvpn_rl.collectors.reseed`): every env reset, envs and
+        worker RNGs seeded from :meth:`_collector_seed`. An episode never spans two iterations, and what an
+        iteration collects depends only on that seed and the checkpointed state, so a run resumed from a checkpoint
+        continues as the uninterrupted run would (deterministic kinds: single, multi_sync, synchronous Ray).
+        Building the collector leaves this process's RNGs as they were."""
         c, n = self.cfg, self.counters
-        base = c.collector.seed if c.collector.seed is not None else c.seed
-        seed = base + 1000 * n.iteration
+        seed = self._collector_seed(n.iteration)
         remaining = (c.iterations - n.iteration) * c.collector.frames_per_batch
         cfg = dataclasses.replace(c.collector, seed=seed, total_frames=max(remaining, c.collector.frames_per_batch))
-        return make_collector(cfg, EnvFactory(c.env, seed=seed), self.parts.collect_policy)
+        rng = (np.random.get_state(), random.getstate())
+        with torch.random.fork_rng(devices=[]):
+            collector = make_collector(cfg, EnvFactory(c.env, seed=seed), self.parts.collect_policy)
+        np.random.set_state(rng[0])
+        random.setstate(rng[1])
+        return collector
 
     def learn(self, batch: TensorDictBase) -> dict:
         """Steps 2-5 of one iteration on a collected batch; returns the iteration's training metrics."""
@@ -245,12 +279,25 @@ class UVPNTrainer:
         random.setstate(sd["rng"]["python"])
 
     def save(self, run_dir: str | Path) -> Path:
-        """Atomically write ``run_dir/checkpoint.pt`` (the previous one is kept as ``checkpoint.pt.prev``)."""
-        return ckpt.save_atomic(self.state_dict(), Path(run_dir) / ckpt.CHECKPOINT_NAME)
+        """Write the state as checkpoint version ``iteration`` under ``run_dir/checkpoints`` (the newest
+        ``checkpoint_keep`` versions are kept; see :mod:`uvpn_rl.trainers.checkpoint`). A failed write raises
+        :class:`~uvpn_rl.trainers.checkpoint.CheckpointSaveError` and leaves the previous version intact."""
+        return ckpt.save(self.state_dict(), run_dir, self.counters.iteration, keep=self.cfg.checkpoint_keep)
+
+    def _save_or_warn(self) -> None:
+        """Checkpoint during training: a failed save (e.g. no space left) is warned about, naming the intact
+        version, and training goes on; the next save tries again."""
+        try:
+            with self.timer("checkpoint"):
+                self.save(self.run_dir)
+        except ckpt.CheckpointSaveError as e:
+            self.checkpoint_failures += 1
+            warnings.warn(str(e), RuntimeWarning, stacklevel=2)
 
     def load(self, run_dir: str | Path) -> None:
-        """Resume from ``run_dir/checkpoint.pt``; a missing or corrupt file raises with its path."""
-        self.load_state_dict(ckpt.load(Path(run_dir) / ckpt.CHECKPOINT_NAME))
+        """Resume from the newest good checkpoint of ``run_dir`` (a corrupt one is skipped with a warning naming
+        it); none at all raises ``FileNotFoundError`` naming the directory."""
+        self.load_state_dict(ckpt.load(run_dir))
 
 
 def print_summary(summary: dict) -> None:

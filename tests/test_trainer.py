@@ -370,3 +370,42 @@ def test_planner_driven_collection_reports_back(tmp_path, kind):
     with pytest.raises(ValueError, match="planner_collect_fraction"):
         load_config({"algo": {"planner_collect_fraction": 1.5}})
 
+
+
+@pytest.mark.parametrize("kind", ["multi_sync", pytest.param("ray", marks=pytest.mark.ray)])
+def test_dead_collector_worker_fails_loudly_and_keeps_the_checkpoint(tmp_path, kind):
+    """A worker killed from outside mid-run: an error naming it within 60 s, no hang, the checkpoint intact."""
+    from uvpn_rl.collectors import CollectorWorkerError
+
+    if kind == "ray":
+        pytest.importorskip("ray", reason="ray is not installed (optional extra uvpn_rl[distributed])")
+    cfg = tiny(tmp_path, iterations=3)
+    cfg["collector"].update(kind=kind, num_workers=2)
+    trainer = UVPNTrainer(cfg)
+    made, learn = [], trainer.learn
+    build = trainer._collector
+
+    def collector():
+        made.append(build())
+        return made[-1]
+
+    def learn_then_kill(batch):
+        out = learn(batch)
+        if trainer.counters.iteration == 1:  # the second learn phase: kill worker 1 before the next batch
+            if kind == "ray":
+                import ray
+
+                ray.kill(made[0].remote_collectors[1])
+            else:
+                os.kill(made[0].procs[1].pid, signal.SIGKILL)
+        return out
+
+    trainer._collector, trainer.learn = collector, learn_then_kill
+    t0 = time.time()
+    with pytest.raises(CollectorWorkerError, match="Ray worker 1" if kind == "ray" else r"worker 1 \(pid \d+\): "
+                                                                                        r"killed by signal 9"):
+        trainer.train()
+    assert time.time() - t0 < 60 + 30  # the first iterations and worker start-up included
+    assert load_checkpoint(tmp_path)["counters"]["iteration"] == 2  # the last good checkpoint is intact
+    if kind != "ray":
+        assert not any(p.is_alive() for p in made[0].procs if not p._closed)  # the other worker is shut down

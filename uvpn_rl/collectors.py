@@ -36,7 +36,7 @@ from torchrl.envs.utils import ExplorationType
 from ._config import Choice, as_config, check
 
 __all__ = ["CollectorConfig", "CollectorKind", "Exploration", "KINDS", "make_collector", "reseed", "shutdown",
-           "CollectorWorkerError", "DETERMINISTIC_KINDS"]
+           "CollectorWorkerError", "DETERMINISTIC_KINDS", "check_workers", "dead_workers"]
 
 
 class CollectorKind(Choice):
@@ -340,6 +340,63 @@ def reseed(collector: BaseCollector, seed: int) -> None:
 
 class CollectorWorkerError(RuntimeError):
     """A collector worker (process or Ray actor) died or stopped answering; the message names it."""
+
+
+def _exit_reason(code: int | None) -> str:
+    if code is None:
+        return "no exit code"
+    if code < 0:
+        import signal as _signal
+
+        try:
+            return f"killed by signal {-code} ({_signal.Signals(-code).name})"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit code {code}"
+
+
+def dead_workers(collector: BaseCollector, timeout: float = 30.0) -> list[str]:
+    """Descriptions of the collector's workers that are dead (``"worker 1 (pid 123): killed by signal 9
+    (SIGKILL)"``); empty when all are alive or the collector has none. Ray actors are pinged (``timeout`` s)."""
+    procs = getattr(collector, "procs", None)
+    if procs:  # multi-process kinds
+        out = []
+        for i, p in enumerate(procs):
+            try:
+                if not p.is_alive():
+                    out.append(f"worker {i} (pid {p.pid}): {_exit_reason(p.exitcode)}")
+            except ValueError:  # closed by the collector's own shutdown after it saw a failure
+                out.append(f"worker {i} (pid {p.pid}): stopped (the collector shut its workers down)")
+        return out
+    remote = getattr(collector, "remote_collectors", None)
+    if remote:
+        import ray
+
+        out = []
+        pings = [actor.__ray_call__.remote(lambda self: os.getpid()) for actor in remote]
+        for i, ref in enumerate(pings):
+            try:
+                ray.get(ref, timeout=timeout)
+            except ray.exceptions.GetTimeoutError:
+                out.append(f"Ray worker {i}: no answer within {timeout:.0f} s")
+            except Exception as e:  # noqa: BLE001 - RayActorError and friends: the actor is gone
+                out.append(f"Ray worker {i}: {type(e).__name__}: {str(e).splitlines()[0][:200].rstrip('.')}")
+        return out
+    return []
+
+
+def check_workers(collector: BaseCollector, cause: BaseException | None = None, timeout: float = 30.0) -> None:
+    """Raise :class:`CollectorWorkerError` naming every dead worker of ``collector`` (chained to ``cause``, the
+    error that made the caller look); return if all are alive."""
+    dead = dead_workers(collector, timeout)
+    if cause is not None and (isinstance(cause, (EOFError, BrokenPipeError, ConnectionResetError))
+                              or "process failed" in str(cause)):
+        dead = dead or [f"workers lost ({type(cause).__name__}: {cause})"]
+        if "process failed" in str(cause):  # torchrl names the worker and its exit code: keep that first
+            dead = [str(cause).splitlines()[0]] + [d for d in dead if "stopped" not in d]
+    if dead:
+        raise CollectorWorkerError(f"{type(collector).__name__}: collector {'; '.join(dead)}. The batch in progress "
+                                   f"is lost; resume the run from its last checkpoint") from cause
 
 
 def shutdown(collector: BaseCollector) -> None:

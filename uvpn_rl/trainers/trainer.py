@@ -42,7 +42,7 @@ import torch
 from tensordict import TensorDictBase
 
 from .._timing import Timer
-from ..collectors import make_collector, reseed, shutdown
+from ..collectors import check_workers, make_collector, reseed, shutdown
 from ..envs.factory import EnvFactory
 from . import checkpoint as ckpt
 from .config import SUMMARY_KEYS, TrainConfig, load_config
@@ -113,8 +113,12 @@ class UVPNTrainer:
             while n.iteration < c.iterations:
                 with self.timer("iteration"):
                     with self.timer("collect"):
-                        self._reset_point(collector)
-                        batch = next(batches)  # 1. act
+                        try:
+                            self._reset_point(collector)
+                            batch = next(batches)  # 1. act
+                        except Exception as e:  # a dead worker: say which, not torchrl's timeout
+                            check_workers(collector, cause=e)
+                            raise
                     metrics = self.learn(batch)  # 2-5. store, learn
                     n.iteration += 1
                     n.elapsed = time.perf_counter() - t_start
@@ -162,6 +166,7 @@ class UVPNTrainer:
         """Where every iteration starts: the policy's new epoch and the latest weights pushed to the workers (6.
         *think*: this batch is collected by the updated policy), then every env reset and every worker RNG seeded
         from the iteration (:func:`~uvpn_rl.collectors.reseed`)."""
+        check_workers(collector)  # before the weight push, which would wait a minute for a dead worker's answer
         self.parts.collect_policy.start_epoch()
         collector.update_policy_weights_()
         reseed(collector, self._collector_seed(self.counters.iteration))

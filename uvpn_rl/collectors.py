@@ -98,7 +98,7 @@ class CollectorConfig:
     # ... and of the stored batches (None: same as device).
     storing_device: str | None = None
     # seed for the workers' envs (collector.set_seed; each worker gets a distinct derived seed). None: unseeded
-    # (the trainer: its run seed, offset by 1000 x the iteration at which collection (re)starts).
+    # (the trainer: its run seed plus 1000 x the iteration, reseeded at the start of every iteration).
     seed: int | None = None
     # multi-process kinds: push weights to the workers at every batch (else call update_policy_weights_()).
     update_at_each_batch: bool = False

@@ -722,7 +722,8 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         q = q.reshape(1, -1) if squeeze else q
         ref = self._storage.get(self.embedding_key) if self.initialized else None
         if ref is None or self.num_vertices == 0:
-            raise RuntimeError("nearest() on an empty graph")
+            raise RuntimeError("nearest() on an empty graph (0 vertices): insert observations before localising or "
+                               "planning on it")
         if q.ndim != 2 or q.shape[-1] != ref.shape[-1]:
             raise ValueError(f"query embeddings must have shape [Q, {ref.shape[-1]}], got {tuple(q.shape)}")
         if not q.dtype.is_floating_point or not torch.isfinite(q).all():

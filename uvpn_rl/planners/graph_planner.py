@@ -144,6 +144,9 @@ class GraphPlanner(TensorDictModuleBase):
     # ---------------------------------------------------------------------------------------------- forward
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if self.graph.num_vertices == 0:
+            raise RuntimeError(f"{type(self).__name__}: the graph is empty (0 of {self.graph.capacity} vertices); "
+                             f"insert observations before planning (the trainer plans from its first learn phase)")
         obs, goal = tensordict.get(self.in_keys[0]), tensordict.get(self.in_keys[1])
         batch = tensordict.batch_size
         flat_obs = obs.reshape(-1, *obs.shape[len(batch):])

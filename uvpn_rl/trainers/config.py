@@ -9,8 +9,9 @@ Range checks live in ``__post_init__``.
 
 Who rules the number of frames: ``iterations``. The trainer collects exactly one batch of
 ``collector.frames_per_batch`` frames per iteration, so ``collector.total_frames`` must stay ``null`` here (a
-value raises at start rather than being overwritten). Worker seeds derive from ``collector.seed`` (``null``: the
-run's ``seed``) plus ``1000 x`` the iteration at which collection starts, so a resumed run draws new episodes.
+value raises at start rather than being overwritten). Each iteration starts at a reset point: every env reset and
+every env / worker RNG seeded from ``collector.seed`` (``null``: the run's ``seed``) plus ``1000 x`` the iteration,
+so a resumed run collects exactly what the uninterrupted run would have.
 """
 
 from __future__ import annotations
@@ -239,6 +240,15 @@ class TrainConfig:
         check(self.iterations >= 1, f"iterations must be >= 1, got {self.iterations}")
         check(self.checkpoint_every >= 0, f"checkpoint_every must be >= 0, got {self.checkpoint_every}")
         check(self.checkpoint_keep >= 1, f"checkpoint_keep must be >= 1, got {self.checkpoint_keep}")
+        check(self.threads >= 0, f"threads must be >= 0 (0: torch's default), got {self.threads}")
+        check(self.stop_after >= 0, f"stop_after must be >= 0 (0: never), got {self.stop_after}")
+        col = self.collector
+        split = col.kind.value == "multi_sync" or (col.kind.value == "ray" and col.ray_sync)
+        per_worker = col.frames_per_batch // col.num_workers if split else col.frames_per_batch
+        check(per_worker % self.env.num_envs == 0,
+              f"collector.frames_per_batch={col.frames_per_batch} gives {per_worker} frames per worker batch, not a "
+              f"multiple of env.num_envs={self.env.num_envs} (each env steps the same number of times): torchrl "
+              f"would round it and the run would not collect iterations x frames_per_batch frames")
         check(self.collector.total_frames is None,
               f"collector.total_frames={self.collector.total_frames} is not used by the trainer: iterations rules "
               f"(iterations x collector.frames_per_batch frames); leave collector.total_frames null")

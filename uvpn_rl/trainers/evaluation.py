@@ -35,7 +35,7 @@ from ..planners import Baseline, make_baseline_policy
 if TYPE_CHECKING:  # pragma: no cover
     from .parts import Parts
 
-__all__ = ["evaluate", "progress_metrics", "maze_eval_pairs", "run_episodes", "planning_cost", "wall_crossing_share",
+__all__ = ["evaluate", "progress_metrics", "maze_eval_pairs", "check_evaluable", "run_episodes", "planning_cost", "wall_crossing_share",
            "graph_wall_stats", "success_curve", "success_at_k", "SUCCESS_AT"]
 
 #: Step budgets of the flat ``success_at_<k>_<policy>`` figures (each capped to ``eval.max_steps``).
@@ -112,8 +112,25 @@ def maze_eval_pairs(env, n: int, kind: str, seed: int) -> tuple[torch.Tensor, to
         order = np.concatenate([np.nonzero(hard)[0], np.nonzero(ok & ~hard)[0]])
     else:
         order = np.nonzero(ok)[0]
+    if len(order) < n:
+        raise ValueError(f"only {len(order)} of eval.num_pairs={n} start/goal pairs at least five moves apart "
+                         f"(geodesic >= 5 x env.step_size={float(env.step_size)}) were found among {20 * n} draws in "
+                         f"this env (layout or map too small for the step?): lower env.step_size or eval.num_pairs")
     idx = torch.as_tensor(order[:n])
     return cand_s[idx], cand_g[idx]
+
+
+def check_evaluable(cfg) -> None:
+    """Fail at start, not after training, when the final evaluation could not run: on envs with a geodesic
+    oracle the seeded start/goal pairs are drawn once here (:func:`maze_eval_pairs` raises naming the values)."""
+    if not cfg.env.kind.has_oracle:
+        return
+    env = make_env(dataclasses.replace(cfg.env, num_envs=cfg.eval.num_pairs,
+                                       max_steps=max(cfg.env.max_steps, cfg.eval.max_steps)), seed=cfg.eval.seed)
+    try:
+        maze_eval_pairs(env, cfg.eval.num_pairs, cfg.eval.pairs, cfg.eval.seed)
+    finally:
+        env.close()
 
 
 def run_episodes(env, policy, reset_td: TensorDict | None, max_steps: int) -> dict:

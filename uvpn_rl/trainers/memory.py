@@ -23,7 +23,22 @@ from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayB
 
 from ..graph import EpisodicMemoryGraph, GoalPairSampler
 
-__all__ = ["Memory", "make_storage"]
+__all__ = ["Memory", "make_storage", "check_finite"]
+
+
+def check_finite(td: TensorDictBase, keys) -> None:
+    """Raise ``ValueError`` naming the key, the count and the first row if a float entry of ``td[key]`` is NaN or
+    infinite (an env that emits them would poison the metric, the graph and every loss)."""
+    for key in keys:
+        x = td.get(key, None)
+        if x is None or not torch.is_floating_point(x):
+            continue
+        bad = ~torch.isfinite(x.reshape(x.shape[0], -1)).all(-1)
+        if bad.any():
+            row = int(bad.nonzero()[0])
+            raise ValueError(f"the collected batch has non-finite values (NaN or inf) in {key!r}: {int(bad.sum())} of "
+                             f"{x.shape[0]} rows, first at row {row} ({x[row].reshape(-1)[:6].tolist()}...); nothing "
+                             f"of this batch was stored (check the env's observations)")
 
 
 def make_storage(capacity: int, memmap: bool = False, scratch_dir: str | Path | None = None):
@@ -141,6 +156,7 @@ class Memory:
         flat = batch.reshape(-1)
         nxt = ("next", self.obs_key)
         keys = [self.obs_key, "action", nxt, "position", ("next", "position")]
+        check_finite(flat, (self.obs_key, nxt))  # before anything is stored: a bad batch changes nothing
         self.replay.extend(flat.select(*keys, strict=False))
         n = min(flat.numel(), self.insert_per_iteration)
         rows = flat[-n:] if n < flat.numel() else flat

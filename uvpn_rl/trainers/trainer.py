@@ -46,7 +46,7 @@ from ..collectors import check_workers, make_collector, reseed, shutdown
 from ..envs.factory import EnvFactory
 from . import checkpoint as ckpt
 from .config import SUMMARY_KEYS, TrainConfig, load_config
-from .evaluation import evaluate, progress_metrics
+from .evaluation import check_evaluable, evaluate, progress_metrics
 from .parts import Parts, make_logger, make_parts
 
 __all__ = ["UVPNTrainer", "SUMMARY_KEYS", "print_summary"]
@@ -87,6 +87,7 @@ class UVPNTrainer:
         random.seed(c.seed)
         np.random.seed(c.seed)
         torch.manual_seed(c.seed)
+        check_evaluable(c)  # the final evaluation's pairs exist (raises naming the values before any training)
         self.parts = make_parts(c) if parts is None else parts
         self.counters = Counters()
         self._episode_offset = 0  # added to the collector's trajectory ids (set at each start of train())

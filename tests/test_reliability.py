@@ -1,0 +1,55 @@
+"""Bad input fails at start or leaves everything stored as it was (the README's reliability section)."""
+
+import pytest
+import torch
+
+from tests.test_trainer import tiny
+from uvpn_rl.envs.factory import make_env
+from uvpn_rl.trainers import UVPNTrainer, load_config
+
+
+@pytest.mark.parametrize("over, match", [
+    ({"env": {"step_size": 5.0}}, r"only 0 of eval.num_pairs=4 start/goal pairs .*env.step_size=5.0"),
+    ({"eval": {"num_pairs": 0}}, r"eval.num_pairs must be >= 1, got 0"),
+    ({"threads": -1}, r"threads must be >= 0 .*got -1"),
+    ({"collector": {"frames_per_batch": 401}}, r"frames_per_batch=401 .*not a multiple of env.num_envs=4"),
+    ({"checkpoint_keep": 0}, r"checkpoint_keep must be >= 1, got 0"),
+])
+def test_bad_values_fail_before_training(tmp_path, over, match):
+    with pytest.raises(ValueError, match=match):
+        UVPNTrainer(tiny(tmp_path, **over))
+    assert not (tmp_path / "checkpoints").exists()
+
+
+def test_non_finite_observations_are_rejected_and_nothing_is_lost(tmp_path):
+    trainer = UVPNTrainer(tiny(tmp_path, iterations=1))
+    memory, embed = trainer.parts.memory, trainer.parts.nets.metric.embed
+    env = make_env(trainer.cfg.env, seed=0)
+    batch = env.rollout(10, break_when_any_done=False)  # [4 envs, 10 steps]
+    memory.store(batch, embed)
+    before = (len(memory.replay), memory.graph.num_vertices, memory.graph.state_dict()["graph"])
+    bad = batch.clone()
+    bad["next", "observation"][2, 3, 0] = float("nan")
+    with pytest.raises(ValueError, match=r"non-finite values .*\('next', 'observation'\): 1 of 40 rows, first at row 23"):
+        memory.store(bad, embed)
+    bad["next", "observation"][2, 3, 0] = float("inf")
+    with pytest.raises(ValueError, match="NaN or inf"):
+        memory.store(bad, embed)
+    assert len(memory.replay) == before[0] and memory.graph.num_vertices == before[1]
+    for k, v in memory.graph.state_dict()["graph"].items():
+        assert torch.equal(v, before[2][k]), k
+
+
+def test_planning_on_an_empty_graph_names_the_problem(tmp_path):
+    trainer = UVPNTrainer(tiny(tmp_path, iterations=1))
+    td = make_env(trainer.cfg.env, seed=0).reset()
+    with pytest.raises(RuntimeError, match=r"GraphPlanner: the graph is empty \(0 of 300 vertices\)"):
+        trainer.parts.planner()(td)
+
+
+def test_goal_outside_the_arena_is_rejected():
+    env = make_env(load_config({"env": {"num_envs": 2}}).env, seed=0)
+    td = env.reset()
+    td["goal_position"] = torch.tensor([[-0.8, -0.8], [1.5, 0.0]])
+    with pytest.raises(ValueError, match=r"goal position \[1.5, 0.0\] \(batch element 1\) is outside the arena"):
+        env.reset(td)

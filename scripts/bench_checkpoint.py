@@ -23,21 +23,6 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
-def compose(overrides: list[str]) -> dict:
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_module
-    from omegaconf import OmegaConf
-
-    from uvpn_rl.trainers.config import register_configs
-
-    register_configs()
-    with initialize_config_module(config_module="uvpn_rl.conf", version_base="1.3"):
-        cfg = hydra_compose(config_name="config", overrides=overrides)
-    c = OmegaConf.to_container(cfg, resolve=True)
-    c.pop("hydra", None)
-    return c
-
-
 def dir_mb(path: Path) -> float:
     return sum(f.stat().st_size for f in path.rglob("*") if f.is_file()) / 2**20 if path.exists() else 0.0
 
@@ -46,9 +31,10 @@ def measure(env_option: str, frames: int, repeats: int, root: Path) -> dict:
     from uvpn_rl.envs.factory import make_env
     from uvpn_rl.trainers import UVPNTrainer
     from uvpn_rl.trainers import checkpoint as ckpt
+    from uvpn_rl.trainers.app import compose_config
 
     run_dir = root / env_option
-    cfg = compose([f"env={env_option}"])
+    cfg = compose_config([f"env={env_option}"])
     cfg.update(run_dir=str(run_dir), progress=False, plots=False)
     trainer = UVPNTrainer(cfg)
     memory, embed = trainer.parts.memory, trainer.parts.nets.metric.embed

@@ -196,17 +196,9 @@ def test_corrupt_checkpoint_falls_back_and_failed_save_keeps_the_last(tmp_path, 
 
 
 def _compose(overrides):
-    from hydra import compose, initialize_config_module
-    from omegaconf import OmegaConf
+    from uvpn_rl.trainers.app import compose_config
 
-    from uvpn_rl.trainers.config import register_configs
-
-    register_configs()
-    with initialize_config_module(config_module="uvpn_rl.conf", version_base="1.3"):
-        cfg = compose(config_name="config", overrides=overrides)
-    c = OmegaConf.to_container(cfg, resolve=True)
-    c.pop("hydra", None)
-    return c
+    return compose_config(overrides)
 
 
 def _group_options():

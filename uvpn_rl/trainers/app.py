@@ -23,7 +23,23 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 #: Where Hydra finds the package's config (package data, so it works from an installed wheel too).
 CONFIG_PATH = "pkg://uvpn_rl.conf"
 
-__all__ = ["main", "run", "CONFIG_PATH"]
+__all__ = ["main", "run", "compose_config", "CONFIG_PATH"]
+
+
+def compose_config(overrides: list[str] | tuple[str, ...] = ()) -> dict:
+    """The trainer config ``uvpn-train <overrides>`` would run, as a plain dict (no ``hydra`` node), for building
+    a :class:`~uvpn_rl.trainers.UVPNTrainer` from Python with the shipped defaults."""
+    from hydra import compose, initialize_config_module
+    from omegaconf import OmegaConf
+
+    from .config import register_configs
+
+    register_configs()
+    with initialize_config_module(config_module="uvpn_rl.conf", version_base="1.3"):
+        cfg = compose(config_name="config", overrides=list(overrides))
+    container = OmegaConf.to_container(cfg, resolve=True)
+    container.pop("hydra", None)
+    return container
 
 
 def run(cfg) -> dict:

@@ -277,7 +277,9 @@ class UVPNTrainer:
             e.loss.load_state_dict(sd["nets"][k])
             e.optimizer.load_state_dict(sd["optims"][k])
         p.memory.load_state_dict(sd)
-        p.collect_policy.load_state_dict(sd["policy"])
+        policy = dict(sd["policy"])
+        policy.setdefault("epoch", torch.zeros((), dtype=torch.int64))  # checkpoints of earlier releases
+        p.collect_policy.load_state_dict(policy)
         self.counters = Counters(**sd["counters"])
         self.history = list(sd.get("history", []))
         torch.set_rng_state(sd["rng"]["torch"])

@@ -13,6 +13,7 @@ graph:
   writer: novelty   # views are discrete: a view already in the graph is not stored again (an exact duplicate
   r_min: 0.1        # has no metric edge, so density eviction would see it as isolated and keep it forever)
   fail_threshold: 3 # a pair is blocked for good after 3 failed traversals (one failure is often the low level's)
+  trajectory_degree: 8  # one trajectory slot per heading: an intersection keeps every street the agent walked
 planner:
   evict_after: 0    # streets do not move: a view the agent failed to reach stays in the memory
 algo:

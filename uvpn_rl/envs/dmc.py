@@ -460,6 +460,59 @@ class GoalDMControlEnv(EnvBase):
         p.forward()
 
     @property
+    def step_duration(self) -> float:
+        """Simulated seconds of one env step: ``action_repeat`` control steps."""
+        return self.action_repeat * float(self._env.control_timestep())
+
+    def sample_configurations(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """``n`` configurations ``[n, 2]`` drawn as the env draws its goals (point_mass: uniform over the arena
+        away from the walls; reacher: uniform joint angles), from ``rng``."""
+        return np.stack([self._dom.sample_qpos(rng) for _ in range(int(n))]) if n else np.zeros((0, 2))
+
+    def effector_position(self, qpos: np.ndarray) -> np.ndarray:
+        """Effector xy ``[n, 2]`` (point mass / fingertip) of configurations ``[n, 2]``."""
+        return np.stack([self._dom.position_of(q) for q in np.asarray(qpos, np.float64).reshape(-1, 2)])
+
+    @torch.no_grad()
+    def observation_at(self, qpos, key: str = "observation") -> torch.Tensor:
+        """Observations (``key``: ``"observation"`` or ``"pixels"``) of configurations ``[n, 2]`` at rest, as the
+        env would emit them (the physics is left as it was)."""
+        q = np.asarray(qpos.detach().cpu() if isinstance(qpos, torch.Tensor) else qpos, np.float64).reshape(-1, 2)
+        if key in ("pixels", "goal_pixels"):
+            if not self.from_pixels:
+                raise ValueError("observation_at(key='pixels') needs an env built with from_pixels=True")
+            return torch.stack([self._render_qpos(x) for x in q]) if len(q) else torch.zeros(0, 3, self.image_size,
+                                                                                              self.image_size,
+                                                                                              dtype=torch.uint8)
+        obs = [torch.from_numpy(self._dom.observation(x, np.zeros(2))) for x in q]
+        return torch.stack(obs).to(self.device) if obs else torch.zeros(0, self._dom.obs_dim)
+
+    def reference(self):
+        """The task's ground truth (evaluation only): :func:`uvpn_rl.envs.dmc_reference.dmc_reference` for this
+        domain and success radius (built once per process)."""
+        from .dmc_reference import dmc_reference
+
+        return dmc_reference(self.domain, self.radius)
+
+    def reference_steps(self, start_qpos: np.ndarray, goal_qpos: np.ndarray) -> np.ndarray:
+        """Reference time to the goal, from configurations at rest, in env steps (control steps over
+        ``action_repeat``, rounded up: the env stops a repeated action as soon as it succeeds); float, ``inf``
+        where the reference cannot reach."""
+        ref = self.reference()
+        start = np.asarray(start_qpos, np.float64).reshape(-1, 2)
+        goal_xy = self.effector_position(goal_qpos)
+        start_arg = start if self.domain == "reacher" else self.effector_position(start)
+        return np.ceil(ref.control_steps(start_arg, goal_xy) / self.action_repeat - 1e-9)
+
+    def reference_time(self, start_qpos: np.ndarray, goal_qpos: np.ndarray) -> np.ndarray:
+        """Reference time to the goal in seconds of simulated time, from configurations at rest (``inf``: never)."""
+        ref = self.reference()
+        start = np.asarray(start_qpos, np.float64).reshape(-1, 2)
+        goal_xy = self.effector_position(goal_qpos)
+        start_arg = start if self.domain == "reacher" else self.effector_position(start)
+        return ref.time_to_goal(start_arg, goal_xy)
+
+    @property
     def goal_qpos(self) -> np.ndarray:
         """Joint configuration of the current goal."""
         return self._goal_qpos.copy()

@@ -62,6 +62,7 @@ class EnvConfig:
     success_radius: Optional[float] = None  # arrival radius (maze: step_size; dmc: task default; street: the view)
     max_steps: int = 100  # episode length before truncation
     image_size: int = 64  # side of pixel observations
+    action_repeat: int = 1  # dmc: control steps (0.02 s each) per env step (the env stops a repeat on success)
     num_envs: int = 8  # maze, street: episodes batched in one env (dmc envs are single)
     seed: int = 0  # env seed (collectors offset it per worker)
 
@@ -72,6 +73,7 @@ class EnvConfig:
         check(self.max_steps >= 1, f"env.max_steps must be >= 1, got {self.max_steps}")
         check(self.num_envs >= 1, f"env.num_envs must be >= 1, got {self.num_envs}")
         check(self.step_size > 0, f"env.step_size must be > 0, got {self.step_size}")
+        check(self.action_repeat >= 1, f"env.action_repeat must be >= 1, got {self.action_repeat}")
         check(self.kind == EnvKind.maze or self.obs_mode != ObsMode.both,
               f"{self.kind} obs_mode must be 'state' or 'pixels', got {self.obs_mode!r}")
         check(self.kind != EnvKind.street or self.action_mode == ActionMode.discrete,
@@ -102,7 +104,8 @@ def make_env(cfg: Any = None, *, seed: int | None = None, device: Any = "cpu") -
         kwargs = {} if cfg.success_radius is None else {"success_radius": cfg.success_radius}
         return make_dmc_env(cfg.domain, cfg.task, from_pixels=cfg.obs_mode == "pixels", image_size=cfg.image_size,
                             max_steps=cfg.max_steps, num_directions=cfg.num_directions,
-                            discrete=cfg.action_mode == "discrete", seed=seed, device=device, **kwargs)
+                            discrete=cfg.action_mode == "discrete", action_repeat=cfg.action_repeat, seed=seed,
+                            device=device, **kwargs)
     if cfg.kind == "street":
         from .street import StreetEnv
 

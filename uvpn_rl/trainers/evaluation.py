@@ -4,7 +4,9 @@
   inverse model pointed at the goal (SPTM-style);
 * value accuracy: Pearson r and mean relative error of ``V`` against the env's exact geodesic oracle on
   held-out pairs (the Maze: free-space geodesic; streets: shortest path along the streets in metres;
-  dm-control: against hop distance on the graph). ``V`` is in local-metric steps, the geodesic
+  dm-control: the task's reference time to the goal in seconds, :mod:`uvpn_rl.envs.dmc_reference`, from
+  configurations at rest; there the old figure against hop counts on the training graph, which measures fit and
+  not accuracy, is kept as ``value_pearson_r_graph_hops``). ``V`` is in local-metric steps, the geodesic
   in arena units, so the relative error uses the least-squares scale ``s = <V, d> / <V, V>``:
   ``mean |s V - d| / d`` over pairs with ``d`` above one step;
 * planning cost per priority on the evaluation pairs: nodes expanded / generated per step of the returned path,
@@ -35,7 +37,7 @@ from ..planners import Baseline, make_baseline_policy
 if TYPE_CHECKING:  # pragma: no cover
     from .parts import Parts
 
-__all__ = ["evaluate", "progress_metrics", "maze_eval_pairs", "run_episodes", "planning_cost", "wall_crossing_share",
+__all__ = ["evaluate", "progress_metrics", "maze_eval_pairs", "dmc_eval_pairs", "run_episodes", "planning_cost", "wall_crossing_share",
            "graph_wall_stats", "success_curve", "success_at_k", "SUCCESS_AT"]
 
 #: Step budgets of the flat ``success_at_<k>_<policy>`` figures (each capped to ``eval.max_steps``).
@@ -116,6 +118,28 @@ def maze_eval_pairs(env, n: int, kind: str, seed: int) -> tuple[torch.Tensor, to
     return cand_s[idx], cand_g[idx]
 
 
+#: dm-control evaluation pairs need at least this many env steps of the reference (the start is not within reach).
+DMC_MIN_STEPS = 5
+
+
+def dmc_eval_pairs(env, n: int, seed: int, max_steps: int, min_steps: int = DMC_MIN_STEPS
+                   ) -> tuple[torch.Tensor, torch.Tensor]:
+    """``n`` seeded (start, goal) configuration pairs ``[n, 2]`` (joint positions, both at rest) of a
+    :class:`~uvpn_rl.envs.dmc.GoalDMControlEnv` that require navigation: the task's reference
+    (:meth:`~uvpn_rl.envs.dmc.GoalDMControlEnv.reference_steps`) needs at least ``min_steps`` env steps, and at most
+    ``max_steps`` (a pair nobody can solve within the episode measures nothing). Drawn as the env draws its goals,
+    from their own generator (``seed``: held out from training's goals)."""
+    rng = np.random.default_rng(seed)
+    starts, goals = env.sample_configurations(20 * n, rng), env.sample_configurations(20 * n, rng)
+    steps = env.reference_steps(starts, goals)
+    ok = np.nonzero((steps >= min_steps) & (steps <= max_steps))[0][:n]
+    if len(ok) < n:
+        raise ValueError(f"only {len(ok)} of {20 * n} drawn dm-control pairs need between {min_steps} and "
+                         f"{max_steps} env steps (eval.max_steps) to reach the goal: raise eval.max_steps or "
+                         f"env.action_repeat")
+    return torch.as_tensor(starts[ok]), torch.as_tensor(goals[ok])
+
+
 def run_episodes(env, policy, reset_td: TensorDict | None, max_steps: int) -> dict:
     """Run one episode per batch row with ``policy``; success = reached the goal within ``max_steps``.
 
@@ -176,9 +200,15 @@ def evaluate(parts: "Parts", run_dir: str | Path | None = None, details: dict | 
         # graph quality before the evaluation's own pruning (which is undone anyway)
         out.update(graph_wall_stats(parts, env.walls if is_maze else None))
         reset_td = None
+        is_dmc = c.env.kind == EnvKind.dmc
         if has_oracle:
             starts, goals = maze_eval_pairs(env, n, c.eval.pairs, c.eval.seed)
             reset_td = TensorDict(position=starts, goal_position=goals, batch_size=[n])
+        elif is_dmc:  # seeded, held-out pairs that need navigation (the task's reference time)
+            ref_env = _dmc_reference_env(parts)
+            starts, goals = dmc_eval_pairs(ref_env, n, c.eval.seed, c.eval.max_steps)
+            reset_td = TensorDict(init_qpos=starts, desired_goal_qpos=goals, batch_size=[n])
+            out["eval_reference_steps_mean"] = float(ref_env.reference_steps(starts, goals).mean())
         planner_policy = parts.plan_following(n)
         keys = dict(observation_key=spec.obs_key, goal_key=spec.goal_key)
         policies = {"planner": planner_policy}
@@ -186,7 +216,7 @@ def evaluate(parts: "Parts", run_dir: str | Path | None = None, details: dict | 
             policies[b.label] = make_baseline_policy(b, advantage=nets.advantage, goal_policy=nets.goal_policy,
                                                      inverse=nets.inverse, num_actions=spec.num_actions, **keys)
         for name, pol in policies.items():
-            if not has_oracle:
+            if reset_td is None:
                 env.set_seed(c.eval.seed)  # same start/goal draws for every policy
             res = run_episodes(env, pol, reset_td.clone() if reset_td is not None else None, c.eval.max_steps)
             out[f"success_{name}"] = res["success"]
@@ -201,11 +231,13 @@ def evaluate(parts: "Parts", run_dir: str | Path | None = None, details: dict | 
         out.update(success_at_k(episode_steps, c.eval.max_steps))
         graph.load_state_dict(snapshot)  # undo the evaluation's pruning before measuring the rest
         # value accuracy
-        value = _value_accuracy(parts, env if has_oracle else None)
+        value = _value_accuracy(parts, env if has_oracle else (ref_env if is_dmc else None))
         out.update({k: v for k, v in value.items() if not k.startswith("_")})
         # planning cost per priority on the evaluation pairs
         if has_oracle:
             s_obs, g_obs = _obs_at(parts, env, starts), _obs_at(parts, env, goals)
+        elif is_dmc:
+            s_obs, g_obs = ref_env.observation_at(starts, spec.obs_key), ref_env.observation_at(goals, spec.obs_key)
         else:
             idx, info = parts.memory.path_sampler.sample(graph, n)
             s_obs = graph.vertex_data(spec.obs_key, idx)
@@ -221,14 +253,22 @@ def evaluate(parts: "Parts", run_dir: str | Path | None = None, details: dict | 
 
             P.write_all(parts, Path(run_dir), env if is_maze else None, value, cost, s_obs, g_obs,
                         episode_steps=episode_steps, max_steps=c.eval.max_steps,
-                        truth_label="street distance (m)" if c.env.kind == EnvKind.street else None)
+                        truth_label={EnvKind.street: "street distance (m)",
+                                     EnvKind.dmc: "reference time to the goal (s)"}.get(c.env.kind))
         if details is not None:
             details.update(episode_steps=episode_steps, max_steps=int(c.eval.max_steps),
                            value_v=value["_v"] * value["value_scale"], value_truth=value["_truth"])
         env.close()
+        if is_dmc:
+            ref_env.close()
     finally:
         graph.load_state_dict(snapshot)
     return {k: v for k, v in out.items() if not k.startswith("_")}
+
+
+def _dmc_reference_env(parts: "Parts"):
+    """One dm-control env of the run's task (pairs, observations at rest, the reference)."""
+    return make_env(dataclasses.replace(parts.cfg.env, num_envs=1), seed=parts.cfg.eval.seed)
 
 
 def _obs_at(parts: "Parts", env, positions: torch.Tensor) -> torch.Tensor:
@@ -238,9 +278,32 @@ def _obs_at(parts: "Parts", env, positions: torch.Tensor) -> torch.Tensor:
 
 
 @torch.no_grad()
+def _graph_hops_r(parts: "Parts") -> float:
+    """Pearson r of ``V`` against hop counts between graph vertices on the training graph itself (the figure
+    dm-control reported as ``value_pearson_r`` before it had a reference: it measures fit, not accuracy)."""
+    c, value, graph = parts.cfg, parts.nets.value, parts.graph
+    idx, info = parts.memory.path_sampler.sample(graph, c.eval.value_pairs)
+    key = parts.spec.obs_key
+    v = value.distance(graph.vertex_data(key, idx), graph.vertex_data(key, info["goal_index"])).double().numpy()
+    truth = info["target_hops"].double().numpy()
+    ok = np.isfinite(truth)
+    return pearson(v[ok], truth[ok])
+
+
+@torch.no_grad()
 def _value_accuracy(parts: "Parts", oracle_env) -> dict:
     c, value, graph = parts.cfg, parts.nets.value, parts.graph
-    if oracle_env is not None:
+    extra = {}
+    if oracle_env is not None and c.env.kind == EnvKind.dmc:  # the task's reference time, configurations at rest
+        rng = np.random.default_rng(c.eval.seed + 1)
+        m = c.eval.value_pairs
+        p, q = oracle_env.sample_configurations(m, rng), oracle_env.sample_configurations(m, rng)
+        truth = oracle_env.reference_time(p, q)
+        key = parts.spec.obs_key
+        v = value.distance(oracle_env.observation_at(p, key), oracle_env.observation_at(q, key)).double().numpy()
+        unit = oracle_env.step_duration  # one env step of simulated time
+        extra["value_pearson_r_graph_hops"] = _graph_hops_r(parts)
+    elif oracle_env is not None:
         gen = torch.Generator().manual_seed(c.eval.seed + 1)
         m = c.eval.value_pairs
         p, q = oracle_env.sample_free(m, generator=gen), oracle_env.sample_free(m, generator=gen)
@@ -259,7 +322,7 @@ def _value_accuracy(parts: "Parts", oracle_env) -> dict:
     far = truth > unit
     rel = float(np.mean(np.abs(scale * v[far] - truth[far]) / truth[far])) if far.any() else float("nan")
     return {"value_pearson_r": pearson(v, truth), "value_rel_error": rel, "value_scale": scale,
-            "_v": v, "_truth": truth}
+            "_v": v, "_truth": truth, **extra}
 
 
 @torch.no_grad()

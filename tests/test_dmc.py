@@ -151,3 +151,137 @@ def test_bad_input():
     # a rejected request leaves the episode as it was
     assert isinstance(env, GoalDMControlEnv)
     assert torch.equal(env.step(td.set("action", torch.tensor(1)))["next", "goal_position"], goal)
+
+
+# ----------------------------------------------------------------------------- the ground truth (evaluation only)
+from uvpn_rl.envs.dmc_reference import dmc_reference, octagon_distance  # noqa: E402
+
+
+def test_octagon_distance():
+    z = np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 0.5], [3.0, 0.0]])
+    d = octagon_distance(z, np.array([1.0, 1.0, 1.0, 0.0]))
+    np.testing.assert_allclose(d, [0.0, 1.0, 0.0, 3.0], atol=1e-12)
+
+
+def test_point_mass_reference_zero_at_goal_and_monotone():
+    ref = dmc_reference("point_mass", 0.03)
+    start = np.zeros((6, 2))
+    goal = np.array([[0.01, 0.0], [0.05, 0.0], [0.1, 0.0], [0.2, 0.0], [0.3, 0.0], [0.5, 0.0]])
+    t = ref.control_steps(start, goal)
+    assert t[0] == 0 and np.all(np.diff(t) > 0)
+    # diagonal bearings use a full-speed action, bearings between two actions are slower per metre
+    diag = ref.control_steps(np.zeros((1, 2)), np.array([[0.2, 0.2]]) / np.sqrt(2))
+    between = ref.control_steps(np.zeros((1, 2)), 0.2 * np.array([[np.cos(np.pi / 8), np.sin(np.pi / 8)]]))
+    assert diag == t[3] and between > t[3]
+    # a start velocity toward the goal helps, away from it hurts
+    toward = ref.control_steps(np.zeros((1, 2)), goal[3:4], np.array([[0.1, 0.0]]))
+    away = ref.control_steps(np.zeros((1, 2)), goal[3:4], np.array([[-0.1, 0.0]]))
+    assert toward < t[3] < away
+
+
+@pytest.mark.parametrize("action,goal", [(0, [0.2, 0.0]), (1, [0.15, 0.15]), (6, [0.0, -0.25])])
+def test_point_mass_reference_matches_the_physics(action, goal):
+    """Pushing straight at the goal along an action direction is optimal: the physics needs the reference's
+    control steps (within one), and the env's action repeat divides them."""
+    ref = dmc_reference("point_mass", 0.03)
+    expect = ref.control_steps(np.zeros((1, 2)), np.array([goal]))[0]
+    for repeat in (1, 8):
+        env = make_dmc_env("point_mass", action_repeat=repeat, max_steps=1000, seed=0)
+        td = env.reset(init_qpos=[0.0, 0.0], desired_goal_position=goal)
+        for n in range(1, 1000):
+            td = env.step(td.set("action", torch.tensor(action)))["next"]
+            if td["success"].item():
+                break
+        assert td["success"].item()
+        assert n == env.reference_steps(np.zeros((1, 2)), np.array([goal]))[0]
+        if repeat == 1:
+            assert abs(n - expect) <= 1
+
+
+def test_reacher_reference():
+    env = make_dmc_env("reacher", seed=0)
+    ref = env.reference()
+    q = np.array([[0.3, 1.0], [-2.0, -0.5]])
+    np.testing.assert_allclose(ref.fingertip(q), env.effector_position(q), atol=1e-5)
+    start = np.zeros((4, 2))
+    # goals along the shoulder's circle (wrist straight): zero at the start, monotone in the angle; at most the
+    # shoulder's turn less the success disk (the shoulder alone gets there), at least that over 1.5 (the fingertip's
+    # bearing q1 + q2 / 2 turns at most 1.5x the Chebyshev step when both joints move)
+    angles = np.array([0.0, 0.5, 1.0, 2.0])
+    goals = np.stack([angles, np.zeros(4)], -1)
+    d = ref.joint_distance(start, env.effector_position(goals))
+    assert d[0] == 0 and np.all(np.diff(d) > 0)
+    slack = 2 * np.arcsin(env.radius / (2 * 0.24))  # the disk's angular half-width at full reach
+    tol = np.radians(1.5)
+    assert np.all(d[1:] <= angles[1:] - slack + tol) and np.all(d[1:] >= (angles[1:] - 2 * slack) / 1.5 - tol)
+    # the shoulder wraps: -3 rad is as far as 3 rad from pi
+    w = ref.joint_distance(np.array([[np.pi - 0.01, 0.0]]), env.effector_position(np.array([[-np.pi + 1.0, 0.0]])))
+    assert w[0] < 1.0
+
+
+@pytest.mark.parametrize("domain", ["point_mass", "reacher"])
+def test_dmc_eval_pairs_need_navigation(domain):
+    from uvpn_rl.trainers.evaluation import DMC_MIN_STEPS, dmc_eval_pairs
+
+    env = make_dmc_env(domain, action_repeat=4, seed=0)
+    s, g = dmc_eval_pairs(env, 20, seed=3, max_steps=100)
+    s2, g2 = dmc_eval_pairs(env, 20, seed=3, max_steps=100)
+    assert torch.equal(s, s2) and torch.equal(g, g2)  # seeded
+    assert not torch.equal(dmc_eval_pairs(env, 20, seed=4, max_steps=100)[0], s)
+    steps = env.reference_steps(s.numpy(), g.numpy())
+    assert np.all(steps >= DMC_MIN_STEPS) and np.all(steps <= 100)
+    # not within reach at the start: the env agrees the start does not succeed
+    td = env.reset(TensorDict({"init_qpos": s[0], "desired_goal_qpos": g[0]}))
+    assert not td["success"].item()
+    obs = env.observation_at(s[:3])
+    assert obs.shape == (3, env.observation_spec["observation"].shape[-1]) and torch.all(obs[:, -2:] == 0)
+
+
+@pytest.mark.parametrize("option", ["dmc_point_mass", "dmc_reacher", "dmc_point_mass_pixels", "dmc_reacher_pixels"])
+def test_dmc_options_keep_the_task(option):
+    """The measured options change how the agent acts and learns, never the task: success radius (the domain's
+    default), episode and evaluation lengths in env steps, and evaluation stays within dm-control's 20 s episodes."""
+    from hydra import compose, initialize_config_module
+    from omegaconf import OmegaConf
+
+    from uvpn_rl.trainers.config import load_config, register_configs
+
+    register_configs()
+    with initialize_config_module(config_module="uvpn_rl.conf", version_base="1.3"):
+        raw = OmegaConf.to_container(compose(config_name="config", overrides=[f"env={option}"]), resolve=True)
+    raw.pop("hydra", None)
+    cfg = load_config(raw)
+    assert cfg.env.success_radius is None and cfg.env.max_steps == 200 and cfg.eval.max_steps == 100
+    assert cfg.eval.max_steps * cfg.env.action_repeat * 0.02 <= 20.0 + 1e-9
+    if not option.endswith("_pixels"):  # the plan follower's targets at rest: the velocity dims of the state
+        assert cfg.planner.target_rest_dims == ([2, 3] if "point_mass" in option else [4, 5])
+
+
+def test_plan_follower_targets_at_rest():
+    """``target_rest_dims`` zeroes those dims of the low-level target (the vertex observation), nothing else."""
+    from tensordict.nn import TensorDictModule
+
+    from uvpn_rl.graph import DensityEvictionWriter, EpisodicMemoryGraph
+    from uvpn_rl.planners import GraphPlanner, PlanFollowingPolicy
+
+    seen = {}
+
+    def scores(o, t):
+        seen["target"] = t.clone()
+        return torch.zeros(o.shape[0], 8)
+
+    low = TensorDictModule(scores, in_keys=["observation", "target"], out_keys=["scores"])
+    obs = torch.tensor([[0.0, 0.0, 0.05, 0.0], [0.01, 0.0, 0.05, 0.02], [0.02, 0.0, 0.04, 0.01]])
+    graph = EpisodicMemoryGraph(8, max_degree=4, r_max=1.5, num_masks=1, trajectory_edges=False)
+    w = DensityEvictionWriter()
+    w.register_storage(graph)
+    w.extend(TensorDict(observation=obs, embedding=obs[:, :2] * 100, batch_size=[3]))
+    planner = GraphPlanner(graph, lambda o: o[..., :2] * 100, priority="dijkstra")
+    for dims, expect_vel in (((), True), ((2, 3), False)):
+        pol = PlanFollowingPolicy(planner, low, num_envs=1, horizon=5.0, target_rest_dims=dims)
+        td = TensorDict({"observation": obs[:1].clone(), "goal": torch.tensor([[0.02, 0.0, 0.0, 0.0]])},
+                        batch_size=[1])
+        pol(td)
+        t = seen["target"][0]
+        torch.testing.assert_close(t[:2], obs[2, :2])
+        assert bool((t[2:] != 0).any()) is expect_vel

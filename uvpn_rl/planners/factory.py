@@ -3,8 +3,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Any, List
 
 from .._config import Choice, as_config, check
 from ..graph import EpisodicMemoryGraph, Priority
@@ -41,6 +41,8 @@ class PlannerConfig:
     soft_prune: bool = False  # count failures, disable after graph.fail_threshold, restore on success
     cache_plans: bool = True  # reuse the cached plan while the agent follows it (repair instead of re-plan)
     mark_visited: bool = True  # mark traversed edges visited (mask reset with the goal)
+    target_rest_dims: List[int] = field(default_factory=list)  # observation dims zeroed in the low-level target
+    #   (dm-control state: the velocities; goals are given at rest, so the low level heads for the vertex's place)
 
     def __post_init__(self) -> None:
         self.priority = Priority.parse(self.priority, "planner.priority")
@@ -73,7 +75,7 @@ def make_plan_following(cfg: Any, planner: GraphPlanner, low_level, *, num_envs:
     p = as_config(cfg, PlannerConfig)
     kwargs = dict(fail_steps=p.fail_steps, reach_radius=p.reach_radius, horizon=p.horizon, stall_steps=p.stall_steps,
                   prune=p.prune, prune_radius=p.prune_radius, evict_after=p.evict_after, soft_prune=p.soft_prune,
-                  cache_plans=p.cache_plans, mark_visited=p.mark_visited)
+                  cache_plans=p.cache_plans, mark_visited=p.mark_visited, target_rest_dims=tuple(p.target_rest_dims))
     unknown = sorted(set(overrides) - set(kwargs))
     if unknown:
         raise ValueError(f"unknown plan-following arguments {unknown}; expected some of {sorted(kwargs)}")

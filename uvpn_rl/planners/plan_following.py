@@ -40,7 +40,9 @@ class PlanFollowingPolicy(TensorDictModuleBase):
        vertex) or, with ``horizon > 0``, the farthest vertex of the plan within that path length (local-metric
        units) from the agent's vertex: a target about one step away suits an inverse model trained on one-step
        transitions better than a vertex a fraction of a step away. Failure then means not reaching the target,
-       and the edge pruned is still the plan's first edge ``u -> w``.
+       and the edge pruned is still the plan's first edge ``u -> w``. With ``target_rest_dims`` those
+       observation dims of a vertex target are zeroed (dm-control state observations: the velocities, so that the
+       low level heads for the vertex's place at rest, as it does for a goal).
 
     Cached plans are dropped when vertices are written; after ``rebuild_metric_edges`` call :meth:`reset_state`.
     The mask of a row is reset when its goal changes. In keys: the planner's. Out keys: the planner's plus
@@ -53,7 +55,8 @@ class PlanFollowingPolicy(TensorDictModuleBase):
                  fail_steps: int = 4, reach_radius: float = 0.5, horizon: float = 0.0, stall_steps: int = 0,
                  prune: bool = True, prune_radius: float = 0.0, evict_after: int = 0,
                  soft_prune: bool = False, cache_plans: bool = True, mark_visited: bool = True,
-                 action_key: NestedKey = "action", active_key: NestedKey | None = None) -> None:
+                 target_rest_dims: tuple = (), action_key: NestedKey = "action",
+                 active_key: NestedKey | None = None) -> None:
         super().__init__()
         if planner.graph.num_masks < num_envs:
             raise ValueError(f"the graph has {planner.graph.num_masks} visited-edge masks, fewer than "
@@ -67,6 +70,7 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         self.evict_after = int(evict_after)
         self.prune, self.soft_prune = bool(prune), bool(soft_prune)
         self.cache_plans, self.mark_visited = bool(cache_plans), bool(mark_visited)
+        self.target_rest_dims = tuple(int(d) for d in target_rest_dims)
         self.in_keys = list(planner.in_keys)
         self.out_keys = list(planner.out_keys) + [action_key, "edges_pruned", "plan_reused"]
         self.action_key = action_key
@@ -178,6 +182,9 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         wp_t = torch.as_tensor(wp)
         wp_obs = planner.vertex_observations(wp_t).to(obs.dtype)
         tgt_obs = planner.vertex_observations(torch.as_tensor(target)).to(obs.dtype)
+        if self.target_rest_dims:
+            tgt_obs = tgt_obs.clone()
+            tgt_obs[..., list(self.target_rest_dims)] = 0
         reachable = stats["reachable"]
         tgt_obs = torch.where(torch.as_tensor(reachable).reshape(n, *[1] * (obs.ndim - 1)), tgt_obs, goal)
         ll_in = tensordict.empty().set(self.low_level.in_keys[0], obs).set(self.low_level.in_keys[1], tgt_obs)

@@ -1,6 +1,23 @@
-# dm-control reacher (easy), goal-conditioned, state observations, 8 discrete directions.
-kind: dmc
-domain: reacher
-obs_mode: state
-max_steps: 200   # episode length before truncation
-num_envs: 1      # dm-control envs are single
+# @package _global_
+# dm-control reacher (easy), goal-conditioned, state observations [cos q1, sin q1, cos q2, sin q2, dq1, dq2],
+# 8 discrete torque patterns. The options below were chosen by measurement (README, dm-control); the task itself
+# (dm-control's success radius: target + finger, 0.06 m; episodes of max_steps env steps) is unchanged.
+env:
+  kind: dmc
+  domain: reacher
+  obs_mode: state
+  max_steps: 200     # episode length before truncation (env steps)
+  num_envs: 1        # dm-control envs are single
+  action_repeat: 4   # 4 control steps (0.08 s) per env step: an evaluation episode (100 steps) is 8 s, within
+  #                    dm-control's own 20 s episodes
+graph:
+  capacity: 3000     # the state is 4-D (joint angles and velocities)
+  r_max: 3.0         # metric edges up to 3 env steps long
+  fail_threshold: 3  # a pair is blocked for good after 3 failed traversals
+planner:
+  low_level: advantage      # the UVPN head reaches subgoals several steps away; the one-step inverse model does not
+  horizon: 15.0             # low-level target: the farthest plan vertex within 15 steps of path
+  target_rest_dims: [4, 5]  # ... taken at rest (joint velocities zeroed), as goals are
+  fail_steps: 20            # a subgoal 15 steps ahead is not reached in 4 steps
+  stall_steps: 0
+  evict_after: 0            # the arm's world does not change

@@ -254,7 +254,7 @@ def test_dmc_options_keep_the_task(option):
     assert cfg.env.success_radius is None and cfg.env.max_steps == 200 and cfg.eval.max_steps == 100
     assert cfg.eval.max_steps * cfg.env.action_repeat * 0.02 <= 20.0 + 1e-9
     if not option.endswith("_pixels"):  # the plan follower's targets at rest: the velocity dims of the state
-        assert cfg.planner.target_rest_dims == ([2, 3] if "point_mass" in option else [4, 5])
+        assert cfg.planner.target_rest_dims == ([2, 3] if "point_mass" in option else [])
 
 
 def test_plan_follower_targets_at_rest():

@@ -130,14 +130,22 @@ def dmc_eval_pairs(env, n: int, seed: int, max_steps: int, min_steps: int = DMC_
     ``max_steps`` (a pair nobody can solve within the episode measures nothing). Drawn as the env draws its goals,
     from their own generator (``seed``: held out from training's goals)."""
     rng = np.random.default_rng(seed)
-    starts, goals = env.sample_configurations(20 * n, rng), env.sample_configurations(20 * n, rng)
-    steps = env.reference_steps(starts, goals)
-    ok = np.nonzero((steps >= min_steps) & (steps <= max_steps))[0][:n]
-    if len(ok) < n:
-        raise ValueError(f"only {len(ok)} of {20 * n} drawn dm-control pairs need between {min_steps} and "
+    kept_s, kept_g, drawn = [], [], 0
+    for _ in range(10):  # rounds of 20 n candidates (short episodes keep few of them)
+        starts, goals = env.sample_configurations(20 * n, rng), env.sample_configurations(20 * n, rng)
+        steps = env.reference_steps(starts, goals)
+        ok = (steps >= min_steps) & (steps <= max_steps)
+        kept_s.append(starts[ok])
+        kept_g.append(goals[ok])
+        drawn += 20 * n
+        if sum(len(k) for k in kept_s) >= n:
+            break
+    starts, goals = np.concatenate(kept_s)[:n], np.concatenate(kept_g)[:n]
+    if len(starts) < n:
+        raise ValueError(f"only {len(starts)} of {drawn} drawn dm-control pairs need between {min_steps} and "
                          f"{max_steps} env steps (eval.max_steps) to reach the goal: raise eval.max_steps or "
                          f"env.action_repeat")
-    return torch.as_tensor(starts[ok]), torch.as_tensor(goals[ok])
+    return torch.as_tensor(starts), torch.as_tensor(goals)
 
 
 def run_episodes(env, policy, reset_td: TensorDict | None, max_steps: int) -> dict:

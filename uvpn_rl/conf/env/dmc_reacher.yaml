@@ -14,10 +14,6 @@ graph:
   capacity: 3000     # the state is 4-D (joint angles and velocities)
   r_max: 3.0         # metric edges up to 3 env steps long
   fail_threshold: 3  # a pair is blocked for good after 3 failed traversals
-planner:
-  low_level: advantage      # the UVPN head reaches subgoals several steps away; the one-step inverse model does not
-  horizon: 15.0             # low-level target: the farthest plan vertex within 15 steps of path
-  target_rest_dims: [4, 5]  # ... taken at rest (joint velocities zeroed), as goals are
-  fail_steps: 20            # a subgoal 15 steps ahead is not reached in 4 steps
-  stall_steps: 0
-  evict_after: 0            # the arm's world does not change
+# planner: the defaults (the inverse model toward the next vertex, fail after 4 steps, stall rule, eviction). Measured
+# on one trained reacher run (README): the UVPN head as low level with far subgoals, as on point_mass, reached 0.10;
+# the defaults 0.78

@@ -318,7 +318,7 @@ def _value_accuracy(parts: "Parts", oracle_env) -> dict:
         truth = oracle_env.geodesic_oracle().distance(p.double().numpy(), q.double().numpy())
         v = value.distance(_obs_at(parts, oracle_env, p), _obs_at(parts, oracle_env, q)).double().numpy()
         unit = parts.spec.step_size
-    else:  # dm-control: against hop distance on the graph
+    else:  # no ground truth: against hop counts on the graph (fit, not accuracy)
         idx, info = parts.memory.path_sampler.sample(graph, c.eval.value_pairs)
         key = parts.spec.obs_key
         v = value.distance(graph.vertex_data(key, idx), graph.vertex_data(key, info["goal_index"])).double().numpy()

@@ -63,7 +63,7 @@ def test_smoke_dmc_point_mass(tmp_path):
                graph={"capacity": 200}, eval={"num_pairs": 2, "max_steps": 20, "value_pairs": 50})
     summary = UVPNTrainer(cfg).train()
     assert summary["env_frames"] == 800
-    assert np.isfinite(summary["value_pearson_r"])  # against hop distance on the graph
+    assert np.isfinite(summary["value_pearson_r"])  # against the task's reference (dmc_reference)
     assert "success_planner" in summary and "expanded_per_step_uvpn_star" in summary
 
 

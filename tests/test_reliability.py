@@ -55,3 +55,13 @@ def test_goal_outside_the_arena_is_rejected():
     td["goal_position"] = torch.tensor([[-0.8, -0.8], [1.5, 0.0]])
     with pytest.raises(ValueError, match=r"goal position \[1.5, 0.0\] \(batch element 1\) is outside the arena"):
         env.reset(td)
+
+
+def test_resume_with_a_config_that_reshapes_the_run_is_refused(tmp_path):
+    UVPNTrainer(tiny(tmp_path, iterations=2, stop_after=1)).train()
+    manifest = (tmp_path / "checkpoints" / "manifest.json").read_text()
+    with pytest.raises(ValueError, match=r"planner.low_level: 'inverse' -> 'advantage'"):
+        UVPNTrainer(tiny(tmp_path, iterations=2, resume=True, planner={"low_level": "advantage"}))
+    assert (tmp_path / "checkpoints" / "manifest.json").read_text() == manifest  # nothing touched
+    resumed = UVPNTrainer(tiny(tmp_path, iterations=3, resume=True, eval={"num_pairs": 3}))  # free to change
+    assert resumed.counters.iteration == 1

@@ -49,7 +49,7 @@ from .config import SUMMARY_KEYS, TrainConfig, load_config
 from .evaluation import check_evaluable, evaluate, progress_metrics
 from .parts import Parts, make_logger, make_parts
 
-__all__ = ["UVPNTrainer", "SUMMARY_KEYS", "print_summary"]
+__all__ = ["UVPNTrainer", "SUMMARY_KEYS", "print_summary", "config_changes", "RESUME_FREE"]
 
 #: Learn-phase order: (timing phase, losses trained in it). The metric phase also refreshes the graph.
 _PHASES = (("metric", ("metric",)), ("value", ("value",)), ("policy", ("uvpn", "inverse", "gred")))
@@ -96,7 +96,7 @@ class UVPNTrainer:
         self.timer = Timer()
         self.logger = make_logger(c.logger, self.run_dir)
         if c.resume:
-            self.load(self.run_dir)
+            self.load(self.run_dir, check_config=True)
 
     # --------------------------------------------------------------------------------------------- the loop
     def train(self) -> dict:
@@ -302,10 +302,50 @@ class UVPNTrainer:
             self.checkpoint_failures += 1
             warnings.warn(str(e), RuntimeWarning, stacklevel=2)
 
-    def load(self, run_dir: str | Path) -> None:
+    def load(self, run_dir: str | Path, check_config: bool = False) -> None:
         """Resume from the newest good checkpoint of ``run_dir`` (a corrupt one is skipped with a warning naming
-        it); none at all raises ``FileNotFoundError`` naming the directory."""
-        self.load_state_dict(ckpt.load(run_dir))
+        it); none at all raises ``FileNotFoundError`` naming the directory. With ``check_config`` (``resume=``), a
+        config that differs from the checkpoint's in what shapes the run raises first (see :func:`config_changes`);
+        nothing is loaded then."""
+        sd = ckpt.load(run_dir)
+        if check_config and "config" in sd:
+            changed = config_changes(sd["config"], dataclasses.asdict(self.cfg))
+            if changed:
+                raise ValueError(f"resume={run_dir}: the config differs from the run's checkpoint in what shapes the "
+                                 f"run: {'; '.join(changed)}. Resume with the run's config (its config.json), or "
+                                 f"start a new run directory")
+        self.load_state_dict(sd)
+
+
+#: Config keys a resumed run may change: how long it runs, where and how it reports, how it is evaluated and
+#: checkpointed, and how many processes collect (the latter ends exactness, not correctness: warned).
+RESUME_FREE = ("iterations", "resume", "run_dir", "progress", "plots", "threads", "stop_after", "checkpoint_every",
+               "checkpoint_keep", "objective", "eval.", "logger.", "collector.")
+_RESUME_WARN = ("collector.kind", "collector.num_workers", "collector.ray_sync", "collector.frames_per_batch")
+
+
+def config_changes(saved: dict, current: dict) -> list[str]:
+    """``"key: saved -> current"`` for each config value that differs between a checkpoint and a resumed run
+    and is not in :data:`RESUME_FREE` (a different planner low level, say, would load one network's weights into
+    another's role). Changed collector kinds or sizes are warned about: the run goes on, but no longer reproduces
+    the uninterrupted one exactly."""
+    out: list[str] = []
+
+    def walk(a, b, prefix=""):
+        for k in sorted(set(a) | set(b)):
+            key = f"{prefix}{k}"
+            x, y = a.get(k), b.get(k)
+            if isinstance(x, dict) and isinstance(y, dict):
+                walk(x, y, key + ".")
+            elif str(x) != str(y):
+                if key in _RESUME_WARN:
+                    warnings.warn(f"resume: {key} {x!r} -> {y!r}: the resumed run will not reproduce the "
+                                  f"uninterrupted one exactly", RuntimeWarning, stacklevel=4)
+                elif not any(key == f or (f.endswith(".") and key.startswith(f)) for f in RESUME_FREE):
+                    out.append(f"{key}: {x!r} -> {y!r}")
+
+    walk(saved, current)
+    return out
 
 
 def print_summary(summary: dict) -> None:

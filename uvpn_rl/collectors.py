@@ -125,11 +125,21 @@ class CollectorConfig:
         check(self.frames_per_batch >= 1, f"collector.frames_per_batch={self.frames_per_batch!r} must be an int >= 1.")
         check(self.total_frames is None or self.total_frames >= 1 or self.total_frames == -1,
               f"collector.total_frames={self.total_frames!r} must be an int >= 1, or -1 / None (no limit).")
-        split = self.kind == "multi_sync" or (self.kind == "ray" and self.ray_sync)
-        check(not (split and self.frames_per_batch % self.num_workers),
+        check(not (self.splits_batches and self.frames_per_batch % self.num_workers),
               f"collector.frames_per_batch={self.frames_per_batch} is not divisible by num_workers={self.num_workers}"
               f" (kind={self.kind!r} splits each batch evenly across workers).")
         check(self.ray_num_cpus > 0, f"collector.ray_num_cpus={self.ray_num_cpus!r} must be > 0.")
+
+    @property
+    def splits_batches(self) -> bool:
+        """Whether one batch gathers every worker (``multi_sync``, synchronous ``ray``): each collects
+        ``frames_per_batch // num_workers`` of it."""
+        return self.kind == "multi_sync" or (self.kind == "ray" and self.ray_sync)
+
+    @property
+    def frames_per_worker_batch(self) -> int:
+        """Frames one worker collects per batch."""
+        return self.frames_per_batch // self.num_workers if self.splits_batches else self.frames_per_batch
 
     @classmethod
     def from_mapping(cls, cfg: Mapping[str, Any]) -> "CollectorConfig":

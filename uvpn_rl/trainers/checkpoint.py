@@ -33,7 +33,7 @@ from pathlib import Path
 
 import torch
 
-__all__ = ["save", "load", "latest", "CheckpointSaveError", "CHECKPOINT_DIR", "MANIFEST", "STATE_FILE",
+__all__ = ["save", "load", "CheckpointSaveError", "CHECKPOINT_DIR", "MANIFEST", "STATE_FILE",
            "FORMAT"]
 
 CHECKPOINT_DIR = "checkpoints"
@@ -180,12 +180,6 @@ def _read(path: Path, entry: dict | None) -> dict:
     if not isinstance(state, dict) or "counters" not in state:
         raise RuntimeError("it is not a uvpn_rl trainer checkpoint")
     return state
-
-
-def latest(run_dir: str | Path) -> Path | None:
-    """The newest checkpoint file the manifest (or the directory) names, unverified; ``None`` if there is none."""
-    c = _candidates(Path(run_dir))
-    return c[0][0] if c else None
 
 
 def load(run_dir: str | Path) -> dict:

@@ -243,8 +243,7 @@ class TrainConfig:
         check(self.threads >= 0, f"threads must be >= 0 (0: torch's default), got {self.threads}")
         check(self.stop_after >= 0, f"stop_after must be >= 0 (0: never), got {self.stop_after}")
         col = self.collector
-        split = col.kind.value == "multi_sync" or (col.kind.value == "ray" and col.ray_sync)
-        per_worker = col.frames_per_batch // col.num_workers if split else col.frames_per_batch
+        per_worker = col.frames_per_worker_batch
         check(per_worker % self.env.num_envs == 0,
               f"collector.frames_per_batch={col.frames_per_batch} gives {per_worker} frames per worker batch, not a "
               f"multiple of env.num_envs={self.env.num_envs} (each env steps the same number of times): torchrl "

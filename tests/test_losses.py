@@ -353,6 +353,43 @@ def test_relabel_goals_draws_other_rows():
         relabel_goals(td.reshape(5, 10))
 
 
+def test_uvpn_near_goals_come_from_the_nearest_rows_and_rest_dims_are_zeroed(gw):
+    """near_goal_fraction=1: every relabelled goal is one of the k batch rows nearest to the row's state in V
+    (here the true distance); goal_rest_dims zero those goal dims (dm-control: velocities)."""
+    g = torch.Generator().manual_seed(0)
+    td = transitions(gw, 128, g)
+    s = CellIndex(gw)(td["observation"])[:, 0].long()
+    loss = UVPNLoss(AdvantageHead(gw.obs_dim, 4, feature_dim=8, hidden=(8,)), OracleValue(gw), relabel_goals=True,
+                    near_goal_fraction=1.0, near_goal_k=3)
+    _, _, _, goal = loss._inputs(td)
+    d = gw.dist_t[s][:, s].float()
+    d.fill_diagonal_(float("inf"))
+    third = d.sort(-1).values[:, 2]
+    goal_cell = CellIndex(gw)(goal)[:, 0].long()
+    assert (gw.dist_t[s, goal_cell].float() <= third).all()
+    far = UVPNLoss(AdvantageHead(gw.obs_dim, 4, feature_dim=8, hidden=(8,)), OracleValue(gw), relabel_goals=True)
+    _, _, _, goal_uniform = far._inputs(td)
+    mean_near = gw.dist_t[s, goal_cell].float().mean()
+    mean_uniform = gw.dist_t[s, CellIndex(gw)(goal_uniform)[:, 0].long()].float().mean()
+    assert mean_near < 0.3 * mean_uniform
+    rest = UVPNLoss(AdvantageHead(4, 4, feature_dim=8, hidden=(8,)), DistanceValue(MLPEncoder(4, 8)),
+                    relabel_goals=True, near_goal_fraction=0.5, goal_rest_dims=(2, 3))
+    td4 = TensorDict({"observation": torch.randn(64, 4), "action": torch.randint(4, (64,)),
+                      "next": {"observation": torch.randn(64, 4)}}, [64])
+    _, _, _, goal4 = rest._inputs(td4)
+    assert (goal4[:, 2:] == 0).all() and (goal4[:, :2] != 0).all()
+    assert set(map(tuple, goal4[:, :2].tolist())) <= set(map(tuple, td4["observation"][:, :2].tolist()))
+    out = rest(td4)
+    assert torch.isfinite(out["loss_advantage"]) and torch.isfinite(out["loss_inverse"])
+    with pytest.raises(ValueError, match="near_goal_fraction must be in"):
+        UVPNLoss(AdvantageHead(4, 4), DistanceValue(MLPEncoder(4, 8)), relabel_goals=True, near_goal_fraction=1.5)
+    with pytest.raises(ValueError, match="needs relabel_goals=True"):
+        UVPNLoss(AdvantageHead(4, 4), DistanceValue(MLPEncoder(4, 8)), near_goal_fraction=0.5)
+    with pytest.raises(ValueError, match=r"goal_rest_dims \[7\]"):
+        UVPNLoss(AdvantageHead(4, 4), DistanceValue(MLPEncoder(4, 8)), relabel_goals=True,
+                 goal_rest_dims=(7,))(td4)
+
+
 # ------------------------------------------------------------------------------------------------ bad input
 def test_bad_input_raises_clear_errors(gw):
     g = torch.Generator().manual_seed(8)

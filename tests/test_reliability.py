@@ -65,3 +65,15 @@ def test_resume_with_a_config_that_reshapes_the_run_is_refused(tmp_path):
     assert (tmp_path / "checkpoints" / "manifest.json").read_text() == manifest  # nothing touched
     resumed = UVPNTrainer(tiny(tmp_path, iterations=3, resume=True, eval={"num_pairs": 3}))  # free to change
     assert resumed.counters.iteration == 1
+
+
+def test_a_key_added_to_the_schema_after_a_checkpoint_counts_as_its_default():
+    """A checkpoint written before a config key existed resumes when the key holds its default, and is refused
+    when it does not (config_changes compares a missing key against the schema's default)."""
+    from uvpn_rl.trainers.trainer import config_changes
+
+    defaults = {"algo": {"near_goal_fraction": 0.0, "lr": 1e-3}}
+    saved = {"algo": {"lr": 1e-3}}  # written before near_goal_fraction existed
+    assert config_changes(saved, {"algo": {"near_goal_fraction": 0.0, "lr": 1e-3}}, defaults) == []
+    assert config_changes(saved, {"algo": {"near_goal_fraction": 0.5, "lr": 1e-3}}, defaults) == [
+        "algo.near_goal_fraction: 0.0 -> 0.5"]

@@ -411,7 +411,11 @@ class UVPNLoss(_UVPNLossBase):
       largest weight is 1 (paper 6.8).
 
     With ``relabel_goals=True`` the goal is drawn inside the loss from other rows' ``observation``
-    (:func:`relabel_goals`); otherwise the ``goal`` entry of the input is used.
+    (:func:`relabel_goals`); otherwise the ``goal`` entry of the input is used. Uniform relabelling makes most
+    goals far, where the first moves matter least; ``near_goal_fraction`` (relabelling only) draws that share
+    of the goals instead from the ``near_goal_k`` rows nearest to ``o`` in V (detached), so the head also learns
+    the last moves of an approach. ``goal_rest_dims`` zeroes those observation dims of every goal (dm-control state:
+    the velocities, since goals are given at rest and the planner aims at vertices at rest).
     ``loss.parameters()`` includes V's (online) parameters, shared with the value network passed in (train V
     with :class:`ValueDistillationLoss`); they never get a gradient here, so optimizers skip them.
     Diagnostics: ``advantage_target_mean``, ``advantage_mae``, ``inverse_accuracy`` (argmax of
@@ -449,8 +453,15 @@ class UVPNLoss(_UVPNLossBase):
     def __init__(self, advantage_network: PairHead, value_network: DistanceValue, *, beta: float = 1.0,
                  advantage_coef: float = 1.0, inverse_coef: float = 1.0, awr_coef: float = 0.0,
                  awr_beta: float = 1.0, min_step_cost: float = 0.0, advantage_clip: float | None = None,
-                 target_value_network: bool = False, relabel_goals: bool = False, reduction: str = "mean"):
+                 target_value_network: bool = False, relabel_goals: bool = False, near_goal_fraction: float = 0.0,
+                 near_goal_k: int = 8, goal_rest_dims: tuple = (), reduction: str = "mean"):
         super().__init__()
+        if not 0.0 <= near_goal_fraction <= 1.0:
+            raise ValueError(f"near_goal_fraction must be in [0, 1], got {near_goal_fraction}")
+        if near_goal_fraction > 0 and not relabel_goals:
+            raise ValueError("near_goal_fraction > 0 draws goals from the batch: it needs relabel_goals=True")
+        if int(near_goal_k) < 1:
+            raise ValueError(f"near_goal_k must be >= 1, got {near_goal_k}")
         if not beta > 0:
             raise ValueError(f"beta must be > 0, got {beta}")
         if advantage_clip is not None and not advantage_clip > 0:
@@ -463,6 +474,8 @@ class UVPNLoss(_UVPNLossBase):
         self.advantage_clip = None if advantage_clip is None else float(advantage_clip)
         self.use_target_value_network = bool(target_value_network)
         self.relabel = bool(relabel_goals)
+        self.near_goal_fraction, self.near_goal_k = float(near_goal_fraction), int(near_goal_k)
+        self.goal_rest_dims = tuple(int(d) for d in goal_rest_dims)
         self.reduction = check_reduction(reduction)
         self.num_actions = advantage_network.num_actions
         self.convert_to_functional(advantage_network, "advantage_network")
@@ -488,9 +501,33 @@ class UVPNLoss(_UVPNLossBase):
         goal = get_key(tensordict, k.goal, "UVPNLoss")
         check_same_shape(obs, nxt, str(k.observation), str(k.next_observation))
         check_same_shape(obs, goal, str(k.observation), str(k.goal))
+        if self.relabel and self.near_goal_fraction > 0:
+            goal = self._near_goals(obs, goal)
+        if self.goal_rest_dims:
+            if goal.dim() != 2 or max(self.goal_rest_dims) >= goal.shape[-1]:
+                raise ValueError(f"goal_rest_dims {list(self.goal_rest_dims)} need flat goals with more dims, got "
+                                 f"goals of shape {tuple(goal.shape)}")
+            goal = goal.clone()
+            goal[:, list(self.goal_rest_dims)] = 0
         action = get_key(tensordict, k.action, "UVPNLoss")
         check_actions(action, self.num_actions, tensordict.batch_size, str(k.action))
         return obs, action, nxt, goal
+
+    @torch.no_grad()
+    def _near_goals(self, obs: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """``goal`` with a ``near_goal_fraction`` share of rows replaced by one of the ``near_goal_k`` other rows
+        nearest to the row's observation in V (online parameters, no gradient)."""
+        n = obs.shape[0]
+        k = min(self.near_goal_k, n - 1)
+        with self.value_network_params.to_module(self.value_network):
+            phi = self.value_network.embed(obs)
+            dist = self.value_network.distance_from_embeddings(phi.unsqueeze(1), phi.unsqueeze(0))  # [n, n]
+        dist = dist.clone()
+        dist.fill_diagonal_(float("inf"))
+        nearest = dist.topk(k, dim=-1, largest=False).indices  # [n, k]
+        pick = nearest.gather(-1, torch.randint(0, k, (n, 1), device=obs.device)).squeeze(-1)
+        near = torch.rand(n, device=obs.device) < self.near_goal_fraction
+        return torch.where(near.view(-1, *([1] * (goal.dim() - 1))), obs[pick], goal)
 
     @torch.no_grad()
     def advantage_target(self, obs: torch.Tensor, next_obs: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:

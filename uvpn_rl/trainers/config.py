@@ -127,6 +127,8 @@ class AlgoConfig:
     #                                        graph (pruning it, reporting failures back); the rest: the algo's policy
     plan_epsilon: float = 0.3  # uniform-action probability on the plan-following rows while collecting
     failure_coef: float = 1.0  # local metric: hinge pushing the ends of failed traversals beyond the margin
+    metric_margin: float = 2.0  # local metric (regression): random pairs and failed traversals pushed beyond this
+    #   distance; keep it above graph.r_max, or pairs many steps apart may sit within the edge radius unpushed
     encoder: Encoder = Encoder.auto  # auto (mlp for state, conv for pixels) | mlp | conv | resnet18 (paper 6.8)
     conv_downsample: int = 2  # conv encoder: average-pool frames by this factor first (64x64 seen at 32x32)
     hidden: int = 256  # width of the MLP encoders
@@ -151,6 +153,10 @@ class AlgoConfig:
     awr_beta: float = 1.0  # AWR weights exp(awr_beta (A* - max A*)): normalised to a maximum of 1 (paper 6.8)
     advantage_clip: Optional[float] = 5.0  # clip |A target| (paper 6.8 normalises weights to max 1)
     min_step_cost: float = 1.0  # A* uses max(V(o, o'), this): a move blocked by a wall is not free
+    near_goal_fraction: float = 0.0  # UVPN loss: share of relabelled goals drawn among the batch rows nearest in V
+    near_goal_k: int = 8  # ... among this many nearest rows
+    goal_rest_dims: List[int] = field(default_factory=list)  # UVPN loss: observation dims zeroed in every goal
+    #   (dm-control state: the velocities; goals are given at rest)
     explore_epsilon: float = 0.3  # uniform-action probability of the collection policy after the first batch
     target_value: bool = False  # use a soft-updated target value network in the UVPN loss
     target_tau: float = 0.01  # soft-update rate of the target network
@@ -160,6 +166,7 @@ class AlgoConfig:
         check(0.0 <= self.planner_collect_fraction <= 1.0,
               f"algo.planner_collect_fraction must be in [0, 1], got {self.planner_collect_fraction}")
         check(self.failure_coef >= 0, f"algo.failure_coef must be >= 0, got {self.failure_coef}")
+        check(self.metric_margin > 0, f"algo.metric_margin must be > 0, got {self.metric_margin}")
         check(0.0 <= self.plan_epsilon <= 1.0, f"algo.plan_epsilon must be in [0, 1], got {self.plan_epsilon}")
         self.encoder = Encoder.parse(self.encoder, "algo.encoder")
         self.metric_objective = MetricObjective.parse(self.metric_objective, "algo.metric_objective")
@@ -170,6 +177,9 @@ class AlgoConfig:
             check(getattr(self, k) is None or getattr(self, k) >= 1, f"algo.{k} must be >= 1 or null, got {getattr(self, k)}")
         check(self.awr_coef >= 0, f"algo.awr_coef must be >= 0, got {self.awr_coef}")
         check(self.awr_beta > 0, f"algo.awr_beta must be > 0, got {self.awr_beta}")
+        check(0.0 <= self.near_goal_fraction <= 1.0,
+              f"algo.near_goal_fraction must be in [0, 1], got {self.near_goal_fraction}")
+        check(self.near_goal_k >= 1, f"algo.near_goal_k must be >= 1, got {self.near_goal_k}")
         for k in ("metric_steps", "value_steps", "uvpn_steps", "inverse_steps", "gred_steps"):
             check(getattr(self, k) >= 0, f"algo.{k} must be >= 0, got {getattr(self, k)}")
         check(self.lr > 0, f"algo.lr must be > 0, got {self.lr}")

@@ -131,11 +131,13 @@ def make_losses(algo_cfg, nets: Networks, spec: EnvSpec, memory: Memory) -> dict
     a = algo_cfg
     o, g, nxt = spec.obs_key, spec.goal_key, spec.next_obs_key
     losses = {
-        "metric": LocalMetricLoss(nets.metric, objective=a.metric_objective.value, failure_coef=a.failure_coef),
+        "metric": LocalMetricLoss(nets.metric, objective=a.metric_objective.value, failure_coef=a.failure_coef,
+                                  margin=a.metric_margin),
         "value": ValueDistillationLoss(nets.value),
         "uvpn": UVPNLoss(nets.advantage, nets.value, beta=a.beta, advantage_clip=a.advantage_clip,
                          min_step_cost=a.min_step_cost, target_value_network=a.target_value, relabel_goals=True,
-                         awr_coef=a.awr_coef, awr_beta=a.awr_beta),
+                         awr_coef=a.awr_coef, awr_beta=a.awr_beta, near_goal_fraction=a.near_goal_fraction,
+                         near_goal_k=a.near_goal_k, goal_rest_dims=tuple(a.goal_rest_dims)),
         "inverse": InverseModelLoss(nets.inverse),
         "gred": GREDLoss(nets.goal_policy, nets.inverse, relabel=a.gred_relabel.value),
     }

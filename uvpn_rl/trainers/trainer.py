@@ -309,7 +309,7 @@ class UVPNTrainer:
         nothing is loaded then."""
         sd = ckpt.load(run_dir)
         if check_config and "config" in sd:
-            changed = config_changes(sd["config"], dataclasses.asdict(self.cfg))
+            changed = config_changes(sd["config"], dataclasses.asdict(self.cfg), dataclasses.asdict(type(self.cfg)()))
             if changed:
                 raise ValueError(f"resume={run_dir}: the config differs from the run's checkpoint in what shapes the "
                                  f"run: {'; '.join(changed)}. Resume with the run's config (its config.json), or "
@@ -324,19 +324,20 @@ RESUME_FREE = ("iterations", "resume", "run_dir", "progress", "plots", "threads"
 _RESUME_WARN = ("collector.kind", "collector.num_workers", "collector.ray_sync", "collector.frames_per_batch")
 
 
-def config_changes(saved: dict, current: dict) -> list[str]:
+def config_changes(saved: dict, current: dict, defaults: dict | None = None) -> list[str]:
     """``"key: saved -> current"`` for each config value that differs between a checkpoint and a resumed run
     and is not in :data:`RESUME_FREE` (a different planner low level, say, would load one network's weights into
     another's role). Changed collector kinds or sizes are warned about: the run goes on, but no longer reproduces
-    the uninterrupted one exactly."""
+    the uninterrupted one exactly. A key the saved config lacks (added to the schema after the checkpoint was
+    written) counts as holding its value in ``defaults`` (the schema's defaults), so old runs stay resumable."""
     out: list[str] = []
 
-    def walk(a, b, prefix=""):
+    def walk(a, b, d, prefix=""):
         for k in sorted(set(a) | set(b)):
             key = f"{prefix}{k}"
-            x, y = a.get(k), b.get(k)
+            x, y = a.get(k, d.get(k)), b.get(k)
             if isinstance(x, dict) and isinstance(y, dict):
-                walk(x, y, key + ".")
+                walk(x, y, d.get(k) if isinstance(d.get(k), dict) else {}, key + ".")
             elif str(x) != str(y):
                 if key in _RESUME_WARN:
                     warnings.warn(f"resume: {key} {x!r} -> {y!r}: the resumed run will not reproduce the "
@@ -344,7 +345,7 @@ def config_changes(saved: dict, current: dict) -> list[str]:
                 elif not any(key == f or (f.endswith(".") and key.startswith(f)) for f in RESUME_FREE):
                     out.append(f"{key}: {x!r} -> {y!r}")
 
-    walk(saved, current)
+    walk(saved, current, defaults or {})
     return out
 
 

@@ -22,3 +22,7 @@ planner:
   fail_steps: 20            # a subgoal 15 steps ahead is not reached in 4 steps
   stall_steps: 0
   evict_after: 0            # the arena does not change
+algo:
+  near_goal_fraction: 0.5   # half the UVPN head's relabelled goals drawn among the 8 batch rows nearest in V: with
+  #                           uniform goals (mostly far) the head stalled 2-5 cm from goals (planner 0.80 -> 0.92)
+  goal_rest_dims: [2, 3]    # its goals taken at rest, as the eval goals and the planner's targets are

@@ -86,6 +86,14 @@ def test_conv_encoder_downsample_and_flops():
     assert full.forward_flops() > 3.5 * pooled.forward_flops()  # the convs cost ~4x less at 32x32
     with pytest.raises(ValueError, match="downsample must be >= 1 and divide image_size=64, got 3"):
         ConvEncoder(8, downsample=3)
+    from uvpn_rl.modules.encoders import _average_pool  # the strided-sum pooling equals avg_pool2d on [0, 1] frames
+
+    for d in (2, 4):
+        ref = torch.nn.functional.avg_pool2d(img.float() / 255, d)
+        assert torch.allclose(_average_pool(img, d), ref, atol=1e-6)
+        assert torch.allclose(_average_pool(img.float() / 255, d), ref, atol=1e-6)
+    with pytest.raises(TypeError, match="uint8 or floating images, got dtype torch.int64"):
+        pooled(img.long())
 
 
 def test_distance_value_keys_embed_and_cached_distance():

@@ -71,12 +71,32 @@ class _ImageEncoder(nn.Module):
     def _trunk(self, x: torch.Tensor) -> torch.Tensor:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def _prepare(self, x: torch.Tensor) -> torch.Tensor:
+        """``[N, C, H, W]`` uint8 or float -> the float image the trunk takes."""
+        return _to_float_image(x)
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.dim() < 3 or x.shape[-3] != self.in_channels:
             raise ValueError(f"{type(self).__name__} expects images [*B, {self.in_channels}, H, W], got {tuple(x.shape)}")
         lead = x.shape[:-3]
-        y = self._trunk(_to_float_image(x).reshape(-1, *x.shape[-3:]))
+        y = self._trunk(self._prepare(x.reshape(-1, *x.shape[-3:])))
         return y.reshape(*lead, y.shape[-1])
+
+
+def _average_pool(x: torch.Tensor, d: int) -> torch.Tensor:
+    """``d x d`` average pooling of ``[N, C, H, W]`` images (uint8 scaled to [0, 1], or float) as strided sums:
+    rows first, converting to float on the way, so a uint8 frame is never converted at full resolution. The same
+    figures as ``avg_pool2d(x.float() / 255, d)`` (to float rounding), about 6x faster on CPU (512 frames of
+    3x64x64: 3.3 ms against 19.6 ms on 2 cores)."""
+    if x.dtype != torch.uint8 and not torch.is_floating_point(x):
+        raise TypeError(f"pixel encoders take uint8 or floating images, got dtype {x.dtype}")
+    rows = x[..., 0::d, :].float() if x.dtype == torch.uint8 else x[..., 0::d, :].clone()
+    for i in range(1, d):
+        rows += x[..., i::d, :]
+    out = rows[..., 0::d].clone()
+    for j in range(1, d):
+        out += rows[..., j::d]
+    return out.mul_(1.0 / (d * d * (255.0 if x.dtype == torch.uint8 else 1.0)))
 
 
 class ConvEncoder(_ImageEncoder):
@@ -84,9 +104,10 @@ class ConvEncoder(_ImageEncoder):
 
     ``[*B, C, image_size, image_size]`` (uint8 or float in [0, 1]) ``-> [*B, out_dim]``.
 
-    The frames are first average-pooled by ``downsample`` (default 2: a 64x64 frame is seen at 32x32). Pooling
-    keeps sub-pixel positions as intensities and cuts the conv cost by ``downsample**2``: on 2 CPU cores a value
-    distillation step at batch 256 runs about 4x faster than at full resolution. ``downsample=1`` is the full
+    The frames are first average-pooled by ``downsample`` (default 2: a 64x64 frame is seen at 32x32), as strided
+    sums on the uint8 frame (:func:`_average_pool`, 6x faster than ``avg_pool2d`` after a full-size float copy).
+    Pooling keeps sub-pixel positions as intensities and cuts the conv cost by ``downsample**2``: on 2 CPU cores a
+    value distillation step at batch 256 runs about 4x faster than at full resolution. ``downsample=1`` is the full
     resolution. The convs run in the ``channels_last`` layout at full resolution (faster there with oneDNN).
 
     Args:
@@ -114,12 +135,15 @@ class ConvEncoder(_ImageEncoder):
         self.head = nn.Linear(c * s * s, self.out_dim)
         self._channels_last = self.downsample == 1
 
-    def _trunk(self, x: torch.Tensor) -> torch.Tensor:
+    def _prepare(self, x: torch.Tensor) -> torch.Tensor:
         if x.shape[-1] != self.image_size or x.shape[-2] != self.image_size:
             raise ValueError(f"ConvEncoder was built for {self.image_size}x{self.image_size} images, got {tuple(x.shape[-2:])}")
-        if self.downsample > 1:
-            x = nn.functional.avg_pool2d(x, self.downsample)
-        elif self._channels_last:
+        if self.downsample == 1:
+            return _to_float_image(x)
+        return _average_pool(x, self.downsample)
+
+    def _trunk(self, x: torch.Tensor) -> torch.Tensor:
+        if self._channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
         return self.head(self.convs(x).flatten(1))
 

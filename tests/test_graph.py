@@ -258,6 +258,37 @@ def test_novelty_writer():
     assert (out[:5] >= 0).all() and (out[5:] == -1).all() and full.storage.num_vertices == 5
 
 
+def test_density_writer_skips_exact_duplicates_so_they_cannot_fill_the_graph():
+    """An exact duplicate gets no metric edge to its twin (edges need d > r_min), so stored it has density 0 and is
+    never evicted: repeated frames fill the graph. With skip_duplicates the density writer links it through its
+    twin instead."""
+    rng = np.random.default_rng(3)
+    base = make_td(rng, 8)
+    reps = torch.cat([base] + [base[:2]] * 20)  # 8 places, 2 of them seen again and again (an agent at a wall)
+    reps.set("step", torch.arange(len(reps)))
+    fresh = make_td(rng, 30, episode=1)
+    kept = make_rb(16, writer=DensityEvictionWriter(skip_duplicates=True))
+    kept.extend(reps)
+    kept.extend(fresh)
+    e = kept.storage.vertex_data("embedding", kept.storage.live_indices())
+    distinct = len(torch.unique(e, dim=0))
+    assert kept.storage.num_vertices == 16 and distinct == 16
+    old = make_rb(16)  # the default (skip_duplicates=False)
+    old.extend(reps)
+    old.extend(fresh)
+    e = old.storage.vertex_data("embedding", old.storage.live_indices())
+    assert len(torch.unique(e, dim=0)) < 16  # duplicates survive eviction there
+    # the walk a -> a -> b keeps its trajectory edge through the duplicate
+    pts = torch.tensor([[0.0, 0, 0, 0], [0.0, 0, 0, 0], [0.3, 0, 0, 0]])
+    walk = TensorDict(embedding=pts, observation=pts, episode=torch.zeros(3, dtype=torch.long), step=torch.arange(3),
+                      action=torch.tensor([1, 2, 3]), batch_size=[3])
+    rw = make_rb(10, writer=DensityEvictionWriter(skip_duplicates=True), r_max=0.0)
+    out = rw.extend(walk)
+    assert out[1] == -1 and (out[[0, 2]] >= 0).all()
+    src, dst, _, act = rw.storage.edge_list(kind="trajectory")
+    assert (int(out[0]), int(out[2]), 2) in set(zip(src.tolist(), dst.tolist(), act.tolist()))
+
+
 def test_sampler_targets_paths_and_cache():
     rng = np.random.default_rng(4)
     for cap, apm in ((60, 2000), (60, 10)):  # cached all-pairs / few sources

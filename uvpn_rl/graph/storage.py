@@ -281,7 +281,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
                 return out
             tab = self._storage.get(self.embedding_key)
             x = emb.detach().to(tab.dtype)
-            use_top = not novelty_r
+            use_top = novelty_r <= self.density_eps  # the top-k path also finds each row's nearest (duplicates)
             with torch.no_grad():
                 dbat = np.ascontiguousarray(self._distances(x, x).float().numpy())
                 if use_top and self.metric == "l2":

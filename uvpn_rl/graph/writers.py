@@ -20,13 +20,20 @@ class DensityEvictionWriter(JsonStateMixin, Writer):
     Args:
         p: density exponent (set on the storage at registration; densities are recomputed).
         r_min: optional novelty radius: a row closer than ``r_min`` to a live vertex is not inserted.
+        skip_duplicates: (default False) a row whose embedding is within the storage's ``density_eps`` of a live
+            vertex (an exact duplicate, e.g. the same frame again) is not inserted either; its experience still
+            links through the vertex it duplicates. By the density formula such a vertex is the densest
+            (``1 / eps^p``), but it gets no metric edge to its twin (edges need ``d > r_min``), so stored it would
+            have density 0, never be evicted, and duplicates would fill the graph (a pixel maze run kept 253
+            distinct frames in 1500 vertices).
 
     ``extend(data)`` returns an int64 index aligned with ``data`` (-1 for rows not stored, including rows
     evicted again later in the same batch), per TorchRL's writer contract; ``add`` returns an int.
     """
 
-    def __init__(self, p: float = 2.0, r_min: float | None = None):
+    def __init__(self, p: float = 2.0, r_min: float | None = None, skip_duplicates: bool = False):
         super().__init__()
+        self.skip_duplicates = bool(skip_duplicates)
         p = float(p)
         if not math.isfinite(p) or p <= 0:
             raise ValueError(f"p must be finite and > 0, got {p!r}")
@@ -51,7 +58,8 @@ class DensityEvictionWriter(JsonStateMixin, Writer):
                                       storage.density_p, storage.density_eps)
 
     def extend(self, data) -> torch.Tensor:
-        idx = self._storage._insert(data, evict=self._evict, novelty_r=self.r_min or 0.0)
+        novelty_r = self.r_min or (self._storage.density_eps if self.skip_duplicates else 0.0)
+        idx = self._storage._insert(data, evict=self._evict, novelty_r=novelty_r)
         n = int((idx >= 0).sum())
         self._write_count += n
         if n:
@@ -102,6 +110,9 @@ class WriterKind(Choice):
     density = "density"  # DensityEvictionWriter: evict the densest vertex when full
     novelty = "novelty"  # NoveltyWriter: also skip rows closer than r_min to a live vertex
 
-    def make(self, *, p: float = 2.0, r_min: float = 0.0) -> DensityEvictionWriter:
-        """The writer of this kind with density exponent ``p`` (and, for ``novelty``, radius ``r_min``)."""
-        return DensityEvictionWriter(p=p) if self is WriterKind.density else NoveltyWriter(r_min, p=p)
+    def make(self, *, p: float = 2.0, r_min: float = 0.0, skip_duplicates: bool = False) -> DensityEvictionWriter:
+        """The writer of this kind with density exponent ``p`` (and, for ``novelty``, radius ``r_min``; for
+        ``density``, whether exact duplicates are skipped)."""
+        if self is WriterKind.density:
+            return DensityEvictionWriter(p=p, skip_duplicates=skip_duplicates)
+        return NoveltyWriter(r_min, p=p)

@@ -71,6 +71,9 @@ class GraphConfig:
     capacity: int = 1500  # vertices kept (constant size through density eviction)
     writer: WriterKind = WriterKind.density  # density (evict the densest when full) | novelty (skip near-duplicates)
     density_p: float = 2.0  # p in w_i = sum_j 1 / e_ij^p
+    skip_duplicates: bool = False  # density writer: an exact duplicate of a vertex (the same frame again) is linked
+    #   through its twin, not stored (stored, it has no edge to its twin, density 0, and is never evicted); on for
+    #   pixels, where frames repeat (env/*_pixels)
     r_min: float = 0.0  # metric edges only above this local distance (novelty writer: skip closer vertices)
     r_max: float = 1.5  # metric edges only below this local distance (in steps of the local metric)
     max_degree: int = 16  # metric out-edges per vertex

@@ -1,3 +1,7 @@
+# @package _global_
 # Four rooms, pixel observations.
-layout: four_rooms
-obs_mode: pixels
+env:
+  layout: four_rooms
+  obs_mode: pixels
+graph:
+  skip_duplicates: true  # frames repeat: see maze_c_pixels

@@ -73,7 +73,7 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
     skips rows closer than it to a live vertex. ``prev_ref[b]`` is the previous step of the same episode:
     ``>= 0`` an existing slot, ``<= -2`` batch row ``-2-prev_ref``, ``-1`` none. Distances come from ``dmat``
     [B, N] / ``dbat`` [B, B] when ``use_pre`` (for slots overwritten in this batch ``dbat`` is used), else are
-    the exact L2 between ``new_emb`` and ``table`` (computed here). With ``use_top`` (no novelty test), the
+    the exact L2 between ``new_emb`` and ``table`` (computed here). With ``use_top`` (no novelty test beyond ``eps``), the
     candidates come from ``topi``/``topd`` [B, k] (the snapshot's k nearest, ascending, inf-padded) plus the rows inserted earlier in the batch; a row falls back to the full scan when too many of
     its snapshot candidates were evicted meanwhile. With ``exact_l2`` the chosen edges'
     weights are recomputed exactly. ``out[b]``: final slot of row b, ``-1`` if skipped or evicted later in
@@ -106,10 +106,15 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
                 if not (d < INF):
                     exhausted = True
                     break
+                t = topi[b, c]
+                if novelty_r > 0.0 and live[t] and slot_row[t] < 0 and t != fs:  # the nearest, exactly (duplicates)
+                    de = _l2(x, table, t) if exact_l2 else d
+                    if de < dmin:
+                        dmin = de
+                        tmin = t
                 if d >= r_max:  # ascending: nothing further is in range
                     exhausted = True
                     break
-                t = topi[b, c]
                 if not live[t] or slot_row[t] >= 0 or t == fs or d <= r_min:
                     continue
                 valid += 1
@@ -121,11 +126,17 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
                     if t < 0 or t == fs or slot_row[t] != r or not live[t]:
                         continue
                     d = dbat[b, r]
+                    if novelty_r > 0.0:
+                        de = _l2(x, table, t) if exact_l2 else d
+                        if de < dmin:
+                            dmin = de
+                            tmin = t
                     if d <= r_min or d >= r_max:
                         continue
                     nc = _offer(cand, cand_d, nc, M + 1, d, t)
             else:
                 nc = 0
+                dmin = INF  # the full scan below finds the nearest
         sq = full and not use_pre  # the scan ranks squared float32 distances
         rlo = r_min * r_min if sq else r_min
         rhi = r_max * r_max if sq else r_max

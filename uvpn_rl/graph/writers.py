@@ -86,7 +86,8 @@ class DensityEvictionWriter(JsonStateMixin, Writer):
         self._write_count = int(state_dict["_write_count"])
 
     def __repr__(self):
-        return f"{type(self).__name__}(p={self.p}, r_min={self.r_min})"
+        dup = ", skip_duplicates=True" if self.skip_duplicates else ""
+        return f"{type(self).__name__}(p={self.p}, r_min={self.r_min}{dup})"
 
 
 class NoveltyWriter(DensityEvictionWriter):

@@ -501,7 +501,7 @@ class UVPNLoss(_UVPNLossBase):
         goal = get_key(tensordict, k.goal, "UVPNLoss")
         check_same_shape(obs, nxt, str(k.observation), str(k.next_observation))
         check_same_shape(obs, goal, str(k.observation), str(k.goal))
-        if self.relabel and self.near_goal_fraction > 0:
+        if self.near_goal_fraction > 0:  # only with relabel_goals (checked at construction)
             goal = self._near_goals(obs, goal)
         if self.goal_rest_dims:
             if goal.dim() != 2 or max(self.goal_rest_dims) >= goal.shape[-1]:

@@ -289,6 +289,56 @@ def test_density_writer_skips_exact_duplicates_so_they_cannot_fill_the_graph():
     assert (int(out[0]), int(out[2]), 2) in set(zip(src.tolist(), dst.tolist(), act.tolist()))
 
 
+def test_reverse_trajectory_proposes_the_way_back_and_keeps_walked_actions():
+    pts = torch.tensor([[0.0, 0, 0, 0], [0.1, 0, 0, 0], [0.2, 0, 0, 0], [0.1, 0, 0, 0]])
+    walk = TensorDict(embedding=pts + torch.arange(4.0)[:, None] * 1e-4, observation=pts,
+                      episode=torch.zeros(4, dtype=torch.long), step=torch.arange(4),
+                      action=torch.tensor([1, 2, 3, 4]), batch_size=[4])  # a -> b -> c, then back c -> b (action 3)
+    edges = {}
+    for rev in (False, True):
+        rb = make_rb(10, writer=DensityEvictionWriter(skip_duplicates=True, duplicate_key="observation"), r_max=0.0,
+                     reverse_trajectory=rev)
+        out = rb.extend(walk)
+        assert out[3] == -1  # b again
+        src, dst, _, act = rb.storage.edge_list(kind="trajectory")
+        a, b, c = out[:3].tolist()
+        edges[rev] = set(zip(src.tolist(), dst.tolist(), act.tolist()))
+    assert edges[False] == {(a, b, 1), (b, c, 2), (c, b, 3)}
+    assert edges[True] == {(a, b, 1), (b, c, 2), (c, b, 3), (b, a, -1)}  # walked c -> b keeps its action
+
+
+def test_duplicates_compared_on_the_observation_survive_embedding_noise():
+    """With ``duplicate_key`` the test compares observations byte for byte, so a view seen again is merged even when
+    its embedding differs (a refreshed or numerically noisy embedding), and distinct views are never merged."""
+    rng = np.random.default_rng(5)
+    obs = torch.from_numpy(rng.integers(0, 255, (6, 3, 4, 4)).astype(np.uint8))
+    seq = obs[torch.tensor([0, 1, 2, 1, 3, 4, 1, 5, 0])]  # a walk that comes back to views 1 and 0
+    n = len(seq)
+    emb = seq.reshape(n, -1).float()[:, :D] / 255 + torch.from_numpy(rng.normal(0, 1e-3, (n, D)).astype(np.float32))
+    td = lambda lo, hi: TensorDict(embedding=emb[lo:hi], observation=seq[lo:hi],  # noqa: E731
+                                   episode=torch.zeros(hi - lo, dtype=torch.long), step=torch.arange(lo, hi),
+                                   action=torch.arange(lo, hi), batch_size=[hi - lo])
+    rb = make_rb(16, writer=DensityEvictionWriter(skip_duplicates=True, duplicate_key="observation"), r_max=0.0)
+    out = torch.cat([rb.extend(td(0, 5)), rb.extend(td(5, n))])  # duplicates within a batch and across batches
+    assert (out[[3, 6, 8]] == -1).all() and (out[[0, 1, 2, 4, 5, 7]] >= 0).all()
+    g = rb.storage
+    assert g.num_vertices == 6
+    stored = g.vertex_data("observation", g.live_indices())
+    assert len(torch.unique(stored.reshape(6, -1), dim=0)) == 6
+    # the walk's steps through a duplicate keep their edges: 2 -> 1 (row 3 is view 1) -> 3, and 4 -> 1 -> 5
+    src, dst, _, act = g.edge_list(kind="trajectory")
+    edges = set(zip(src.tolist(), dst.tolist(), act.tolist()))
+    o = out.tolist()
+    assert {(o[2], o[1], 2), (o[1], o[4], 3), (o[5], o[1], 5), (o[1], o[7], 6)} <= edges
+    noisy = make_rb(16, writer=DensityEvictionWriter(skip_duplicates=True), r_max=0.0)  # embeddings within eps
+    noisy.extend(td(0, n))
+    assert noisy.storage.num_vertices == n  # the noise hides every duplicate from the embedding test
+    with pytest.raises(KeyError, match="'pixels'"):
+        make_rb(4, writer=DensityEvictionWriter(skip_duplicates=True, duplicate_key="pixels")).extend(td(0, 2))
+    with pytest.raises(ValueError, match="needs skip_duplicates"):
+        DensityEvictionWriter(duplicate_key="observation")
+
+
 def test_sampler_targets_paths_and_cache():
     rng = np.random.default_rng(4)
     for cap, apm in ((60, 2000), (60, 10)):  # cached all-pairs / few sources

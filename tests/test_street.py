@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
+from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import check_env_specs
 
 pytest.importorskip("momepy")
@@ -116,6 +117,56 @@ def test_paper_goal_test_stops_when_the_goal_is_generated():
         g.plan(s, t, "dijkstra", goal_test="early")
 
 
+def test_a_shortcut_between_far_views_is_pruned_once_abandoned(tmp_path):
+    """Each move lands on a view, so an agent sent through a false shortcut u -> w steps to a neighbour of u,
+    re-plans (often through u again) and no waypoint clock reaches fail_steps: only ``prune_abandoned`` charges
+    the shortcut, and only it."""
+    from uvpn_rl.planners import GraphPlanner, PlanFollowingPolicy
+
+    env = StreetEnv(_grid_graphml(tmp_path / "grid.graphml", n=4, block=50.0), max_steps=200)
+    smap, nxt = env.map, torch.as_tensor(env.map.transitions(8))
+    pos = torch.as_tensor(smap.positions, dtype=torch.float32)
+    V = len(pos)
+
+    class Embed(torch.nn.Module):  # the place itself (an exact metric: one view spacing is one step)
+        def embed(self, obs):
+            return obs / 10.0
+
+    class Oracle(TensorDictModuleBase):  # the move whose next view lies nearest the target
+        in_keys, out_keys = ["observation", "waypoint"], ["scores"]
+
+        def forward(self, td):
+            v = torch.as_tensor(smap.nearest(td["observation"].numpy())[0])
+            td.set("scores", -(pos[nxt[v]] - td["waypoint"][:, None]).norm(dim=-1))
+            return td
+
+    src = torch.tensor([v for v in range(V) for w in set(nxt[v].tolist()) if w != v])
+    dst = torch.tensor([w for v in range(V) for w in set(nxt[v].tolist()) if w != v])
+    start, goal = int(smap.nearest(np.array([[0.0, 0.0]]))[0][0]), int(smap.nearest(np.array([[150.0, 150.0]]))[0][0])
+    u = int(smap.nearest(np.array([[10.0, 0.0]]))[0][0])
+    w = int(smap.nearest(np.array([[150.0, 140.0]]))[0][0])  # 280 m along the streets, one "step" in the graph
+    outcome = {}
+    for abandon in (False, True):
+        g = EpisodicMemoryGraph(V, max_degree=8, r_max=0.0, trajectory_edges=False)
+        g.set(torch.arange(V), TensorDict(observation=pos, position=pos, embedding=pos / 10.0, batch_size=[V]))
+        g.add_edges(src, dst, torch.ones(len(src)), kind="metric")
+        g.add_edges([u], [w], [1.0], kind="metric")
+        pol = PlanFollowingPolicy(GraphPlanner(g, Embed(), priority="dijkstra"), Oracle(), num_envs=1,
+                                  fail_steps=4, reach_radius=0.1, prune_abandoned=abandon)
+        td = env.reset(TensorDict(position=pos[[start]], goal_position=pos[[goal]], batch_size=[1]))
+        pruned, steps = set(), 0
+        while not bool(td["success"]) and steps < 120:
+            step = pol(TensorDict(observation=td["position"], goal=td["goal_position"], batch_size=[1]))
+            pruned |= set(pol.last_pruned)
+            td = env.step(td.set("action", step["action"]))["next"]
+            steps += 1
+        outcome[abandon] = (bool(td["success"]), steps, pruned, bool(g.edge_usable([u], [w])[0]))
+    success, steps, pruned, usable = outcome[True]
+    assert success and pruned == {(u, w)} and not usable  # the shortcut, and nothing real, was pruned
+    assert steps <= 32  # 300 m of streets: 30 moves, plus the one into the shortcut and back
+    assert outcome[False][3] and not outcome[False][2]  # without it the shortcut is never charged
+
+
 def test_the_loop_learns_a_small_city(tmp_path):
     from uvpn_rl.trainers import UVPNTrainer
 
@@ -124,17 +175,20 @@ def test_the_loop_learns_a_small_city(tmp_path):
            "seed": 0,
            "env": {"kind": "street", "city": city, "step_size": 10.0, "num_envs": 8, "max_steps": 30},
            "collector": {"kind": "single", "frames_per_batch": 800},
-           "graph": {"capacity": 400, "writer": "novelty", "r_min": 0.1},
+           "graph": {"capacity": 400, "skip_duplicates": True, "r_max": 1.2, "trajectory_degree": 8,
+                     "reverse_trajectory": True, "fail_threshold": 3},  # as env=street_manhattan
+           "planner": {"prune_abandoned": True, "stall_steps": 0, "evict_after": 0},
            "algo": {"hidden": 64, "metric_steps": 300, "value_steps": 200, "uvpn_steps": 40, "inverse_steps": 100,
                     "gred_steps": 10, "gred_paths": 8, "batch_size": 128},
            "eval": {"num_pairs": 20, "value_pairs": 300, "max_steps": 100, "priorities": ["dijkstra", "uvpn_star"]}}
     s = UVPNTrainer(cfg).train()
     print({k: round(v, 3) for k, v in s.items() if isinstance(v, float) and not k.startswith("success_at")})
-    # measured (seed 0): r 0.82, planner 0.55 (random 0.00), corner plans 1.16x the shortest street path, UVPN*
-    # 1.6 nodes expanded per step against Dijkstra's 2.9; the Manhattan targets (r 0.95, planner 0.9) are not met
-    assert s["value_pearson_r"] > 0.7  # V against the street distance
-    assert s["success_planner"] >= 0.35 and s["success_planner"] > s["success_random"] + 0.2
-    assert s["corner_plan_length_ratio_dijkstra"] < 1.3
+    # measured (seed 0): r 0.94, planner 1.00 (random 0.10), corner plans 1.03x the shortest street path, UVPN*
+    # 2.2 nodes expanded per step against Dijkstra's 5.1 (with the novelty writer and the stall rule, as before
+    # this config: r 0.82, planner 0.55, plans 1.16x)
+    assert s["value_pearson_r"] > 0.85  # V against the street distance
+    assert s["success_planner"] >= 0.8 and s["success_planner"] > s["success_random"] + 0.5
+    assert s["corner_plan_length_ratio_dijkstra"] < 1.15
     assert s["corner_expanded_per_step_uvpn_star"] < s["corner_expanded_per_step_dijkstra"]
     assert {"corner_expanded_per_step_astar_l1", "corner_generated_per_step_uvpn_star_generate",
             "embedding_procrustes_error_m"} <= set(s)

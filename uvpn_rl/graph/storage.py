@@ -71,13 +71,16 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         fail_threshold: soft pruning disables an edge after this many failures.
         num_masks: number of visited-edge masks (one per planning query / env).
         density_p, density_eps: density exponent (writers set ``density_p``) and the guard on ``e_ij = 0``.
+        reverse_trajectory: each trajectory edge ``u -> v`` also proposes ``v -> u`` (trajectory kind, no action;
+            one already walked keeps its action), pruned like any edge if the agent fails it: for worlds whose moves
+            can mostly be undone (streets), where one walk along a street then links both ways.
     """
 
     def __init__(self, capacity: int, *, max_degree: int = 16, trajectory_degree: int = 2, r_max: float = math.inf,
                  r_min: float = 0.0, metric: str | Callable = "l2", embedding_key="embedding", episode_key="episode",
                  step_key="step", action_key="action", trajectory_edges: bool = True, fail_threshold: int = 1,
                  num_masks: int = 1, density_p: float = 2.0, density_eps: float = 1e-6, persistent_pruning: bool = True,
-                 device="cpu"):
+                 reverse_trajectory: bool = False, device="cpu"):
         if isinstance(capacity, bool) or not isinstance(capacity, (int, np.integer)) or capacity <= 0:
             raise ValueError(f"capacity must be a positive int, got {capacity!r}")
         for name, v in (("max_degree", max_degree), ("num_masks", num_masks), ("fail_threshold", fail_threshold)):
@@ -104,6 +107,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         self.embedding_key, self.episode_key, self.step_key, self.action_key = (
             embedding_key, episode_key, step_key, action_key)
         self.trajectory_edges = bool(trajectory_edges)
+        self.reverse_trajectory = bool(reverse_trajectory)
         self.fail_threshold = int(fail_threshold)
         self.num_masks = int(num_masks)
         self._set_p(density_p)
@@ -225,8 +229,43 @@ class EpisodicMemoryGraph(LazyTensorStorage):
             v = v.round()
         return np.ascontiguousarray(v.reshape(B, -1)[:, 0].cpu().numpy().astype(np.int64))
 
-    def _insert(self, data, *, slots=None, evict: bool = True, novelty_r: float = 0.0) -> torch.Tensor:
-        """Insert the rows of ``data`` (sequential semantics); returns the slot of each row (-1 = not stored)."""
+    def _duplicate_refs(self, data, key) -> np.ndarray:
+        """Per row of ``data``: the live slot whose ``key`` entry equals the row's byte for byte (``>= 0``), else
+        an earlier row of the batch that it equals (``-2 - row``), else -1. Exact: rows are compared as bytes."""
+        if key not in data.keys(True):
+            raise KeyError(f"data has no duplicate key {key!r} (keys: {sorted(map(str, data.keys(True)))})")
+        new = data.get(key)
+        B = new.shape[0]
+        rows = np.ascontiguousarray(new.detach().reshape(B, -1).cpu().numpy())
+        index: dict[bytes, int] = {}
+        if self.initialized and key in self._storage.keys(True):
+            ref = self._storage.get(key)
+            if ref.dtype != new.dtype or ref.shape[1:] != new.shape[1:]:
+                raise ValueError(f"duplicate key {key!r}: rows of dtype {new.dtype} and shape "
+                                 f"{list(new.shape[1:])} cannot match the stored {ref.dtype} {list(ref.shape[1:])}")
+            live = np.nonzero(self._arrays["live"])[0]
+            if live.size:
+                stored = np.ascontiguousarray(ref[torch.from_numpy(live)].reshape(live.size, -1).cpu().numpy())
+                for s, r in zip(live.tolist(), stored):
+                    index.setdefault(r.tobytes(), s)
+        out = np.full(B, -1, np.int64)
+        first: dict[bytes, int] = {}
+        for b in range(B):
+            k = rows[b].tobytes()
+            s = index.get(k)
+            if s is not None:
+                out[b] = s
+            elif k in first:
+                out[b] = -2 - first[k]
+            else:
+                first[k] = b
+        return out
+
+    def _insert(self, data, *, slots=None, evict: bool = True, novelty_r: float = 0.0,
+                duplicate_key=None) -> torch.Tensor:
+        """Insert the rows of ``data`` (sequential semantics); returns the slot of each row (-1 = not stored).
+        ``duplicate_key``: a row whose entry there equals a live vertex's (or an earlier row's) exactly is not
+        stored; it links through that vertex."""
         single = data if isinstance(data, TensorDictBase) and data.batch_dims == 0 else None
         data = self._prep_data(data)
         B = data.shape[0]
@@ -250,6 +289,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         # previous step of the same episode
         prev = np.full(B, -1, np.int64)
         link_traj = self.trajectory_edges and ep is not None and st is not None and self.trajectory_degree > 0
+        traj_mode = (2 if self.reverse_trajectory else 1) if link_traj else 0
         if link_traj:
             batch_map = {}
             ti = self._traj_index
@@ -270,7 +310,8 @@ class EpisodicMemoryGraph(LazyTensorStorage):
             chunk = max(16, (1 << 25) // self.capacity)
             if B > chunk:  # bound the [B, N] distance block: insert in chunks of rows (same sequential result)
                 out = torch.cat([self._insert(data[i:i + chunk], slots=None if slots is None else slots[i:i + chunk],
-                                              evict=evict, novelty_r=novelty_r) for i in range(0, B, chunk)])
+                                              evict=evict, novelty_r=novelty_r, duplicate_key=duplicate_key)
+                                 for i in range(0, B, chunk)])
                 # a row whose slot is reused by a later row was evicted within the batch: -1, as unchunked
                 o = out.numpy()
                 ok = np.nonzero(o >= 0)[0]
@@ -311,13 +352,14 @@ class EpisodicMemoryGraph(LazyTensorStorage):
             dbat = np.zeros((1, 1), np.float32)
             topd, topi, use_top = np.zeros((1, 1), np.float32), np.zeros((1, 1), np.int64), False
         new_action = ac if ac is not None else np.full(B, -1, np.int64)
+        dup = np.full(B, -1, np.int64) if duplicate_key is None else self._duplicate_refs(data, duplicate_key)
         out = np.empty(B, np.int64)
         evicted = np.empty(B, np.int64)
         hi = K.insert_batch(*self._kargs(), a["live"], a["density"], self.max_degree, self.density_p,
                             self.density_eps, a["free_stack"], a["free_top"], a["in_stack"], table, a["vert_action"],
                             new, new_action, forced, prev, dmat, dbat, use_pre, self.metric == "l2",
-                            self.r_min, self.r_max, float(novelty_r), bool(evict), link_traj, out, evicted,
-                            topi, topd, bool(use_top))
+                            self.r_min, self.r_max, float(novelty_r), bool(evict), traj_mode, out, evicted,
+                            topi, topd, bool(use_top), dup)
         ok = out >= 0
         rows = np.nonzero(ok)[0]
         if rows.size:
@@ -407,7 +449,8 @@ class EpisodicMemoryGraph(LazyTensorStorage):
                 "num_masks": self.num_masks, "density_p": self.density_p, "density_eps": self.density_eps,
                 "edge_version": self.edge_version, "r_min": self.r_min, "r_max": self.r_max,
                 "next_vid": self._next_vid, "pruned_events": self.pruned_events,
-                "restored_events": self.restored_events, "persistent_pruning": self.persistent_pruning}
+                "restored_events": self.restored_events, "persistent_pruning": self.persistent_pruning,
+                "reverse_trajectory": self.reverse_trajectory}
 
     def _load_records(self, meta, records) -> None:
         self.records.load_tensor(records)

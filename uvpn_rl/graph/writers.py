@@ -20,20 +20,27 @@ class DensityEvictionWriter(JsonStateMixin, Writer):
     Args:
         p: density exponent (set on the storage at registration; densities are recomputed).
         r_min: optional novelty radius: a row closer than ``r_min`` to a live vertex is not inserted.
-        skip_duplicates: (default False) a row whose embedding is within the storage's ``density_eps`` of a live
-            vertex (an exact duplicate, e.g. the same frame again) is not inserted either; its experience still
-            links through the vertex it duplicates. By the density formula such a vertex is the densest
-            (``1 / eps^p``), but it gets no metric edge to its twin (edges need ``d > r_min``), so stored it would
-            have density 0, never be evicted, and duplicates would fill the graph (a pixel maze run kept 253
-            distinct frames in 1500 vertices).
+        skip_duplicates: (default False) a row that exactly duplicates a live vertex (or an earlier row of its
+            batch) is not inserted; its experience still links through the vertex it duplicates. By the density
+            formula such a vertex is the densest (``1 / eps^p``), but it gets no metric edge to its twin (edges need
+            ``d > r_min``), so stored it would have density 0, never be evicted, and duplicates would fill the graph
+            (a pixel maze run kept 253 distinct frames in 1500 vertices).
+        duplicate_key: what "exactly" compares: the rows' entry under this key (e.g. the observation), byte for
+            byte. ``None`` (default): embeddings within the storage's ``density_eps``, which holds only while the
+            stored embeddings come from the same network call as the new ones (e.g. not for rows embedded before
+            the last refresh, or whose distance is computed by ``|x|^2 - 2 x.y + |y|^2`` in float32, off by ~1e-2).
 
     ``extend(data)`` returns an int64 index aligned with ``data`` (-1 for rows not stored, including rows
     evicted again later in the same batch), per TorchRL's writer contract; ``add`` returns an int.
     """
 
-    def __init__(self, p: float = 2.0, r_min: float | None = None, skip_duplicates: bool = False):
+    def __init__(self, p: float = 2.0, r_min: float | None = None, skip_duplicates: bool = False,
+                 duplicate_key=None):
         super().__init__()
         self.skip_duplicates = bool(skip_duplicates)
+        if duplicate_key is not None and not self.skip_duplicates:
+            raise ValueError(f"duplicate_key={duplicate_key!r} needs skip_duplicates=True")
+        self.duplicate_key = duplicate_key
         p = float(p)
         if not math.isfinite(p) or p <= 0:
             raise ValueError(f"p must be finite and > 0, got {p!r}")
@@ -58,8 +65,10 @@ class DensityEvictionWriter(JsonStateMixin, Writer):
                                       storage.density_p, storage.density_eps)
 
     def extend(self, data) -> torch.Tensor:
-        novelty_r = self.r_min or (self._storage.density_eps if self.skip_duplicates else 0.0)
-        idx = self._storage._insert(data, evict=self._evict, novelty_r=novelty_r)
+        exact = self.skip_duplicates and self.duplicate_key is not None
+        novelty_r = self.r_min or (self._storage.density_eps if self.skip_duplicates and not exact else 0.0)
+        idx = self._storage._insert(data, evict=self._evict, novelty_r=novelty_r,
+                                    duplicate_key=self.duplicate_key if exact else None)
         n = int((idx >= 0).sum())
         self._write_count += n
         if n:
@@ -87,6 +96,7 @@ class DensityEvictionWriter(JsonStateMixin, Writer):
 
     def __repr__(self):
         dup = ", skip_duplicates=True" if self.skip_duplicates else ""
+        dup += f", duplicate_key={self.duplicate_key!r}" if self.duplicate_key is not None else ""
         return f"{type(self).__name__}(p={self.p}, r_min={self.r_min}{dup})"
 
 
@@ -111,9 +121,11 @@ class WriterKind(Choice):
     density = "density"  # DensityEvictionWriter: evict the densest vertex when full
     novelty = "novelty"  # NoveltyWriter: also skip rows closer than r_min to a live vertex
 
-    def make(self, *, p: float = 2.0, r_min: float = 0.0, skip_duplicates: bool = False) -> DensityEvictionWriter:
+    def make(self, *, p: float = 2.0, r_min: float = 0.0, skip_duplicates: bool = False,
+             duplicate_key=None) -> DensityEvictionWriter:
         """The writer of this kind with density exponent ``p`` (and, for ``novelty``, radius ``r_min``; for
-        ``density``, whether exact duplicates are skipped)."""
+        ``density``, whether exact duplicates are skipped, compared on ``duplicate_key``)."""
         if self is WriterKind.density:
-            return DensityEvictionWriter(p=p, skip_duplicates=skip_duplicates)
+            return DensityEvictionWriter(p=p, skip_duplicates=skip_duplicates,
+                                         duplicate_key=duplicate_key if skip_duplicates else None)
         return NoveltyWriter(r_min, p=p)

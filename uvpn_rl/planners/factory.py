@@ -39,6 +39,9 @@ class PlannerConfig:
     horizon: float = 1.0  # low-level target: the farthest plan vertex within this path length (0: next vertex)
     prune: bool = True  # prune failed edges in the shared graph
     soft_prune: bool = False  # count failures, disable after graph.fail_threshold, restore on success
+    prune_abandoned: bool = False  # an attempt at u -> w also fails when the agent left u, missed w, and its next
+    #   plan does not head on to w (worlds of discrete moves: streets, where a shortcut between look-alike views
+    #   is otherwise never charged, since each move lands on a view and the waypoint clock restarts)
     cache_plans: bool = True  # reuse the cached plan while the agent follows it (repair instead of re-plan)
     mark_visited: bool = True  # mark traversed edges visited (mask reset with the goal)
     target_rest_dims: List[int] = field(default_factory=list)  # observation dims zeroed in the low-level target
@@ -75,7 +78,7 @@ def make_plan_following(cfg: Any, planner: GraphPlanner, low_level, *, num_envs:
     p = as_config(cfg, PlannerConfig)
     kwargs = dict(fail_steps=p.fail_steps, reach_radius=p.reach_radius, horizon=p.horizon, stall_steps=p.stall_steps,
                   prune=p.prune, prune_radius=p.prune_radius, evict_after=p.evict_after, soft_prune=p.soft_prune,
-                  cache_plans=p.cache_plans, mark_visited=p.mark_visited, target_rest_dims=tuple(p.target_rest_dims))
+                  prune_abandoned=p.prune_abandoned, cache_plans=p.cache_plans, mark_visited=p.mark_visited, target_rest_dims=tuple(p.target_rest_dims))
     unknown = sorted(set(overrides) - set(kwargs))
     if unknown:
         raise ValueError(f"unknown plan-following arguments {unknown}; expected some of {sorted(kwargs)}")

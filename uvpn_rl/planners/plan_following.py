@@ -32,7 +32,12 @@ class PlanFollowingPolicy(TensorDictModuleBase):
        the "no progress" test. With ``prune_radius > 0`` a failure also prunes the other out-edges of ``u``
        ending within that local-metric distance of ``w``. With ``evict_after = k > 0`` a vertex that the agent
        failed to reach from ``k`` different vertices is removed from the graph (a memory of a place that a new
-       wall now covers; the agent would otherwise keep localising onto it).
+       wall now covers; the agent would otherwise keep localising onto it). With ``prune_abandoned`` (for worlds of
+       discrete moves, where each move lands on a vertex: street views), an attempt at ``u -> w`` also fails
+       when the agent left ``u``, is not at ``w`` and its next plan does not head on to ``w``: a shortcut the
+       metric proposed between places that look alike (the agent steps to a neighbouring view, re-plans,
+       often through the shortcut again, and no clock ever reaches ``fail_steps``; the stall rule would then
+       prune whichever edge is first at that moment, often a real one).
     3. an edge reached in time is marked visited in the row's mask (so plans do not cycle) and, in soft mode,
        recorded as a success;
     4. the action comes from ``low_level(observation, target)`` (an inverse model or an advantage head: the
@@ -54,7 +59,8 @@ class PlanFollowingPolicy(TensorDictModuleBase):
     def __init__(self, planner: GraphPlanner, low_level: TensorDictModuleBase, *, num_envs: int,
                  fail_steps: int = 4, reach_radius: float = 0.5, horizon: float = 0.0, stall_steps: int = 0,
                  prune: bool = True, prune_radius: float = 0.0, evict_after: int = 0,
-                 soft_prune: bool = False, cache_plans: bool = True, mark_visited: bool = True,
+                 soft_prune: bool = False, prune_abandoned: bool = False, cache_plans: bool = True,
+                 mark_visited: bool = True,
                  target_rest_dims: tuple = (), action_key: NestedKey = "action",
                  active_key: NestedKey | None = None) -> None:
         super().__init__()
@@ -68,7 +74,7 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         self.fail_steps, self.reach_radius, self.horizon = int(fail_steps), float(reach_radius), float(horizon)
         self.stall_steps, self.prune_radius = int(stall_steps), float(prune_radius)
         self.evict_after = int(evict_after)
-        self.prune, self.soft_prune = bool(prune), bool(soft_prune)
+        self.prune, self.soft_prune, self.prune_abandoned = bool(prune), bool(soft_prune), bool(prune_abandoned)
         self.cache_plans, self.mark_visited = bool(cache_plans), bool(mark_visited)
         self.target_rest_dims = tuple(int(d) for d in target_rest_dims)
         self.in_keys = list(planner.in_keys)
@@ -319,6 +325,10 @@ class PlanFollowingPolicy(TensorDictModuleBase):
                             self._best[b], self._stall[b], self._paths[b] = np.inf, 0, None
             # a new first edge starts its clock
             if wp[b] != self._wp[b]:
+                u_old, w_old = int(self._src[b]), int(self._wp[b])
+                if (self.prune_abandoned and self.prune and u_old >= 0 and w_old >= 0 and u_old != w_old
+                        and int(s[b]) not in (u_old, w_old)):  # left u for w, missed w, heads elsewhere now
+                    pruned[b] += self._prune(u_old, w_old)
                 self._src[b], self._wp[b], self._since[b] = int(s[b]), int(wp[b]), 0
             self._target[b] = target[b]
         return wp, target, hops_out, length

@@ -71,13 +71,15 @@ class GraphConfig:
     capacity: int = 1500  # vertices kept (constant size through density eviction)
     writer: WriterKind = WriterKind.density  # density (evict the densest when full) | novelty (skip near-duplicates)
     density_p: float = 2.0  # p in w_i = sum_j 1 / e_ij^p
-    skip_duplicates: bool = False  # density writer: an exact duplicate of a vertex (the same frame again) is linked
-    #   through its twin, not stored (stored, it has no edge to its twin, density 0, and is never evicted); on for
-    #   pixels, where frames repeat (env/*_pixels)
+    skip_duplicates: bool = False  # density writer: an exact duplicate of a vertex's observation (the same frame or
+    #   street view again, compared byte for byte) is linked through its twin, not stored (stored, it has no edge to
+    #   its twin, density 0, and is never evicted); on where observations repeat exactly (maze pixels, streets)
     r_min: float = 0.0  # metric edges only above this local distance (novelty writer: skip closer vertices)
     r_max: float = 1.5  # metric edges only below this local distance (in steps of the local metric)
     max_degree: int = 16  # metric out-edges per vertex
     trajectory_degree: int = 2  # reserved slots for trajectory edges (carry the action taken)
+    reverse_trajectory: bool = False  # each walked u -> v also proposes v -> u (pruned if it fails): worlds whose
+    #   moves can mostly be undone (streets: one walk along a street links it both ways)
     fail_threshold: int = 1  # soft pruning: failures before an edge is disabled
     min_target_distance: float = 0.0  # value distillation: drop pairs closer than this (let the graph supervise)
     insert_per_iteration: int = 4000  # at most this many new transitions are offered to the graph per iteration

@@ -121,8 +121,10 @@ class Memory:
         graph = EpisodicMemoryGraph(g.capacity, max_degree=g.max_degree, trajectory_degree=g.trajectory_degree,
                                     r_max=g.r_max, r_min=g.r_min, fail_threshold=g.fail_threshold,
                                     num_masks=num_masks, density_p=g.density_p,
-                                    persistent_pruning=g.persistent_pruning)
-        writer = g.writer.make(p=g.density_p, r_min=g.r_min, skip_duplicates=g.skip_duplicates)
+                                    persistent_pruning=g.persistent_pruning,
+                                    reverse_trajectory=g.reverse_trajectory)
+        writer = g.writer.make(p=g.density_p, r_min=g.r_min, skip_duplicates=g.skip_duplicates,
+                               duplicate_key=observation_key)
         graph_rb = TensorDictReplayBuffer(storage=graph, writer=writer,
                                           sampler=GoalPairSampler(min_distance=g.min_target_distance),
                                           batch_size=batch_size)

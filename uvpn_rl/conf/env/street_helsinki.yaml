@@ -10,12 +10,26 @@ env:
 eval:
   max_steps: 300    # evaluation episodes
 graph:
-  writer: novelty   # views are discrete: a view already in the graph is not stored again (an exact duplicate
-  r_min: 0.1        # has no metric edge, so density eviction would see it as isolated and keep it forever)
+  skip_duplicates: true  # views are discrete: a view already in the graph (the same observation, byte for byte)
+                         # is not stored again, it links through its twin (merging by an embedding radius, as
+                         # the novelty writer does, merged distinct views while the metric was untrained)
+  r_max: 1.2        # metric edges within 1.2 moves: the local metric puts one move at 1.0 and far-apart views
+                    # that look alike at 1.1-1.5 (wormholes; the default 1.5 let 10-20 of them in, r 0.77 -> 0.93)
   fail_threshold: 3 # a pair is blocked for good after 3 failed traversals (one failure is often the low level's)
   trajectory_degree: 8  # one trajectory slot per heading: an intersection keeps every street the agent walked
+  reverse_trajectory: true  # a street walked one way is proposed the other way too (pruned if it fails): the
+                            # graph missed true adjacencies walked only once and planned long detours
 planner:
   evict_after: 0    # streets do not move: a view the agent failed to reach stays in the memory
+  stall_steps: 0    # off: after another row's prune the plan is longer and 'no shorter plan in 6 steps' fires on
+                    # real streets (37 of 38 stall prunes in an evaluation; planner 0.50 -> 0.92 without it)
+  prune_abandoned: true  # one move lands on a view: an edge that the move missed and the next plan abandons has
+                         # failed (a shortcut between look-alike views; otherwise never charged, the clock restarts)
 algo:
   metric_steps: 1000  # a local metric over rich views (no coordinates) needs more fitting than the maze's x, y
+  metric_margin: 3.0  # random pairs pushed beyond 3 moves, not 2: far-apart views that look alike stayed at
+                      # 1.1-1.5 moves with 2, under r_max, and became wormholes that the value learned
+collector:
+  frames_per_batch: 3200  # acting is cheap here (0.5 s of a 32 s iteration): twice the default frames, so that
+                          # short side streets are walked at all (1600 left 7-13 of the 834 views never seen)
 iterations: 16      # more acting: each failed shortcut is pruned only once the agent has tried it

@@ -65,10 +65,11 @@ def _offer(cand, cand_d, nc, cap, d, t):
 def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, density,
                  n_metric, p, eps, free_stack, free_top, in_stack, table, vert_action,
                  new_emb, new_action, forced, prev_ref, dmat, dbat, use_pre, exact_l2,
-                 r_min, r_max, novelty_r, evict, link_traj, out, evicted, topi, topd, use_top):
+                 r_min, r_max, novelty_r, evict, link_traj, out, evicted, topi, topd, use_top, dup_ref):
     """Insert ``B`` vertices one after the other (exact sequential semantics).
 
-    ``forced[b] >= 0`` writes row b at that slot (replacing its vertex); otherwise the slot is a free one, or,
+    ``link_traj``: 0 no trajectory edges, 1 prev -> row, 2 also the reverse row -> prev (a proposal, without
+    action). ``forced[b] >= 0`` writes row b at that slot (replacing its vertex); otherwise the slot is a free one, or,
     when the graph is full and ``evict``, the live vertex of highest density (evicted first). ``novelty_r > 0``
     skips rows closer than it to a live vertex. ``prev_ref[b]`` is the previous step of the same episode:
     ``>= 0`` an existing slot, ``<= -2`` batch row ``-2-prev_ref``, ``-1`` none. Distances come from ``dmat``
@@ -77,7 +78,10 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
     candidates come from ``topi``/``topd`` [B, k] (the snapshot's k nearest, ascending, inf-padded) plus the rows inserted earlier in the batch; a row falls back to the full scan when too many of
     its snapshot candidates were evicted meanwhile. With ``exact_l2`` the chosen edges'
     weights are recomputed exactly. ``out[b]``: final slot of row b, ``-1`` if skipped or evicted later in
-    the batch. ``evicted[b]``: slot whose vertex row b evicted (``-1`` none). Returns the high-water slot."""
+    the batch. ``evicted[b]``: slot whose vertex row b evicted (``-1`` none). ``dup_ref[b]``: row b is an exact
+    duplicate of live slot ``dup_ref[b] >= 0`` or of batch row ``-2-dup_ref[b]`` (``-1``: none); such a row is not
+    stored while its twin is live (it links through the twin, as a novelty-skipped row). Returns the high-water
+    slot."""
     N = nbr.shape[0]
     B = new_emb.shape[0]
     M = n_metric
@@ -96,6 +100,24 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
         dmin = INF
         tmin = -1
         fs = forced[b]
+        dr = dup_ref[b]
+        if dr != -1 and fs < 0:
+            t = -1
+            if dr >= 0:
+                if live[dr] and slot_row[dr] < 0:  # still the vertex it duplicates (not replaced in this batch)
+                    t = dr
+            else:
+                bb = -2 - dr
+                q = out[bb]
+                if q >= 0 and live[q] and slot_row[q] == bb:
+                    t = q
+                elif q < 0 and alias[bb] >= 0 and live[alias[bb]]:
+                    t = alias[bb]
+            if t >= 0:
+                _alias_row(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, table,
+                           vert_action, new_action, prev_ref, dmat, dbat, use_pre, exact_l2, out, slot_row, alias, x,
+                           b, t, M, K, link_traj)
+                continue
         full = True
         if use_top:
             valid = 0
@@ -159,13 +181,10 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
             for c in range(nc):
                 cand_d[c] = np.sqrt(cand_d[c])
         if novelty_r > 0.0 and dmin < novelty_r:
-            # a duplicate: not stored, but the experience still links through the vertex it duplicates, so
-            # that trajectories keep their edges (prev -> duplicate here, duplicate -> next at the next row)
-            alias[b] = tmin
-            if link_traj and K > M:
-                _link_trajectory(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, table,
-                                 vert_action, new_action, prev_ref, dmat, dbat, use_pre, exact_l2, out, slot_row,
-                                 alias, x, b, tmin, M, K)
+            # a duplicate: not stored, but the experience still links through the vertex it duplicates
+            _alias_row(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, table, vert_action,
+                       new_action, prev_ref, dmat, dbat, use_pre, exact_l2, out, slot_row, alias, x, b, tmin, M, K,
+                       link_traj)
             continue
         # ---- choose the slot
         s = -1
@@ -229,15 +248,28 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
         if link_traj and K > M:
             _link_trajectory(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, table,
                              vert_action, new_action, prev_ref, dmat, dbat, use_pre, exact_l2, out, slot_row, alias,
-                             x, b, s, M, K)
+                             x, b, s, M, K, link_traj)
     return hiwater
 
 
 @njit(cache=True, nogil=True)
+def _alias_row(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, table, vert_action,
+               new_action, prev_ref, dmat, dbat, use_pre, exact_l2, out, slot_row, alias, x, b, t, M, K, link_traj):
+    """Batch row ``b`` is not stored: it duplicates live vertex ``t``, through which its experience still links, so
+    that trajectories keep their edges (prev -> t here, t -> next at the next row)."""
+    alias[b] = t
+    if link_traj and K > M:
+        _link_trajectory(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, table, vert_action,
+                         new_action, prev_ref, dmat, dbat, use_pre, exact_l2, out, slot_row, alias, x, b, t, M, K,
+                         link_traj)
+
+
+@njit(cache=True, nogil=True)
 def _link_trajectory(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, table, vert_action,
-                     new_action, prev_ref, dmat, dbat, use_pre, exact_l2, out, slot_row, alias, x, b, s, M, K):
+                     new_action, prev_ref, dmat, dbat, use_pre, exact_l2, out, slot_row, alias, x, b, s, M, K, mode):
     """The trajectory edge prev -> s of batch row ``b`` (``s``: its slot, or the vertex it duplicates), carrying
-    the previous step's action; a previous row that was a duplicate links through its ``alias``."""
+    the previous step's action; a previous row that was a duplicate links through its ``alias``. ``mode`` 2 also
+    proposes the reverse s -> prev (no action; an existing s -> prev keeps its own)."""
     pr = prev_ref[b]
     pv = -1
     d = 0.0
@@ -266,6 +298,8 @@ def _link_trajectory(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, 
             d = _l2(x, table, pv)
     if pv >= 0:
         _add_edge(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, pv, s, d, a, 1, M, K)
+        if mode == 2:
+            _add_edge(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, s, pv, d, -1, 1, M, K)
 
 
 @njit(cache=True, nogil=True)

@@ -10,6 +10,8 @@ env:
 eval:
   max_steps: 300    # evaluation episodes
 graph:
+  capacity: 2000    # every view of the sub-area (1,664 at max_views 1500): with 1500 slots density eviction removed
+                    # views from the middle of streets, and only 38% of the evaluation pairs stayed connected
   skip_duplicates: true  # views are discrete: a view already in the graph (the same observation, byte for byte)
                          # is not stored again, it links through its twin (merging by an embedding radius, as
                          # the novelty writer does, merged distinct views while the metric was untrained)

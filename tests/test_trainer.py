@@ -140,6 +140,8 @@ def test_bad_config_and_checkpoints(tmp_path):
         load_config({"collector": {"total_frames": 1000}})
     with pytest.raises(ValueError, match="graph.r_min"):
         load_config({"graph": {"r_min": 2.0, "r_max": 1.0}})
+    with pytest.raises(ValueError, match="graph.skip_duplicates=true is a density-writer option"):
+        load_config({"graph": {"writer": "novelty", "r_min": 0.1, "skip_duplicates": True}})
     with pytest.raises(FileNotFoundError, match="no checkpoint to resume from"):
         UVPNTrainer(tiny(tmp_path / "empty", resume=True))
 

@@ -449,8 +449,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
                 "num_masks": self.num_masks, "density_p": self.density_p, "density_eps": self.density_eps,
                 "edge_version": self.edge_version, "r_min": self.r_min, "r_max": self.r_max,
                 "next_vid": self._next_vid, "pruned_events": self.pruned_events,
-                "restored_events": self.restored_events, "persistent_pruning": self.persistent_pruning,
-                "reverse_trajectory": self.reverse_trajectory}
+                "restored_events": self.restored_events, "persistent_pruning": self.persistent_pruning}
 
     def _load_records(self, meta, records) -> None:
         self.records.load_tensor(records)

@@ -78,7 +78,8 @@ def make_plan_following(cfg: Any, planner: GraphPlanner, low_level, *, num_envs:
     p = as_config(cfg, PlannerConfig)
     kwargs = dict(fail_steps=p.fail_steps, reach_radius=p.reach_radius, horizon=p.horizon, stall_steps=p.stall_steps,
                   prune=p.prune, prune_radius=p.prune_radius, evict_after=p.evict_after, soft_prune=p.soft_prune,
-                  prune_abandoned=p.prune_abandoned, cache_plans=p.cache_plans, mark_visited=p.mark_visited, target_rest_dims=tuple(p.target_rest_dims))
+                  prune_abandoned=p.prune_abandoned, cache_plans=p.cache_plans, mark_visited=p.mark_visited,
+                  target_rest_dims=tuple(p.target_rest_dims))
     unknown = sorted(set(overrides) - set(kwargs))
     if unknown:
         raise ValueError(f"unknown plan-following arguments {unknown}; expected some of {sorted(kwargs)}")

@@ -89,6 +89,9 @@ class GraphConfig:
     def __post_init__(self) -> None:
         self.writer = WriterKind.parse(self.writer, "graph.writer")
         check(self.capacity >= 1, f"graph.capacity must be >= 1, got {self.capacity}")
+        check(not (self.skip_duplicates and self.writer is WriterKind.novelty),
+              "graph.skip_duplicates=true is a density-writer option; graph.writer=novelty skips rows within graph.r_min "
+              "instead (use graph.writer=density)")
         check(self.r_max >= 0, f"graph.r_max must be >= 0, got {self.r_max}")
         check(0 <= self.r_min <= self.r_max, f"graph.r_min must be in [0, r_max={self.r_max}], got {self.r_min}")
         check(self.max_degree >= 1, f"graph.max_degree must be >= 1, got {self.max_degree}")

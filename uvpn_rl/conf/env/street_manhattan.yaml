@@ -13,7 +13,7 @@ graph:
                          # is not stored again, it links through its twin (merging by an embedding radius, as
                          # the novelty writer does, merged distinct views while the metric was untrained)
   r_max: 1.2        # metric edges within 1.2 moves: the local metric puts one move at 1.0 and far-apart views
-                    # that look alike at 1.1-1.5 (wormholes; the default 1.5 let 10-20 of them in, r 0.77 -> 0.93)
+                    # that look alike at 1.1-1.5 (wormholes; the default 1.5 let 16-22 in, r 0.77 -> 0.93)
   fail_threshold: 3 # a pair is blocked for good after 3 failed traversals (one failure is often the low level's)
   trajectory_degree: 8  # one trajectory slot per heading: an intersection keeps every street the agent walked
   reverse_trajectory: true  # a street walked one way is proposed the other way too (pruned if it fails): the

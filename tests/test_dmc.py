@@ -285,3 +285,30 @@ def test_plan_follower_targets_at_rest():
         t = seen["target"][0]
         torch.testing.assert_close(t[:2], obs[2, :2])
         assert bool((t[2:] != 0).any()) is expect_vel
+
+
+def test_collected_dmc_steps_become_trajectory_edges():
+    """dm-control emits ``step_count`` (0 at reset), so the states a collector stores in the graph are linked along
+    their episode by trajectory edges carrying the action taken, as on the Maze."""
+    from torchrl.collectors import Collector
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+    from uvpn_rl.graph import DensityEvictionWriter, EpisodicMemoryGraph, GoalPairSampler
+    from uvpn_rl.trainers.memory import Memory
+
+    env = make_dmc_env("point_mass", max_steps=12, action_repeat=8, seed=0)
+    collector = Collector(env, env.rand_action, frames_per_batch=30, total_frames=30)
+    batch = next(iter(collector))
+    collector.shutdown()
+    assert torch.equal(batch["next", "step_count"], batch["step_count"] + 1)
+    graph = EpisodicMemoryGraph(64, max_degree=4, r_max=0.0, num_masks=1)  # r_max 0: no metric edges at all
+    memory = Memory(TensorDictReplayBuffer(storage=graph, writer=DensityEvictionWriter()),
+                    TensorDictReplayBuffer(storage=LazyTensorStorage(64)), GoalPairSampler(return_path=True))
+    memory.store(batch, lambda o: o[..., :2] * 100.0)
+    src, dst, _, act = graph.edge_list(kind="trajectory")
+    # 30 frames in episodes of 12 steps: 12 + 12 + 6 states, 11 + 11 + 5 walked transitions
+    assert src.numel() == 27
+    obs = graph.vertex_data("observation", torch.arange(graph.num_vertices))
+    for u, v, a in zip(src.tolist(), dst.tolist(), act.tolist()):
+        row = int(torch.nonzero((batch["observation"] == obs[u]).all(-1))[0])
+        assert torch.equal(batch["next", "observation"][row], obs[v]) and batch["action"][row].item() == a

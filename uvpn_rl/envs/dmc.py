@@ -210,6 +210,9 @@ class GoalDMControlEnv(EnvBase):
         * ``"position"`` / ``"goal_position"`` float32 ``[2]``: point-mass xy or reacher fingertip xy
           (ground truth for evaluation).
         * ``"success"`` bool ``[1]``: ``||position - goal_position|| < success_radius``.
+        * ``"step_count"`` int64 ``[1]``: env steps since the reset (0 at reset), as the Maze's: with TorchRL's
+          ``("collector", "traj_ids")`` it tells the graph which stored states follow each other (its trajectory
+          edges).
         * ``"reward"`` float32 ``[1]`` = ``success - 1``; ``"terminated"`` = success after a step;
           ``"truncated"`` after ``max_steps`` steps; ``"done"`` = either (always False at reset).
 
@@ -300,6 +303,7 @@ class GoalDMControlEnv(EnvBase):
         obs["position"] = Unbounded(shape=(2,), dtype=torch.float32, device=dev)
         obs["goal_position"] = Unbounded(shape=(2,), dtype=torch.float32, device=dev)
         obs["success"] = Categorical(2, shape=(1,), dtype=torch.bool, device=dev)
+        obs["step_count"] = Bounded(0, self.max_steps, shape=(1,), dtype=torch.int64, device=dev)
         self.observation_spec = Composite(obs, shape=())
         if self.discrete:
             self.action_spec = Categorical(len(self.action_table), shape=(), dtype=torch.int64, device=dev)
@@ -352,6 +356,7 @@ class GoalDMControlEnv(EnvBase):
         for k, v in self._goal_td.items():
             out[k] = v.clone()
         out["success"] = torch.tensor([success], device=dev)
+        out["step_count"] = torch.tensor([self._t], dtype=torch.int64, device=dev)
         return out
 
     def _request(self, tensordict: TensorDictBase | None, kwargs: dict, key: str):

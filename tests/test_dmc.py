@@ -312,3 +312,7 @@ def test_collected_dmc_steps_become_trajectory_edges():
     for u, v, a in zip(src.tolist(), dst.tolist(), act.tolist()):
         row = int(torch.nonzero((batch["observation"] == obs[u]).all(-1))[0])
         assert torch.equal(batch["next", "observation"][row], obs[v]) and batch["action"][row].item() == a
+    # a batch that cannot say which states follow each other is stored, with a warning naming the missing key
+    with pytest.warns(UserWarning, match=r"no 'step_count': its rows enter the graph without trajectory edges"):
+        memory.store(batch.exclude("step_count"), lambda o: o[..., :2] * 100.0)
+    assert graph.num_vertices == 60 and graph.num_edges(kind="trajectory") == 27

@@ -13,6 +13,7 @@ its writer restarts at the checkpoint's cursor and overwrites those rows in orde
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Callable
 
@@ -106,6 +107,7 @@ class Memory:
         self.obs_key, self.goal_key = observation_key, goal_key
         self.insert_per_iteration = int(insert_per_iteration)
         self.embed_batch_size = int(embed_batch_size)
+        self._warned_no_trajectory = False
         # observations at both ends of failed traversals (negatives for the local metric), a FIFO ring
         self.failures = failures if failures is not None else TensorDictReplayBuffer(
             storage=LazyTensorStorage(int(failure_capacity)))
@@ -171,6 +173,13 @@ class Memory:
         if "position" in rows.keys():
             vertices["position"] = rows["position"]
         max_episode = -1
+        if (episode is None or step is None) and self.graph.trajectory_edges and not self._warned_no_trajectory:
+            self._warned_no_trajectory = True
+            missing = [k for k, v in ((("collector", "traj_ids"), episode), ("step_count", step)) if v is None]
+            warnings.warn(f"the collected batch has no {' or '.join(map(repr, missing))}: its rows enter the graph "
+                          f"without trajectory edges (only the learned metric links them); collect with a TorchRL "
+                          f"collector and an env that writes 'step_count' (e.g. TransformedEnv(env, StepCounter()))",
+                          stacklevel=2)
         if episode is not None and step is not None:
             vertices["episode"] = episode.reshape(-1).long() + episode_offset
             vertices["step"] = step.reshape(-1).long()

@@ -5,3 +5,5 @@ env:
   obs_mode: pixels
 graph:
   skip_duplicates: true  # frames repeat: see maze_c_pixels
+algo:
+  failure_coef: 0.0  # see maze_c_pixels

@@ -28,7 +28,8 @@ def test_non_finite_observations_are_rejected_and_nothing_is_lost(tmp_path):
     memory, embed = trainer.parts.memory, trainer.parts.nets.metric.embed
     env = make_env(trainer.cfg.env, seed=0)
     batch = env.rollout(10, break_when_any_done=False)  # [4 envs, 10 steps]
-    memory.store(batch, embed)
+    with pytest.warns(UserWarning, match=r"no \('collector', 'traj_ids'\)"):  # a rollout, not a collector's batch
+        memory.store(batch, embed)
     before = (len(memory.replay), memory.graph.num_vertices, memory.graph.state_dict()["graph"])
     bad = batch.clone()
     bad["next", "observation"][2, 3, 0] = float("nan")

@@ -173,7 +173,8 @@ class Memory:
         if "position" in rows.keys():
             vertices["position"] = rows["position"]
         max_episode = -1
-        if (episode is None or step is None) and self.graph.trajectory_edges and not self._warned_no_trajectory:
+        links = self.graph.trajectory_edges and self.graph.trajectory_degree > 0  # the graph would link them
+        if (episode is None or step is None) and links and not self._warned_no_trajectory:
             self._warned_no_trajectory = True
             missing = [k for k, v in ((("collector", "traj_ids"), episode), ("step_count", step)) if v is None]
             warnings.warn(f"the collected batch has no {' or '.join(map(repr, missing))}: its rows enter the graph "

@@ -8,7 +8,7 @@ graph:
   #                        graph (253 distinct frames in 1500 vertices, no pair reachable; with this: all reachable)
 algo:
   failure_coef: 0.0  # failed traversals are pruned but not pushed apart by the local metric: on pixels the reach test
-  #                    rarely fires (vertices a third of a move apart, a noisy metric), so most failures are real
+  #                    rarely fires (nearest vertices 0.28 moves apart, a noisy metric), so most failures are real
   #                    neighbours (468 of 722 stored failures under 1.5 moves apart), and pushing them apart let the
   #                    one-move pairs drift to 1.23 and 1,283 metric edges span over 3 moves. Without: 0.88, 639 edges,
   #                    value r 0.70 against 0.66, success_planner still 0.00 (README, pixels)

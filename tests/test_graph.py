@@ -11,6 +11,7 @@ from tensordict import TensorDict
 from torchrl.data import ReplayBuffer, TensorDictReplayBuffer
 
 from uvpn_rl.graph import DensityEvictionWriter, EpisodicMemoryGraph, GoalPairSampler, NoveltyWriter
+from uvpn_rl.graph.invariants import check_invariants as check_invariants_msgs
 
 D = 4
 logging.getLogger("torchrl").setLevel(logging.WARNING)
@@ -305,6 +306,36 @@ def test_reverse_trajectory_proposes_the_way_back_and_keeps_walked_actions():
         edges[rev] = set(zip(src.tolist(), dst.tolist(), act.tolist()))
     assert edges[False] == {(a, b, 1), (b, c, 2), (c, b, 3)}
     assert edges[True] == {(a, b, 1), (b, c, 2), (c, b, 3), (b, a, -1)}  # walked c -> b keeps its action
+
+
+def test_trajectory_weight_is_the_step_cost_through_insertion_and_rebuilds():
+    """``trajectory_weight`` weighs every trajectory edge (and its reverse proposal) at that step cost, whatever the
+    embeddings say, at insertion and after a rebuild with new embeddings; metric edges keep the metric; bad values
+    raise naming the value."""
+    rng = np.random.default_rng(3)
+    pts = torch.from_numpy(np.cumsum(rng.normal(0, 0.2, (12, D)), 0).astype(np.float32))
+    walk = TensorDict(embedding=pts, observation=pts, episode=torch.zeros(12, dtype=torch.long), step=torch.arange(12),
+                      action=torch.arange(12) % 4, batch_size=[12])
+    rb = make_rb(20, r_max=0.6, reverse_trajectory=True, trajectory_weight=1.0)
+    rb.extend(walk)
+    g = rb.storage
+    _, _, w, _ = g.edge_list(kind="trajectory")
+    assert len(w) == 2 * 11 and torch.all(w == 1.0)
+    s, d, wm, _ = g.edge_list(kind="metric")
+    emb = g.vertex_data("embedding")
+    assert len(wm) and torch.allclose(wm.float(), (emb[s] - emb[d]).norm(dim=-1), atol=1e-5)
+    g.rebuild_metric_edges(emb * 3.0)
+    assert torch.all(g.edge_list(kind="trajectory")[2] == 1.0)
+    one_way = make_rb(20, r_max=0.6, trajectory_weight=1.0)  # (the checker takes trajectory edges as walked steps)
+    one_way.extend(walk)
+    one_way.storage.rebuild_metric_edges(emb * 3.0)
+    assert check_invariants_msgs(one_way.storage, weights_match_embeddings=True) == []
+    plain = make_rb(20, r_max=0.6)
+    plain.extend(walk)
+    assert not torch.all(plain.storage.edge_list(kind="trajectory")[2] == 1.0)  # default: the metric
+    for bad in (0.0, -1.0, float("inf"), True):
+        with pytest.raises(ValueError, match=f"trajectory_weight must be None or a finite number > 0, got {bad!r}"):
+            EpisodicMemoryGraph(8, trajectory_weight=bad)
 
 
 def test_duplicates_compared_on_the_observation_survive_embedding_noise():

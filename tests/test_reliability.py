@@ -14,6 +14,7 @@ from uvpn_rl.trainers import UVPNTrainer, load_config
     ({"threads": -1}, r"threads must be >= 0 .*got -1"),
     ({"collector": {"frames_per_batch": 401}}, r"frames_per_batch=401 .*not a multiple of env.num_envs=4"),
     ({"checkpoint_keep": 0}, r"checkpoint_keep must be >= 1, got 0"),
+    ({"graph": {"trajectory_weight": 0.0}}, r"graph.trajectory_weight must be null or a finite number > 0, got 0.0"),
     ({"env": {"kind": "dmc", "domain": "point_mass", "num_envs": 1}, "eval": {"max_steps": 3}},
      r"dm-control pairs need between 5 and 3 env steps"),
 ])

@@ -33,8 +33,9 @@ list when all hold). What it checks, for a graph of ``N`` slots, ``M = max_degre
   (``fail_threshold == 1``, ``persistent_pruning``) it has no metric edge at all.
 
 Options for callers that know more about the graph's history: ``weights_match_embeddings`` (metric and
-trajectory weights equal the L2 distance of the stored embeddings: true for the ``"l2"`` metric unless
-``update_embeddings`` ran without a rebuild since) and ``blocked_any_kind`` (a blocked pair has no usable edge
+trajectory weights equal the L2 distance of the stored embeddings, trajectory weights the graph's
+``trajectory_weight`` where that is set: true for the ``"l2"`` metric unless ``update_embeddings`` ran without a
+rebuild since) and ``blocked_any_kind`` (a blocked pair has no usable edge
 of any kind: true unless ``add_edges`` added one after the failure).
 """
 
@@ -106,7 +107,7 @@ def _hit(out, outx, code, u, k, v, x):
 @njit(cache=True, nogil=True)
 def _scan(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, free_stack, free_top, in_stack,
           vert_action, episode, step, vid, next_vid, n_metric, r_min, r_max, fail_threshold, emb, check_w, w_rtol,
-          out, outx):
+          traj_w, out, outx):
     """Every per-slot invariant in one pass; ``out[code] = [count, u, k, v]`` of the first violation."""
     N = nbr.shape[0]
     K = nbr.shape[1]
@@ -171,11 +172,14 @@ def _scan(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, li
                 if act[u, k] != vert_action[u]:
                     _hit(out, outx, 52, u, k, act[u, k], 0.0)
             if check_w and kd <= 1:
-                s = 0.0
-                for j in range(emb.shape[1]):
-                    d = np.float64(emb[u, j]) - np.float64(emb[v, j])
-                    s += d * d
-                d = np.sqrt(s)
+                if kd == 1 and traj_w >= 0:  # trajectory edges at the graph's constant trajectory_weight
+                    d = traj_w
+                else:
+                    s = 0.0
+                    for j in range(emb.shape[1]):
+                        d = np.float64(emb[u, j]) - np.float64(emb[v, j])
+                        s += d * d
+                    d = np.sqrt(s)
                 if not (abs(w - d) <= w_rtol * max(d, 1e-12)):
                     _hit(out, outx, 61, u, k, v, w - d)
     # reverse links
@@ -303,7 +307,8 @@ def check_invariants(graph, *, after_rebuild: bool = False, weights_match_embedd
         after_rebuild: the last edge change was ``rebuild_metric_edges``: in hard mode a blocked pair then has
             no metric edge at all (not even a disabled one).
         weights_match_embeddings: also check that metric / trajectory weights equal the L2 distance of the
-            stored embeddings (relative tolerance ``weight_rtol``).
+            stored embeddings (trajectory weights: ``graph.trajectory_weight`` where set; relative tolerance
+            ``weight_rtol``).
         blocked_any_kind: a blocked pair has no usable edge of any kind (not only metric).
         density_rtol: relative tolerance of the density comparison (0: bit for bit).
     """
@@ -346,7 +351,8 @@ def check_invariants(graph, *, after_rebuild: bool = False, weights_match_embedd
     _scan(nbr, wgt, a["act"], a["kind"], a["fail"], dis, a["visited"], a["in_head"], a["in_next"], a["in_prev"],
           live, a["free_stack"], a["free_top"], a["in_stack"], a["vert_action"], a["episode"], a["step"], a["vid"],
           int(graph._next_vid), M, float(graph.r_min), float(graph.r_max), int(graph.fail_threshold), emb, check_w,
-          float(weight_rtol), out, outx)
+          float(weight_rtol), -1.0 if getattr(graph, "trajectory_weight", None) is None else float(graph.trajectory_weight),
+          out, outx)
     for code, msg in _MESSAGES.items():
         if out[code, 0]:
             bad(f"{int(out[code, 0])} " + msg.format(u=int(out[code, 1]), k=int(out[code, 2]),

@@ -74,13 +74,18 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         reverse_trajectory: each trajectory edge ``u -> v`` also proposes ``v -> u`` (trajectory kind, no action;
             one already walked keeps its action), pruned like any edge if the agent fails it: for worlds whose moves
             can mostly be undone (streets), where one walk along a street then links both ways.
+        trajectory_weight: ``None`` (default): a trajectory edge weighs the local-metric distance between its ends,
+            like a metric edge (recomputed at every rebuild). A number: every trajectory edge (and its reverse
+            proposal) weighs that, the known cost of the one env step it records, in local-metric units (1.0 for a
+            metric fit to step counts): plans along walked steps then add exact step counts, not the metric's errors.
+            Edges of ``add_edges`` keep the weight given there.
     """
 
     def __init__(self, capacity: int, *, max_degree: int = 16, trajectory_degree: int = 2, r_max: float = math.inf,
                  r_min: float = 0.0, metric: str | Callable = "l2", embedding_key="embedding", episode_key="episode",
                  step_key="step", action_key="action", trajectory_edges: bool = True, fail_threshold: int = 1,
                  num_masks: int = 1, density_p: float = 2.0, density_eps: float = 1e-6, persistent_pruning: bool = True,
-                 reverse_trajectory: bool = False, device="cpu"):
+                 reverse_trajectory: bool = False, trajectory_weight: float | None = None, device="cpu"):
         if isinstance(capacity, bool) or not isinstance(capacity, (int, np.integer)) or capacity <= 0:
             raise ValueError(f"capacity must be a positive int, got {capacity!r}")
         for name, v in (("max_degree", max_degree), ("num_masks", num_masks), ("fail_threshold", fail_threshold)):
@@ -96,6 +101,9 @@ class EpisodicMemoryGraph(LazyTensorStorage):
             raise ValueError(f"r_min={r_min!r} > r_max={r_max!r}")
         if not (metric == "l2" or callable(metric)):
             raise ValueError(f"metric must be 'l2' or a callable, got {metric!r}")
+        if trajectory_weight is not None and (isinstance(trajectory_weight, bool) or not isinstance(
+                trajectory_weight, (int, float, np.integer, np.floating)) or not 0 < float(trajectory_weight) < math.inf):
+            raise ValueError(f"trajectory_weight must be None or a finite number > 0, got {trajectory_weight!r}")
         if torch.device(device).type != "cpu":
             raise ValueError(f"EpisodicMemoryGraph keeps its edges on the CPU; device must be 'cpu', got {device!r}")
         super().__init__(int(capacity), device=device)
@@ -108,6 +116,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
             embedding_key, episode_key, step_key, action_key)
         self.trajectory_edges = bool(trajectory_edges)
         self.reverse_trajectory = bool(reverse_trajectory)
+        self.trajectory_weight = None if trajectory_weight is None else float(trajectory_weight)
         self.fail_threshold = int(fail_threshold)
         self.num_masks = int(num_masks)
         self._set_p(density_p)
@@ -119,6 +128,14 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         self._alloc()
 
     # ------------------------------------------------------------------------------------------------ internals
+    def _fix_trajectory_weights(self) -> None:
+        """Every trajectory edge at :attr:`trajectory_weight` (when set): the kernels weigh new ones by the metric."""
+        if self.trajectory_weight is None or not self.trajectory_degree:
+            return
+        M = self.max_degree
+        nb, kd, w = self._arrays["nbr"][:, M:], self._arrays["kind"][:, M:], self._arrays["wgt"][:, M:]
+        w[(nb >= 0) & (kd == KIND_TRAJECTORY)] = self.trajectory_weight
+
     def _set_p(self, p):
         p = float(p)
         if not math.isfinite(p) or p <= 0:
@@ -360,6 +377,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
                             new, new_action, forced, prev, dmat, dbat, use_pre, self.metric == "l2",
                             self.r_min, self.r_max, float(novelty_r), bool(evict), traj_mode, out, evicted,
                             topi, topd, bool(use_top), dup)
+        self._fix_trajectory_weights()
         ok = out >= 0
         rows = np.nonzero(ok)[0]
         if rows.size:
@@ -1019,7 +1037,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
                    live.numpy().astype(np.int64), idx_all, d_all, ref.numpy(), self.metric == "l2",
                    self.r_min, self.r_max)
         self._enforce_records()
-        if self.trajectory_degree:
+        if self.trajectory_degree and self.trajectory_weight is None:
             if self.metric == "l2":
                 K.reweigh_trajectory(a["nbr"], a["wgt"], a["kind"], ref.numpy(), M, M + self.trajectory_degree)
             else:
@@ -1029,6 +1047,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
                     x, y = ref[torch.from_numpy(u)], ref[torch.from_numpy(nb[u, k])]
                     w = torch.stack([self._distances(x[q:q + 1], y[q:q + 1])[0, 0] for q in range(u.size)])
                     a["wgt"][u, k + M] = w.double().numpy()
+        self._fix_trajectory_weights()
         self._bump_edges()
 
     def path_edge_weights(self, path) -> np.ndarray:

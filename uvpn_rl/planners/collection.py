@@ -53,7 +53,8 @@ class GraphMirror(nn.Module):
         self.register_buffer("version", torch.zeros((), dtype=torch.int64))
         self.graph_kwargs = dict(capacity=graph.capacity, max_degree=graph.max_degree,
                                  trajectory_degree=graph.trajectory_degree, r_min=graph.r_min, r_max=graph.r_max,
-                                 fail_threshold=graph.fail_threshold, embedding_key=graph.embedding_key)
+                                 fail_threshold=graph.fail_threshold, embedding_key=graph.embedding_key,
+                                 trajectory_weight=graph.trajectory_weight)
 
     @torch.no_grad()
     def capture(self, graph: EpisodicMemoryGraph) -> None:

@@ -80,6 +80,9 @@ class GraphConfig:
     trajectory_degree: int = 2  # reserved slots for trajectory edges (carry the action taken)
     reverse_trajectory: bool = False  # each walked u -> v also proposes v -> u (pruned if it fails): worlds whose
     #   moves can mostly be undone (streets: one walk along a street links it both ways)
+    trajectory_weight: Optional[float] = None  # weight of every trajectory edge: null = the local metric between its
+    #   ends (as a metric edge); a number = that cost of the one env step it records, in local-metric units (1.0:
+    #   the regression metric is fit to step counts), so plans along walked steps add exact step counts
     fail_threshold: int = 1  # soft pruning: failures before an edge is disabled
     min_target_distance: float = 0.0  # value distillation: drop pairs closer than this (let the graph supervise)
     insert_per_iteration: int = 4000  # at most this many new transitions are offered to the graph per iteration
@@ -97,6 +100,8 @@ class GraphConfig:
         check(self.max_degree >= 1, f"graph.max_degree must be >= 1, got {self.max_degree}")
         check(self.trajectory_degree >= 0, f"graph.trajectory_degree must be >= 0, got {self.trajectory_degree}")
         check(self.fail_threshold >= 1, f"graph.fail_threshold must be >= 1, got {self.fail_threshold}")
+        check(self.trajectory_weight is None or 0 < self.trajectory_weight < float("inf"),
+              f"graph.trajectory_weight must be null or a finite number > 0, got {self.trajectory_weight}")
         check(self.insert_per_iteration >= 1,
               f"graph.insert_per_iteration must be >= 1, got {self.insert_per_iteration}")
         check(self.embed_batch_size >= 1, f"graph.embed_batch_size must be >= 1, got {self.embed_batch_size}")

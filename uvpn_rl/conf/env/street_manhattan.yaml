@@ -18,6 +18,8 @@ graph:
   trajectory_degree: 8  # one trajectory slot per heading: an intersection keeps every street the agent walked
   reverse_trajectory: true  # a street walked one way is proposed the other way too (pruned if it fails): the
                             # graph missed true adjacencies walked only once and planned long detours
+  trajectory_weight: 1.0  # a walked move weighs one step (its known cost), not the local metric's estimate of it:
+                         # plans along walked streets add exact move counts
 planner:
   evict_after: 0    # streets do not move: a view the agent failed to reach stays in the memory
   stall_steps: 0    # off: after another row's prune the plan is longer and 'no shorter plan in 6 steps' fires on

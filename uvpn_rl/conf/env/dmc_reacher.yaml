@@ -14,6 +14,8 @@ graph:
   capacity: 3000     # the state is 4-D (joint angles and velocities)
   r_max: 3.0         # metric edges up to 3 env steps long
   fail_threshold: 3  # a pair is blocked for good after 3 failed traversals
+  trajectory_weight: 1.0  # a walked step weighs one step (its known cost), not the local metric's estimate of it:
+  #                         planner 0.74 / 0.68 -> 0.92 / 0.86 on seeds 0 / 1 (README, dm-control)
 # planner: the defaults (the inverse model toward the next vertex, fail after 4 steps, stall rule, eviction). Measured
 # on one trained reacher run (README): the UVPN head as low level with far subgoals, as on point_mass, reached 0.10;
 # the defaults 0.78

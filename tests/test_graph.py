@@ -333,6 +333,13 @@ def test_trajectory_weight_is_the_step_cost_through_insertion_and_rebuilds():
     plain = make_rb(20, r_max=0.6)
     plain.extend(walk)
     assert not torch.all(plain.storage.edge_list(kind="trajectory")[2] == 1.0)  # default: the metric
+    loaded = EpisodicMemoryGraph(20, max_degree=5, r_max=0.6, trajectory_weight=1.0)
+    loaded.load_state_dict(plain.storage.state_dict())  # saved at the metric's weights: loading applies the option
+    assert torch.all(loaded.edge_list(kind="trajectory")[2] == 1.0)
+    loaded.add_edges([0], [5], [0.3], kind="trajectory")
+    assert torch.all(loaded.edge_list(kind="trajectory")[2] == 1.0)
+    with pytest.warns(UserWarning, match="saved with trajectory_weight=1.0 into one built with trajectory_weight=None"):
+        EpisodicMemoryGraph(20, max_degree=5, r_max=0.6).load_state_dict(loaded.state_dict())
     for bad in (0.0, -1.0, float("inf"), True):
         with pytest.raises(ValueError, match=f"trajectory_weight must be None or a finite number > 0, got {bad!r}"):
             EpisodicMemoryGraph(8, trajectory_weight=bad)

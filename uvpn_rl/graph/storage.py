@@ -78,7 +78,8 @@ class EpisodicMemoryGraph(LazyTensorStorage):
             like a metric edge (recomputed at every rebuild). A number: every trajectory edge (and its reverse
             proposal) weighs that, the known cost of the one env step it records, in local-metric units (1.0 for a
             metric fit to step counts): plans along walked steps then add exact step counts, not the metric's errors.
-            Edges of ``add_edges`` keep the weight given there.
+            ``add_edges(kind="trajectory")`` and loaded graphs get it too; ``kind="user"`` edges keep their weight.
+            With equal weights, a vertex whose trajectory slots are full keeps its first walked edges.
     """
 
     def __init__(self, capacity: int, *, max_degree: int = 16, trajectory_degree: int = 2, r_max: float = math.inf,
@@ -129,7 +130,8 @@ class EpisodicMemoryGraph(LazyTensorStorage):
 
     # ------------------------------------------------------------------------------------------------ internals
     def _fix_trajectory_weights(self) -> None:
-        """Every trajectory edge at :attr:`trajectory_weight` (when set): the kernels weigh new ones by the metric."""
+        """Every trajectory edge at :attr:`trajectory_weight` (when set): after a rebuild (whose kernels weigh them by
+        the metric), ``add_edges`` and a load."""
         if self.trajectory_weight is None or not self.trajectory_degree:
             return
         M = self.max_degree
@@ -375,9 +377,9 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         hi = K.insert_batch(*self._kargs(), a["live"], a["density"], self.max_degree, self.density_p,
                             self.density_eps, a["free_stack"], a["free_top"], a["in_stack"], table, a["vert_action"],
                             new, new_action, forced, prev, dmat, dbat, use_pre, self.metric == "l2",
-                            self.r_min, self.r_max, float(novelty_r), bool(evict), traj_mode, out, evicted,
+                            self.r_min, self.r_max, float(novelty_r), bool(evict), traj_mode,
+                            -1.0 if self.trajectory_weight is None else self.trajectory_weight, out, evicted,
                             topi, topd, bool(use_top), dup)
-        self._fix_trajectory_weights()
         ok = out >= 0
         rows = np.nonzero(ok)[0]
         if rows.size:
@@ -467,7 +469,8 @@ class EpisodicMemoryGraph(LazyTensorStorage):
                 "num_masks": self.num_masks, "density_p": self.density_p, "density_eps": self.density_eps,
                 "edge_version": self.edge_version, "r_min": self.r_min, "r_max": self.r_max,
                 "next_vid": self._next_vid, "pruned_events": self.pruned_events,
-                "restored_events": self.restored_events, "persistent_pruning": self.persistent_pruning}
+                "restored_events": self.restored_events, "persistent_pruning": self.persistent_pruning,
+                "trajectory_weight": self.trajectory_weight}
 
     def _load_records(self, meta, records) -> None:
         self.records.load_tensor(records)
@@ -479,6 +482,14 @@ class EpisodicMemoryGraph(LazyTensorStorage):
 
             warnings.warn(f"loading a graph saved with persistent_pruning={meta.get('persistent_pruning')} into one "
                           f"built with persistent_pruning={self.persistent_pruning}: the latter is kept")
+        saved_w = meta.get("trajectory_weight", None)
+        if saved_w is not None and self.trajectory_weight is None:
+            import warnings
+
+            warnings.warn(f"loading a graph saved with trajectory_weight={saved_w} into one built with "
+                          f"trajectory_weight={self.trajectory_weight}: its trajectory edges keep the saved weights "
+                          f"until the next rebuild_metric_edges")
+        self._fix_trajectory_weights()
         if "next_vid" not in meta:  # saved before vertex ids existed
             a = self._arrays
             a["vid"][:] = -1
@@ -833,6 +844,8 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         a = self._arrays
         stored = K.add_edges_kernel(*self._kargs(), a["density"], M, self.density_p, self.density_eps,
                                     s, d, w, a_, kinds[kind], lo, hi)
+        if kind == "trajectory":
+            self._fix_trajectory_weights()
         self._bump_edges()
         return torch.from_numpy(stored)
 
@@ -921,6 +934,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         self._len = self.capacity
         self.records = EdgeRecords()
         self._traj_index = {}
+        self._fix_trajectory_weights()
         self._bump_vertices()
         self._bump_edges()
 
@@ -1011,7 +1025,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         """Recompute every metric edge from the (optionally new) embeddings: each live vertex gets its
         ``max_degree`` nearest live vertices within ``(r_min, r_max)``. ``embeddings``: ``[num_vertices, D]``
         aligned with :meth:`live_indices`, or ``[capacity, D]``. Trajectory edge weights are recomputed with the
-        metric; user edges are kept as they are. Metric-edge failure counts and visited flags are reset, but pairs
+        metric (or set to :attr:`trajectory_weight`); user edges are kept as they are. Metric-edge failure counts and visited flags are reset, but pairs
         blocked by recorded failures (``persistent_pruning``) stay out: unlinked, or disabled in soft mode."""
         live = self.live_indices()
         if not self.initialized or live.numel() == 0:

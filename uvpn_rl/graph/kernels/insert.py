@@ -65,11 +65,12 @@ def _offer(cand, cand_d, nc, cap, d, t):
 def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, density,
                  n_metric, p, eps, free_stack, free_top, in_stack, table, vert_action,
                  new_emb, new_action, forced, prev_ref, dmat, dbat, use_pre, exact_l2,
-                 r_min, r_max, novelty_r, evict, link_traj, out, evicted, topi, topd, use_top, dup_ref):
+                 r_min, r_max, novelty_r, evict, link_traj, traj_w, out, evicted, topi, topd, use_top, dup_ref):
     """Insert ``B`` vertices one after the other (exact sequential semantics).
 
     ``link_traj``: 0 no trajectory edges, 1 prev -> row, 2 also the reverse row -> prev (a proposal, without
-    action). ``forced[b] >= 0`` writes row b at that slot (replacing its vertex); otherwise the slot is a free one, or,
+    action); ``traj_w >= 0`` is their weight (the graph's ``trajectory_weight``), else the metric distance.
+    ``forced[b] >= 0`` writes row b at that slot (replacing its vertex); otherwise the slot is a free one, or,
     when the graph is full and ``evict``, the live vertex of highest density (evicted first). ``novelty_r > 0``
     skips rows closer than it to a live vertex. ``prev_ref[b]`` is the previous step of the same episode:
     ``>= 0`` an existing slot, ``<= -2`` batch row ``-2-prev_ref``, ``-1`` none. Distances come from ``dmat``
@@ -116,7 +117,7 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
             if t >= 0:
                 _alias_row(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, table,
                            vert_action, new_action, prev_ref, dmat, dbat, use_pre, exact_l2, out, slot_row, alias, x,
-                           b, t, M, K, link_traj)
+                           b, t, M, K, link_traj, traj_w)
                 continue
         full = True
         if use_top:
@@ -184,7 +185,7 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
             # a duplicate: not stored, but the experience still links through the vertex it duplicates
             _alias_row(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, table, vert_action,
                        new_action, prev_ref, dmat, dbat, use_pre, exact_l2, out, slot_row, alias, x, b, tmin, M, K,
-                       link_traj)
+                       link_traj, traj_w)
             continue
         # ---- choose the slot
         s = -1
@@ -248,25 +249,27 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
         if link_traj and K > M:
             _link_trajectory(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, table,
                              vert_action, new_action, prev_ref, dmat, dbat, use_pre, exact_l2, out, slot_row, alias,
-                             x, b, s, M, K, link_traj)
+                             x, b, s, M, K, link_traj, traj_w)
     return hiwater
 
 
 @njit(cache=True, nogil=True)
 def _alias_row(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, table, vert_action,
-               new_action, prev_ref, dmat, dbat, use_pre, exact_l2, out, slot_row, alias, x, b, t, M, K, link_traj):
+               new_action, prev_ref, dmat, dbat, use_pre, exact_l2, out, slot_row, alias, x, b, t, M, K, link_traj,
+               traj_w):
     """Batch row ``b`` is not stored: it duplicates live vertex ``t``, through which its experience still links, so
     that trajectories keep their edges (prev -> t here, t -> next at the next row)."""
     alias[b] = t
     if link_traj and K > M:
         _link_trajectory(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, table, vert_action,
                          new_action, prev_ref, dmat, dbat, use_pre, exact_l2, out, slot_row, alias, x, b, t, M, K,
-                         link_traj)
+                         link_traj, traj_w)
 
 
 @njit(cache=True, nogil=True)
 def _link_trajectory(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, table, vert_action,
-                     new_action, prev_ref, dmat, dbat, use_pre, exact_l2, out, slot_row, alias, x, b, s, M, K, mode):
+                     new_action, prev_ref, dmat, dbat, use_pre, exact_l2, out, slot_row, alias, x, b, s, M, K, mode,
+                     traj_w):
     """The trajectory edge prev -> s of batch row ``b`` (``s``: its slot, or the vertex it duplicates), carrying
     the previous step's action; a previous row that was a duplicate links through its ``alias``. ``mode`` 2 also
     proposes the reverse s -> prev (no action; an existing s -> prev keeps its own)."""
@@ -297,6 +300,8 @@ def _link_trajectory(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, 
             a = new_action[bb]  # the action taken at that step, not the one stored with the vertex
             d = _l2(x, table, pv)
     if pv >= 0:
+        if traj_w >= 0:
+            d = traj_w
         _add_edge(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, pv, s, d, a, 1, M, K)
         if mode == 2:
             _add_edge(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, s, pv, d, -1, 1, M, K)

@@ -351,8 +351,7 @@ def check_invariants(graph, *, after_rebuild: bool = False, weights_match_embedd
     _scan(nbr, wgt, a["act"], a["kind"], a["fail"], dis, a["visited"], a["in_head"], a["in_next"], a["in_prev"],
           live, a["free_stack"], a["free_top"], a["in_stack"], a["vert_action"], a["episode"], a["step"], a["vid"],
           int(graph._next_vid), M, float(graph.r_min), float(graph.r_max), int(graph.fail_threshold), emb, check_w,
-          float(weight_rtol), -1.0 if getattr(graph, "trajectory_weight", None) is None else float(graph.trajectory_weight),
-          out, outx)
+          float(weight_rtol), -1.0 if graph.trajectory_weight is None else graph.trajectory_weight, out, outx)
     for code, msg in _MESSAGES.items():
         if out[code, 0]:
             bad(f"{int(out[code, 0])} " + msg.format(u=int(out[code, 1]), k=int(out[code, 2]),

@@ -130,8 +130,8 @@ class EpisodicMemoryGraph(LazyTensorStorage):
 
     # ------------------------------------------------------------------------------------------------ internals
     def _fix_trajectory_weights(self) -> None:
-        """Every trajectory edge at :attr:`trajectory_weight` (when set): after a rebuild (whose kernels weigh them by
-        the metric), ``add_edges`` and a load."""
+        """Every trajectory edge at :attr:`trajectory_weight` (when set), after ``add_edges`` and a load (insertion
+        sets it in the kernel; rebuilds leave trajectory slots alone)."""
         if self.trajectory_weight is None or not self.trajectory_degree:
             return
         M = self.max_degree
@@ -1025,8 +1025,9 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         """Recompute every metric edge from the (optionally new) embeddings: each live vertex gets its
         ``max_degree`` nearest live vertices within ``(r_min, r_max)``. ``embeddings``: ``[num_vertices, D]``
         aligned with :meth:`live_indices`, or ``[capacity, D]``. Trajectory edge weights are recomputed with the
-        metric (or set to :attr:`trajectory_weight`); user edges are kept as they are. Metric-edge failure counts and visited flags are reset, but pairs
-        blocked by recorded failures (``persistent_pruning``) stay out: unlinked, or disabled in soft mode."""
+        metric (kept at :attr:`trajectory_weight` where set); user edges are kept as they are. Metric-edge failure
+        counts and visited flags are reset, but pairs blocked by recorded failures (``persistent_pruning``) stay out:
+        unlinked, or disabled in soft mode."""
         live = self.live_indices()
         if not self.initialized or live.numel() == 0:
             return
@@ -1061,7 +1062,6 @@ class EpisodicMemoryGraph(LazyTensorStorage):
                     x, y = ref[torch.from_numpy(u)], ref[torch.from_numpy(nb[u, k])]
                     w = torch.stack([self._distances(x[q:q + 1], y[q:q + 1])[0, 0] for q in range(u.size)])
                     a["wgt"][u, k + M] = w.double().numpy()
-        self._fix_trajectory_weights()
         self._bump_edges()
 
     def path_edge_weights(self, path) -> np.ndarray:

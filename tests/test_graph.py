@@ -407,6 +407,29 @@ def test_sampler_targets_paths_and_cache():
         GoalPairSampler().sample(empty, 4)
 
 
+def test_sampler_distance_power_draws_pairs_by_length():
+    """distance_power a draws a pair of length d in proportion to max(d, 1)^-a (all-pairs table and few sources)."""
+    n = 30  # a chain 0 - 1 - ... - 29 of unit edges: n - d ordered pairs of length d each way
+    g = EpisodicMemoryGraph(n, r_max=0.0, trajectory_edges=False)
+    g.set(torch.arange(n), TensorDict(embedding=torch.zeros(n, 2), batch_size=[n]))
+    g.add_edges(torch.arange(n - 1), torch.arange(1, n), torch.ones(n - 1), kind="user")
+    g.add_edges(torch.arange(1, n), torch.arange(n - 1), torch.ones(n - 1), kind="user")
+    d = np.arange(1, n)
+    for apm in (2000, 0):
+        counts = {}
+        for a in (0.0, 1.0):
+            s = GoalPairSampler(distance_power=a, all_pairs_max_vertices=apm, sources_per_batch=n)
+            s._rng = torch.Generator().manual_seed(0)
+            lengths = np.concatenate([s.sample(g, 4000)[1]["target_length"].numpy() for _ in range(5)])
+            counts[a] = np.bincount(lengths.astype(int), minlength=n)[1:] / lengths.size
+        expect = {0.0: (n - d) / (n - d).sum(), 1.0: (n - d) / d / ((n - d) / d).sum()}
+        for a in (0.0, 1.0):
+            np.testing.assert_allclose(counts[a][:5], expect[a][:5], atol=0.02)
+        assert counts[1.0][:3].sum() > 2.5 * counts[0.0][:3].sum()  # short pairs much more often
+    with pytest.raises(ValueError, match="distance_power must be finite and >= 0, got -1"):
+        GoalPairSampler(distance_power=-1)
+
+
 def test_dumps_loads_and_state_dict_round_trip(tmp_path):
     rng = np.random.default_rng(6)
     rb = make_rb(30, num_masks=2, fail_threshold=2)
@@ -717,7 +740,7 @@ def test_writer_and_sampler_json_state(tmp_path):
         "_cursor": w._cursor, "_write_count": w._write_count, "p": 3.0, "r_min": 0.1}
     assert json.loads((tmp_path / "sampler.json").read_text()) == {
         "min_distance": 0.2, "sources_per_batch": 3, "all_pairs_max_vertices": 2000, "return_path": True,
-        "include_self": False}
+        "include_self": False, "distance_power": 0.0}
     w2, s2 = DensityEvictionWriter(p=3.0), GoalPairSampler()
     w2.loads(tmp_path)
     s2.loads(tmp_path)

@@ -15,6 +15,8 @@ from uvpn_rl.trainers import UVPNTrainer, load_config
     ({"collector": {"frames_per_batch": 401}}, r"frames_per_batch=401 .*not a multiple of env.num_envs=4"),
     ({"checkpoint_keep": 0}, r"checkpoint_keep must be >= 1, got 0"),
     ({"graph": {"trajectory_weight": 0.0}}, r"graph.trajectory_weight must be null or a finite number > 0, got 0.0"),
+    ({"graph": {"target_distance_power": -0.5}}, r"graph.target_distance_power must be a finite number >= 0, got -0.5"),
+    ({"algo": {"latent_p": 0.0}}, r"algo.latent_p must be a finite number > 0, got 0.0"),
     ({"env": {"kind": "dmc", "domain": "point_mass", "num_envs": 1}, "eval": {"max_steps": 3}},
      r"dm-control pairs need between 5 and 3 env steps"),
 ])

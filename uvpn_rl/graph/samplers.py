@@ -20,7 +20,11 @@ class GoalPairSampler(JsonStateMixin, Sampler):
     each; or, when the graph has at most ``all_pairs_max_vertices`` live vertices, an all-pairs table that is
     cached and refreshed when the storage's ``edge_version`` changes. Pairs are drawn uniformly among the valid
     pairs: reachable, ``goal != start`` (unless ``include_self``) and ``length >= min_distance`` (set it to the
-    local radius to let the graph, not the metric, supervise long range).
+    local radius to let the graph, not the metric, supervise long range). With ``distance_power`` ``a > 0`` a
+    pair of length ``d`` is drawn with probability proportional to ``max(d, 1) ** -a`` instead: in a 2-D map the
+    number of pairs at distance ``d`` grows about as ``d``, so ``a = 1`` draws every distance range about equally
+    often, and the short pairs that a search's heuristic must get right near its goal are not drowned by the
+    many long ones.
 
     ``sample(storage, batch_size)`` returns ``(start_index [B], info)`` with ``info`` keys ``"goal_index"``
     (int64), ``"target_length"`` (float32, sum of weights), ``"target_hops"`` (int64) and, with
@@ -32,10 +36,12 @@ class GoalPairSampler(JsonStateMixin, Sampler):
     _state_file = "sampler.json"  # dumps / loads
 
     def __init__(self, min_distance: float = 0.0, sources_per_batch: int = 8, all_pairs_max_vertices: int = 2000,
-                 return_path: bool = False, include_self: bool = False):
+                 return_path: bool = False, include_self: bool = False, distance_power: float = 0.0):
         super().__init__()
         if not math.isfinite(float(min_distance)) or float(min_distance) < 0:
             raise ValueError(f"min_distance must be finite and >= 0, got {min_distance!r}")
+        if not math.isfinite(float(distance_power)) or float(distance_power) < 0:
+            raise ValueError(f"distance_power must be finite and >= 0, got {distance_power!r}")
         if int(sources_per_batch) < 1:
             raise ValueError(f"sources_per_batch must be >= 1, got {sources_per_batch!r}")
         self.min_distance = float(min_distance)
@@ -43,6 +49,7 @@ class GoalPairSampler(JsonStateMixin, Sampler):
         self.all_pairs_max_vertices = int(all_pairs_max_vertices)
         self.return_path = bool(return_path)
         self.include_self = bool(include_self)
+        self.distance_power = float(distance_power)
         self._cache = None
         self._rng = None
 
@@ -73,6 +80,20 @@ class GoalPairSampler(JsonStateMixin, Sampler):
     def _randint(self, high, n):
         return torch.randint(high, (n,), generator=self._rng).numpy()
 
+    def _cdf(self, dist, flat):
+        """Cumulative draw weights of the valid pairs ``flat`` (None: uniform)."""
+        if self.distance_power == 0:
+            return None
+        w = np.maximum(dist.reshape(-1)[flat], 1.0) ** -self.distance_power
+        return np.cumsum(w)
+
+    def _draw(self, flat, cdf, n):
+        """``n`` positions into ``flat``: uniform, or by the cumulative weights ``cdf``."""
+        if cdf is None:
+            return self._randint(flat.size, n)
+        u = torch.rand(n, generator=self._rng, dtype=torch.float64).numpy() * cdf[-1]
+        return np.minimum(np.searchsorted(cdf, u, side="right"), flat.size - 1)
+
     def sample(self, storage, batch_size: int):
         if not isinstance(storage, EpisodicMemoryGraph):
             raise TypeError(f"GoalPairSampler needs an EpisodicMemoryGraph storage, got {type(storage).__name__}")
@@ -84,19 +105,20 @@ class GoalPairSampler(JsonStateMixin, Sampler):
             if self._cache is None or self._cache[0] != key:
                 dist, hops, par = self._tables(storage, live, live)
                 flat = self._valid(dist, np.arange(live.size))
-                self._cache = (key, live, live, dist, hops, par, flat)
-            _, src_slots, cols, dist, hops, par, flat = self._cache
+                self._cache = (key, live, live, dist, hops, par, flat, self._cdf(dist, flat))
+            _, src_slots, cols, dist, hops, par, flat, cdf = self._cache
         else:
             pick = self._randint(live.size, self.sources_per_batch)
             src_slots = live[pick]
             dist, hops, par = self._tables(storage, src_slots, live)
             flat = self._valid(dist, pick)
+            cdf = self._cdf(dist, flat)
             cols = live
         if flat.size == 0:
             raise RuntimeError("GoalPairSampler: no reachable (start, goal) pair with length >= "
                                f"{self.min_distance} in the graph")
         C = dist.shape[1]
-        pair = flat[self._randint(flat.size, int(batch_size))]
+        pair = flat[self._draw(flat, cdf, int(batch_size))]
         rows, gcol = pair // C, pair % C
         info = {
             "goal_index": torch.from_numpy(cols[gcol]),
@@ -117,7 +139,7 @@ class GoalPairSampler(JsonStateMixin, Sampler):
     def state_dict(self):
         return {"min_distance": self.min_distance, "sources_per_batch": self.sources_per_batch,
                 "all_pairs_max_vertices": self.all_pairs_max_vertices, "return_path": self.return_path,
-                "include_self": self.include_self}
+                "include_self": self.include_self, "distance_power": self.distance_power}
 
     def load_state_dict(self, state_dict):
         for k, v in state_dict.items():
@@ -126,4 +148,5 @@ class GoalPairSampler(JsonStateMixin, Sampler):
 
     def __repr__(self):
         return (f"{type(self).__name__}(min_distance={self.min_distance}, sources_per_batch="
-                f"{self.sources_per_batch}, all_pairs_max_vertices={self.all_pairs_max_vertices})")
+                f"{self.sources_per_batch}, all_pairs_max_vertices={self.all_pairs_max_vertices}, "
+                f"distance_power={self.distance_power})")

@@ -16,6 +16,7 @@ so a resumed run collects exactly what the uninterrupted run would have.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, List, Optional
 
@@ -85,6 +86,9 @@ class GraphConfig:
     #   the regression metric is fit to step counts), so plans along walked steps add exact step counts
     fail_threshold: int = 1  # soft pruning: failures before an edge is disabled
     min_target_distance: float = 0.0  # value distillation: drop pairs closer than this (let the graph supervise)
+    target_distance_power: float = 0.0  # value distillation: pairs of length d drawn in proportion to max(d, 1)^-a
+    #   (0: uniform over pairs; 1: in a 2-D map every distance range about equally often, so the short pairs
+    #   that a search's heuristic must get right near its goal are not drowned by the many long ones)
     insert_per_iteration: int = 4000  # at most this many new transitions are offered to the graph per iteration
     embed_batch_size: int = 4096  # vertices embedded per network call (metric refresh, planner value cache)
     persistent_pruning: bool = True  # failed traversals are remembered by vertex id: rebuilds never bring them back
@@ -102,6 +106,8 @@ class GraphConfig:
         check(self.fail_threshold >= 1, f"graph.fail_threshold must be >= 1, got {self.fail_threshold}")
         check(self.trajectory_weight is None or 0 < self.trajectory_weight < float("inf"),
               f"graph.trajectory_weight must be null or a finite number > 0, got {self.trajectory_weight}")
+        check(math.isfinite(self.target_distance_power) and self.target_distance_power >= 0,
+              f"graph.target_distance_power must be a finite number >= 0, got {self.target_distance_power}")
         check(self.insert_per_iteration >= 1,
               f"graph.insert_per_iteration must be >= 1, got {self.insert_per_iteration}")
         check(self.embed_batch_size >= 1, f"graph.embed_batch_size must be >= 1, got {self.embed_batch_size}")
@@ -147,6 +153,8 @@ class AlgoConfig:
     hidden: int = 256  # width of the MLP encoders
     metric_dim: int = 32  # local-metric embedding size (cached per vertex)
     latent_dim: int = 3  # value embedding size (2 or 3 for the paper's embedding plots)
+    latent_p: float = 2.0  # norm order of the value V(o, g) = ||phi(o) - phi(g)||_p (1: L1, which fits the
+    #   shortest paths of a street network better than L2 does)
     feature_dim: int = 128  # encoder features of the advantage / inverse / GRED heads
     lr: float = 3e-4  # Adam learning rate of every network
     batch_size: int = 256  # minibatch of every loss (but those set below)
@@ -188,6 +196,7 @@ class AlgoConfig:
             check(getattr(self, k) >= 1, f"algo.{k} must be >= 1, got {getattr(self, k)}")
         for k in ("metric_batch_size", "value_batch_size"):
             check(getattr(self, k) is None or getattr(self, k) >= 1, f"algo.{k} must be >= 1 or null, got {getattr(self, k)}")
+        check(math.isfinite(self.latent_p) and self.latent_p > 0, f"algo.latent_p must be a finite number > 0, got {self.latent_p}")
         check(self.awr_coef >= 0, f"algo.awr_coef must be >= 0, got {self.awr_coef}")
         check(self.awr_beta > 0, f"algo.awr_beta must be > 0, got {self.awr_beta}")
         check(0.0 <= self.near_goal_fraction <= 1.0,

@@ -128,7 +128,8 @@ class Memory:
         writer = g.writer.make(p=g.density_p, r_min=g.r_min, skip_duplicates=g.skip_duplicates,
                                duplicate_key=observation_key)
         graph_rb = TensorDictReplayBuffer(storage=graph, writer=writer,
-                                          sampler=GoalPairSampler(min_distance=g.min_target_distance),
+                                          sampler=GoalPairSampler(min_distance=g.min_target_distance,
+                                                                  distance_power=g.target_distance_power),
                                           batch_size=batch_size)
         path_sampler = GoalPairSampler(min_distance=max(g.min_target_distance, 1e-6), return_path=True)
         r = replay_cfg

@@ -95,7 +95,7 @@ def make_networks(algo_cfg, spec: EnvSpec) -> Networks:
     o, g, nxt = spec.obs_key, spec.goal_key, spec.next_obs_key
     n = spec.num_actions
     metric = LocalMetric(enc(a.metric_dim), observation_key=o, other_key=nxt)
-    value = DistanceValue(enc(a.latent_dim), observation_key=o, goal_key=g)
+    value = DistanceValue(enc(a.latent_dim), p=a.latent_p, observation_key=o, goal_key=g)
     advantage = AdvantageHead(enc(a.feature_dim), n, feature_dim=a.feature_dim, observation_key=o, goal_key=g)
     inverse = InverseModel(enc(a.feature_dim), n, feature_dim=a.feature_dim, observation_key=o,
                            next_observation_key=nxt)

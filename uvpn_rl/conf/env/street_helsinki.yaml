@@ -23,6 +23,8 @@ graph:
                             # graph missed true adjacencies walked only once and planned long detours
   trajectory_weight: 1.0  # a walked move weighs one step (its known cost), not the local metric's estimate of it:
                          # plans along walked streets add exact move counts
+  target_distance_power: 1.0  # value pairs drawn in proportion to 1 / length: every distance range about equally
+                              # often, so V is right near its goal too (Manhattan: r 0.960 -> 0.992 with the L1 value)
 planner:
   evict_after: 0    # streets do not move: a view the agent failed to reach stays in the memory
   stall_steps: 0    # off: after another row's prune the plan is longer and 'no shorter plan in 6 steps' fires on
@@ -33,6 +35,9 @@ algo:
   metric_steps: 1000  # a local metric over rich views (no coordinates) needs more fitting than the maze's x, y
   metric_margin: 3.0  # random pairs pushed beyond 3 moves, not 2: far-apart views that look alike stayed at
                       # 1.1-1.5 moves with 2, under r_max, and became wormholes that the value learned
+  latent_dim: 8       # V = ||phi(o) - phi(g)||_1 in 8-D: shortest paths along a street grid are L1-like, and no
+  latent_p: 1.0       # low-dimensional L2 embedding fits them (6,400 steps fit offline to one run's graph: mean error
+                      # 4.2 moves with 3-D L2, 4.2 with 16-D L2, 3.3 with 8-D L1)
 collector:
   frames_per_batch: 3200  # acting is cheap here (0.5 s of a 32 s iteration): twice the default frames, so that
                           # short side streets are walked at all (1600 left 7-13 of the 834 views never seen)

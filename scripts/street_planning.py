@@ -1,6 +1,6 @@
 """The paper's StreetLearn figure (Fig. 2) from a trained street run: planning cost between opposite corners of
-the map (Dijkstra, A* with the L1 heuristic in metres, the learned priorities; both goal tests), the expanded
-nodes on the map, and the learned embedding against the true map.
+the map (Dijkstra, A* with the L1 heuristic in metres and with the true street distance, the learned priorities;
+both goal tests), the expanded nodes on the map, and the learned embedding against the true map.
 
     python scripts/street_planning.py --run-dir outputs/train/<a street run> --out results/street_planning
 
@@ -27,7 +27,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--corner-share", type=float, default=0.05, help="share of the views nearest each corner")
     args = ap.parse_args(argv)
     from uvpn_rl.envs import make_env
-    from uvpn_rl.experiments.street_planning import street_study
+    from uvpn_rl.experiments.street_planning import ASTAR_GEODESIC, ASTAR_L1, street_study
     from uvpn_rl.trainers import UVPNTrainer
 
     run_dir = Path(args.run_dir)
@@ -47,14 +47,14 @@ def main(argv=None) -> dict:
     figures = street_study(parts, env, out, num_pairs=args.pairs, corner_share=args.corner_share)
     figures["wall_time_s"] = time.perf_counter() - t0
     (out / "street_planning.json").write_text(json.dumps(figures, indent=2, sort_keys=True))
-    names = [str(p) for p in parts.cfg.eval.priorities] + ["astar_l1"]
+    names = [str(p) for p in parts.cfg.eval.priorities] + [ASTAR_L1, ASTAR_GEODESIC]
     print(f"{env.city}: {env.num_views} views, graph {figures['corner_graph_vertices']} vertices")
-    print(f"{'priority':<12} {'exp/step':>9} {'gen/step':>9} {'ratio':>7} | paper goal test: {'exp/step':>9} "
+    print(f"{'priority':<14} {'exp/step':>9} {'gen/step':>9} {'ratio':>7} | paper goal test: {'exp/step':>9} "
           f"{'gen/step':>9} {'ratio':>7}")
     for n in names:
         row = [figures.get(f"corner_{k}_{n}{sfx}", float("nan")) for sfx in ("", "_generate")
                for k in ("expanded_per_step", "generated_per_step", "plan_length_ratio")]
-        print(f"{n:<12} {row[0]:9.2f} {row[1]:9.2f} {row[2]:7.3f} | {'':16} {row[3]:9.2f} {row[4]:9.2f} {row[5]:7.3f}")
+        print(f"{n:<14} {row[0]:9.2f} {row[1]:9.2f} {row[2]:7.3f} | {'':16} {row[3]:9.2f} {row[4]:9.2f} {row[5]:7.3f}")
     print(f"embedding: Procrustes error {figures['embedding_procrustes_error_m']:.1f} m; written to {out}")
     return figures
 

@@ -108,6 +108,31 @@ def test_value_distillation_reaches_r099_on_held_out_pairs(gw):
     assert res["pearson_r"] >= 0.99
 
 
+def test_l1_value_fits_grid_shortest_paths_that_l2_cannot():
+    """On an open 4-connected grid the shortest path is the L1 distance: a 2-D L1 value (``p=1``, what
+    ``algo.latent_p`` sets) fits it, a 2-D L2 value cannot (diagonal pairs are sqrt(2) too short)."""
+    grid = GridWorld(wall_rows=0)  # 9 x 9, no wall
+    S, G = all_pairs(grid, min_dist=0)
+    mae = {}
+    for p in (1.0, 2.0):
+        g = torch.Generator().manual_seed(0)
+        torch.manual_seed(0)
+        loss = ValueDistillationLoss(DistanceValue(MLPEncoder(grid.obs_dim, 2, hidden=(64, 64)), p=p))
+        opt = torch.optim.Adam(loss.parameters(), 3e-3)
+        for _ in range(600):
+            i = torch.randint(len(S), (256,), generator=g)
+            out = loss(TensorDict(observation=grid.obs(S[i]), goal=grid.obs(G[i]), target_length=grid.dist_t[S[i], G[i]],
+                                  batch_size=[256]))
+            opt.zero_grad()
+            out["loss_value"].backward()
+            opt.step()
+        with torch.no_grad():
+            mae[p] = float(loss(TensorDict(observation=grid.obs(S), goal=grid.obs(G), target_length=grid.dist_t[S, G],
+                                           batch_size=[len(S)]))["mae"])
+    print(f"\n[distillation, open grid, 2-D value] MAE: L1 {mae[1.0]:.3f}, L2 {mae[2.0]:.3f} moves")
+    assert mae[1.0] < 0.3 and mae[1.0] < 0.5 * mae[2.0]
+
+
 def test_value_distillation_discounted_target_and_local_mask(gw):
     v = DistanceValue(MLPEncoder(gw.obs_dim, 8, hidden=(32,)))
     loss = ValueDistillationLoss(v, target="discounted", gamma=0.9, min_target_length=2.0)

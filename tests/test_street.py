@@ -190,5 +190,6 @@ def test_the_loop_learns_a_small_city(tmp_path):
     assert s["success_planner"] >= 0.8 and s["success_planner"] > s["success_random"] + 0.5
     assert s["corner_plan_length_ratio_dijkstra"] < 1.15
     assert s["corner_expanded_per_step_uvpn_star"] < s["corner_expanded_per_step_dijkstra"]
-    assert {"corner_expanded_per_step_astar_l1", "corner_generated_per_step_uvpn_star_generate",
+    assert {"corner_expanded_per_step_astar_l1", "corner_expanded_per_step_astar_geodesic",
+            "corner_generated_per_step_uvpn_star_generate",
             "embedding_procrustes_error_m"} <= set(s)

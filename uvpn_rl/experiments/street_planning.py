@@ -12,14 +12,18 @@ corners of the map, the expanded nodes on the map, and how well the learned embe
   between its first and last vertex; ``corner_reachable_<p>``.
   ``<p>`` runs over ``eval.priorities`` and ``astar_l1``, A* whose heuristic is the L1 (Manhattan) distance in
   metres between the vertices' true positions, in steps of one view spacing (an oracle heuristic, as in the
-  paper's figure). The same figures with the paper's goal test (stop when the goal is generated, Fig. 5 step 4)
-  carry the suffix ``_generate``.
+  paper's figure), and ``astar_geodesic``, A* whose heuristic is the shortest street distance from the vertex's
+  view to the goal's, in the same unit (the true distance: what a perfect value would give; on a street grid
+  nearly every view between opposite corners lies on some shortest path, so even it expands more than one node per
+  step). The same figures with the paper's goal test (stop when the goal is generated, Fig. 5 step 4) carry the
+  suffix ``_generate``.
 * ``corner_graph_vertices``: vertices in the graph the searches ran on;
 * ``embedding_procrustes_error_m``: mean distance in metres between every view's true position and its value
   embedding, projected on its two main axes and aligned by the best similarity transform (Procrustes);
   ``embedding_procrustes_error_rel``: the same over the map's diagonal.
 
-The geodesic oracle and the true positions are used for measurement only (and the ``astar_l1`` reference).
+The geodesic oracle and the true positions are used for measurement only (and the ``astar_l1`` and
+``astar_geodesic`` references).
 """
 
 from __future__ import annotations
@@ -38,9 +42,11 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..envs.street import StreetEnv
     from ..trainers.parts import Parts
 
-__all__ = ["street_study", "corner_pairs", "corner_planning_cost", "embedding_procrustes", "ASTAR_L1"]
+__all__ = ["street_study", "corner_pairs", "corner_planning_cost", "embedding_procrustes", "ASTAR_L1",
+           "ASTAR_GEODESIC"]
 
 ASTAR_L1 = "astar_l1"
+ASTAR_GEODESIC = "astar_geodesic"
 CORNERS = (("sw", "ne"), ("ne", "sw"), ("nw", "se"), ("se", "nw"))
 
 
@@ -63,6 +69,16 @@ def _l1_heuristic(graph, goal_index: torch.Tensor, unit: float) -> torch.Tensor:
     return ((pos.unsqueeze(0) - pos[goal_index].unsqueeze(1)).abs().sum(-1) / unit).float()
 
 
+def _geodesic_heuristic(graph, env: "StreetEnv", views: np.ndarray, goal_index: torch.Tensor) -> torch.Tensor:
+    """``[Q, capacity]`` street distance from each live vertex's view to each goal vertex's view, in view spacings
+    (dead slots: 0, never reached)."""
+    live = graph.live_indices().numpy()
+    h = np.zeros((goal_index.shape[0], graph.capacity))
+    for q, g in enumerate(goal_index.tolist()):
+        h[q, live] = env.map.geodesic(views[live], np.full(live.size, views[g])) / env.step_size
+    return torch.as_tensor(h, dtype=torch.float32)
+
+
 @torch.no_grad()
 def corner_planning_cost(parts: "Parts", env: "StreetEnv", starts: torch.Tensor, goals: torch.Tensor, priorities,
                          goal_test: str = "pop", record: bool = False) -> tuple[dict, dict]:
@@ -79,10 +95,11 @@ def corner_planning_cost(parts: "Parts", env: "StreetEnv", starts: torch.Tensor,
     vpos = graph.vertex_data("position").double().numpy()
     views, _ = env.map.nearest(vpos)
     out, searches = {}, {}
-    names = [str(p) for p in priorities] + [ASTAR_L1]
+    names = [str(p) for p in priorities] + [ASTAR_L1, ASTAR_GEODESIC]
     for name in names:
-        if name == ASTAR_L1:
-            h = _l1_heuristic(graph, g, env.step_size)
+        if name in (ASTAR_L1, ASTAR_GEODESIC):
+            h = (_l1_heuristic(graph, g, env.step_size) if name == ASTAR_L1
+                 else _geodesic_heuristic(graph, env, views, g))
             res = graph.plan(s, g, priority="astar", heuristic=h, goal_test=goal_test, record=record)
         else:
             res = parts.planner(name, goal_test=goal_test).plan_indices(s, g, obs_g, record=record)

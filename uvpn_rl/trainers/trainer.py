@@ -210,10 +210,12 @@ class UVPNTrainer:
             frames, max_episode = p.memory.store(batch, p.nets.metric.embed, episode_offset=self._episode_offset)
             n.env_frames += frames
             n.max_episode = max(n.max_episode, max_episode)
+        last = n.iteration + 1 == self.cfg.iterations
         for phase, names in _PHASES:
             with t(phase):
                 for name in names:
-                    metrics.update(self.fit(name))  # 3-5.
+                    extra = self.cfg.algo.final_uvpn_steps if last and name == "uvpn" else 0
+                    metrics.update(self.fit(name, extra))  # 3-5. (the last iteration: a closing fit of the head)
                 if phase == "metric":
                     p.memory.refresh(p.nets.metric.embed)  # 3. embeddings + metric edges
         p.policy.epsilon = self.cfg.algo.explore_epsilon
@@ -228,13 +230,15 @@ class UVPNTrainer:
             metrics["train/collect/plan_share"] = float(batch["plan_row"].float().mean())
         return metrics
 
-    def fit(self, name: str) -> dict:
-        """``steps`` optimiser steps of one loss entry; returns the mean of its outputs as ``train/<name>/<key>``."""
+    def fit(self, name: str, extra_steps: int = 0) -> dict:
+        """``steps`` (+ ``extra_steps``) optimiser steps of one loss entry; returns the mean of its outputs as
+        ``train/<name>/<key>``."""
         entry = self.parts.losses[name]
-        if entry.steps <= 0 or not self.parts.memory.ready:
+        steps = entry.steps + (int(extra_steps) if entry.steps > 0 else 0)
+        if steps <= 0 or not self.parts.memory.ready:
             return {}
         sums: dict[str, float] = {}
-        for _ in range(entry.steps):
+        for _ in range(steps):
             out = entry.loss(entry.batch())
             total = sum(v for k, v in out.items() if k.startswith("loss_"))
             entry.optimizer.zero_grad(set_to_none=True)
@@ -245,8 +249,8 @@ class UVPNTrainer:
             for k, v in out.items():
                 if v.numel() == 1:
                     sums[k] = sums.get(k, 0.0) + float(v.detach())
-        self.counters.optim_steps += entry.steps
-        return {f"train/{name}/{k}": v / entry.steps for k, v in sums.items()}
+        self.counters.optim_steps += steps
+        return {f"train/{name}/{k}": v / steps for k, v in sums.items()}
 
     def evaluate(self, plots: bool = False) -> dict:
         """Success rates, value accuracy and planning cost (see :func:`uvpn_rl.trainers.evaluation.evaluate`)."""

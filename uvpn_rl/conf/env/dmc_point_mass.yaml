@@ -26,3 +26,6 @@ algo:
   near_goal_fraction: 0.5   # half the UVPN head's relabelled goals drawn among the 8 batch rows nearest in V: with
   #                           uniform goals (mostly far) the head stalled 2-5 cm from goals (planner 0.80 -> 0.92)
   goal_rest_dims: [2, 3]    # its goals taken at rest, as the eval goals and the planner's targets are
+  final_uvpn_steps: 4500    # a closing fit of the UVPN head (the planner's low level) on the whole replay after the
+  #                           last collection: under-fit heads left seeds 1 / 2 at planner 0.30 / 0.66; with it 0.94 /
+  #                           0.92 (spent inside the loop instead, the same steps changed what was collected: worse)

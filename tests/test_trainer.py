@@ -67,6 +67,8 @@ def test_smoke_dmc_point_mass(tmp_path):
     a = cfg["algo"]  # every loss's steps in each of the 2 iterations, and the closing fit's 7 in the last one only
     per_iteration = sum(a[k] for k in ("metric_steps", "value_steps", "uvpn_steps", "inverse_steps", "gred_steps"))
     assert summary["optim_steps"] == 2 * per_iteration + 7
+    with pytest.warns(RuntimeWarning, match="closing fit of the UVPN head"):  # extending the finished run
+        UVPNTrainer({**cfg, "iterations": 3, "resume": True})
     assert np.isfinite(summary["value_pearson_r"])  # against the task's reference (dmc_reference)
     assert "success_planner" in summary and "expanded_per_step_uvpn_star" in summary
 

@@ -305,14 +305,15 @@ class Plan2VecLoss(_UVPNLossBase):
 
     @torch.no_grad()
     def bootstrap_target(self, vertex_index: torch.Tensor, goal_index: torch.Tensor) -> torch.Tensor:
-        """``T(u, g) = min_v w_uv + ||phi'(v) - phi'(g)||`` ``[B, G]`` (inf where ``u`` has no out-edge)."""
+        """``T(u, g) = min_v w_uv + ||phi'(v) - phi'(g)||_p`` ``[B, G]`` (inf where ``u`` has no out-edge)."""
         if self._table is None:
             self.refresh_target()
         nb = self.neighbors[vertex_index]  # [B, K]
         w = self.weights[vertex_index]  # [B, K]
         zv = self._table[nb.clamp_min(0)]  # [B, K, D]
         zg = self._table[goal_index]  # [G, D]
-        v_next = torch.linalg.vector_norm(zv.unsqueeze(1) - zg.view(1, zg.shape[0], 1, -1), dim=-1)  # [B, G, K]
+        zg = zg.view(1, zg.shape[0], 1, -1)
+        v_next = self.value_network.distance_from_embeddings(zv.unsqueeze(1), zg)  # [B, G, K], the value's own p
         return (w.unsqueeze(1) + v_next).min(-1).values
 
     @dispatch

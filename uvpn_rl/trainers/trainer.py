@@ -319,6 +319,14 @@ class UVPNTrainer:
                                  f"run: {'; '.join(changed)}. Resume with the run's config (its config.json), or "
                                  f"start a new run directory")
         self.load_state_dict(sd)
+        saved = sd.get("config", {})
+        done, was = self.counters.iteration, saved.get("iterations")
+        final = saved.get("algo", {}).get("final_uvpn_steps", 0)
+        if final and was is not None and done >= was and self.cfg.iterations > done:
+            warnings.warn(f"resume: the run finished its {was} iterations with a closing fit of the UVPN head "
+                          f"(algo.final_uvpn_steps={final}); going on to {self.cfg.iterations} iterations keeps that "
+                          f"fit and does another in the new last iteration, so it will not reproduce a run started "
+                          f"with iterations={self.cfg.iterations}", RuntimeWarning, stacklevel=2)
 
 
 #: Config keys a resumed run may change: how long it runs, where and how it reports, how it is evaluated and

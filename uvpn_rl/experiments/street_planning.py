@@ -74,9 +74,8 @@ def _geodesic_heuristic(graph, env: "StreetEnv", views: np.ndarray, goal_index: 
     (dead slots: 0, never reached)."""
     live = graph.live_indices().numpy()
     h = np.zeros((goal_index.shape[0], graph.capacity))
-    for q, g in enumerate(goal_index.tolist()):
-        # the street graph is undirected: one Dijkstra from the goal's view, not one per vertex
-        h[q, live] = env.map.geodesic(np.full(live.size, views[g]), views[live]) / env.step_size
+    # the street graph is undirected: one batched Dijkstra from the goals' views
+    h[:, live] = env.map.distances_from(views[goal_index.numpy()])[:, views[live]] / env.step_size
     return torch.as_tensor(h, dtype=torch.float32)
 
 

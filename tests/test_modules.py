@@ -15,6 +15,7 @@ from uvpn_rl.modules import (
     InverseModel,
     LocalMetric,
     MLPEncoder,
+    PairEncoder,
     ResNet18Encoder,
     UVPNPolicy,
     make_categorical_policy,
@@ -147,6 +148,79 @@ def test_pair_head_with_pixel_encoder_and_factory():
     assert isinstance(head.encoder, ConvEncoder) and head.feature_dim == 8
     with pytest.raises(TypeError, match="encoder must be"):
         AdvantageHead("conv", 4)
+
+
+def test_early_fusion_pair_heads_share_the_feature_api_and_check_shapes():
+    """Early fusion: one encoder over the stacked pair. ``encode`` returns the observations, so the losses' shared-
+    feature path (``scores_from_features(encode(x), encode(y))``) gives the same scores as ``scores(x, y)``."""
+    x = torch.randint(0, 256, (2, 5, 3, 64, 64), dtype=torch.uint8)
+    y = torch.randint(0, 256, (2, 5, 3, 64, 64), dtype=torch.uint8)
+    head = InverseModel(PairEncoder((3, 64, 64), 16), 8, hidden=(32,), fusion="early")
+    assert head.encoder.trunk.in_channels == 11  # [x, y, y - x] and two CoordConv channels
+    s = head.scores(x, y)
+    assert s.shape == (2, 5, 8)
+    z = head.encode(torch.stack([x, y]))
+    torch.testing.assert_close(head.scores_from_features(z[0], z[1]), s)
+    # the pooled uint8 path equals float frames in [0, 1]
+    torch.testing.assert_close(head.scores(x.float() / 255, y.float() / 255), s, atol=1e-5, rtol=1e-5)
+    state = AdvantageHead(4, 5, feature_dim=8, hidden=(16,), fusion="early")  # flat: an MLP on [x, y, y - x]
+    assert isinstance(state.encoder, PairEncoder) and state.scores(torch.randn(3, 4), torch.randn(3, 4)).shape == (3, 5)
+    with pytest.raises(ValueError, match="has shape"):
+        head.scores(x[:1], y)
+    with pytest.raises(ValueError, match=r"built for observations of shape \(3, 64, 64\)"):
+        head.scores(x[..., :32, :32], y[..., :32, :32])
+    with pytest.raises(ValueError, match="resolve 'auto'"):
+        InverseModel(4, 8, fusion="auto")
+    with pytest.raises(ValueError, match="unknown fusion 'mid'"):
+        InverseModel(4, 8, fusion="mid")
+    with pytest.raises(ValueError, match="downsample must be >= 1 and divide"):
+        PairEncoder((3, 64, 64), 8, downsample=3)
+
+
+def _maze_pixel_moves(n: int, seed: int):
+    """One-move transitions of the pixel C-maze (3 random moves from n random starts): frames, next frames,
+    actions, and whether the robot moved (a move into a wall may leave it in place)."""
+    from torchrl.envs.utils import step_mdp
+
+    from uvpn_rl.envs import MazeEnv
+
+    env = MazeEnv("c_maze", batch_size=[n], obs_mode="pixels", seed=seed)
+    g = torch.Generator().manual_seed(seed)
+    td, out = env.reset(), []
+    for _ in range(3):
+        td["action"] = torch.randint(0, 8, (n,), generator=g)
+        td = env.step(td)
+        moved = (td["next", "position"] - td["position"]).norm(dim=-1) > 0.05
+        out.append((td["pixels"], td["next", "pixels"], td["action"], moved))
+        td = step_mdp(td)
+    return [torch.cat(z) for z in zip(*out)]
+
+
+def test_early_fusion_inverse_model_learns_pixel_moves_that_the_siamese_one_does_not():
+    """Learning quality: on maze frames (a move shifts the robot by about 6 pixels of 64), an inverse model over
+    the stacked pair generalises to held-out moves within 1,000 small steps; the Siamese conv model has not left
+    chance by then (measured: 0.65 / 0.20 held out after 1,200 steps)."""
+    import torch.nn.functional as F
+
+    x, y, a, _ = _maze_pixel_moves(512, 0)
+    xt, yt, at, moved = _maze_pixel_moves(256, 1)
+    xt, yt, at = xt[moved], yt[moved], at[moved]
+    acc = {}
+    for fusion, enc in (("early", PairEncoder((3, 64, 64), 32)), ("late", ConvEncoder(32))):
+        torch.manual_seed(0)
+        net = InverseModel(enc, 8, hidden=(64,), fusion=fusion)
+        opt = torch.optim.Adam(net.parameters(), 1e-3)
+        g = torch.Generator().manual_seed(2)
+        for _ in range(1000):
+            i = torch.randint(len(x), (64,), generator=g)
+            loss = F.cross_entropy(net.scores(x[i], y[i]), a[i])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        with torch.no_grad():
+            acc[fusion] = (net.scores(xt, yt).argmax(-1) == at).float().mean().item()
+    assert acc["early"] >= 0.45, acc  # chance: 0.125
+    assert acc["early"] >= acc["late"] + 0.2, acc
 
 
 def test_uvpn_policy_argmax_and_sampling():

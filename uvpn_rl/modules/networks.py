@@ -25,7 +25,7 @@ from tensordict.nn import (
 from tensordict.utils import NestedKey
 from torch import nn
 
-from uvpn_rl.modules.encoders import MLPEncoder
+from uvpn_rl.modules.encoders import MLPEncoder, PairEncoder, PairFusion
 
 __all__ = [
     "EmbeddingDistance",
@@ -141,22 +141,31 @@ class DistanceValue(EmbeddingDistance):
 class PairHead(TensorDictModuleBase):
     """Scores over a discrete action set from a pair of observations: ``f(x, y) -> [*B, num_actions]``.
 
-    Architecture: a shared (Siamese) encoder ``e`` and an MLP on ``[e(x), e(y), e(y) - e(x)]``.
+    Architecture (``fusion="late"``, the default): a shared (Siamese) encoder ``e`` and an MLP on
+    ``[e(x), e(y), e(y) - e(x)]``. With ``fusion="early"`` the encoder is a pair encoder ``e(x, y)``
+    (:class:`~uvpn_rl.modules.encoders.PairEncoder`: one conv over the stacked frames ``[x, y, y - x]``) and the
+    MLP runs on its features; :meth:`encode` then returns the observations themselves, so callers that share
+    features across pairs (``scores_from_features(encode(x), encode(y))``) work unchanged.
 
     Args:
         encoder: an ``nn.Module`` with attribute ``out_dim`` (or pass ``feature_dim``), a zero-argument factory
             returning one, or an int ``in_dim`` for state observations, in which case an :class:`MLPEncoder`
-            ``(in_dim -> 256 -> feature_dim)`` is built.
+            ``(in_dim -> 256 -> feature_dim)`` is built (early fusion: a :class:`PairEncoder` over ``3 in_dim``).
         num_actions: size of the discrete action set.
         feature_dim: encoder output size (default 128; read from ``encoder.out_dim`` when present).
         hidden: widths of the MLP head (default ``(256, 256)``).
         first_key, second_key, out_key: TensorDict keys.
+        fusion: ``"late"`` (Siamese) or ``"early"`` (``encoder`` takes the pair: ``encoder(x, y)``).
     """
 
     def __init__(self, encoder: nn.Module | int, num_actions: int, *, feature_dim: int | None = None,
                  hidden: Sequence[int] = (256, 256), first_key: NestedKey, second_key: NestedKey,
-                 out_key: NestedKey):
+                 out_key: NestedKey, fusion: str | PairFusion = PairFusion.late):
         super().__init__()
+        self.fusion = PairFusion.parse(fusion, "fusion")
+        if self.fusion == PairFusion.auto:
+            raise ValueError("PairHead fusion must be 'late' or 'early' (resolve 'auto' with resolve_pair_fusion)")
+        early = self.fusion == PairFusion.early
         if int(num_actions) < 1:
             raise ValueError(f"num_actions must be >= 1, got {num_actions}")
         self.num_actions = int(num_actions)
@@ -164,7 +173,8 @@ class PairHead(TensorDictModuleBase):
             raise TypeError(f"encoder must be an nn.Module, an int in_dim or a zero-argument factory, got {encoder!r}")
         if isinstance(encoder, int):
             feature_dim = 128 if feature_dim is None else int(feature_dim)
-            encoder = MLPEncoder(encoder, feature_dim, hidden=(256,))
+            encoder = (PairEncoder((encoder,), feature_dim, hidden=(256,)) if early
+                       else MLPEncoder(encoder, feature_dim, hidden=(256,)))
         elif not isinstance(encoder, nn.Module):
             encoder = encoder()  # a factory, e.g. functools.partial(make_encoder, "conv", (3, 64, 64), 64)
         if feature_dim is None:
@@ -173,22 +183,26 @@ class PairHead(TensorDictModuleBase):
                 raise ValueError("pass feature_dim: the encoder has no out_dim attribute")
         self.encoder = encoder
         self.feature_dim = int(feature_dim)
-        self.head = MLPEncoder(3 * self.feature_dim, self.num_actions, hidden=hidden)
+        self.head = MLPEncoder((1 if early else 3) * self.feature_dim, self.num_actions, hidden=hidden)
         self.in_keys = [first_key, second_key]
         self.out_keys = [out_key]
 
     def scores(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         """Action scores ``[*B, num_actions]`` for observation batches ``x`` and ``y`` of the same shape."""
         check_same_shape(x, y, f"{self.in_keys[0]}", f"{self.in_keys[1]}")
+        if self.fusion == PairFusion.early:
+            return self.head(self.encoder(x, y))
         zx, zy = _embed_pair(self.encoder, x, y)
         return self.scores_from_features(zx, zy)
 
     def encode(self, obs: torch.Tensor) -> torch.Tensor:
-        """Encoder features ``[*B, feature_dim]`` (reuse them across several pairs)."""
-        return self.encoder(obs)
+        """Encoder features ``[*B, feature_dim]`` (reuse them across several pairs); early fusion: ``obs`` itself."""
+        return obs if self.fusion == PairFusion.early else self.encoder(obs)
 
     def scores_from_features(self, zx: torch.Tensor, zy: torch.Tensor) -> torch.Tensor:
-        """Action scores from precomputed encoder features."""
+        """Action scores from :meth:`encode`'s features."""
+        if self.fusion == PairFusion.early:
+            return self.head(self.encoder(zx, zy))
         return self.head(torch.cat([zx, zy, zy - zx], dim=-1))
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -208,9 +222,10 @@ class AdvantageHead(PairHead):
 
     def __init__(self, encoder: nn.Module | int, num_actions: int, *, feature_dim: int | None = None,
                  hidden: Sequence[int] = (256, 256), observation_key: NestedKey = "observation",
-                 goal_key: NestedKey = "goal", out_key: NestedKey = "advantage"):
+                 goal_key: NestedKey = "goal", out_key: NestedKey = "advantage",
+                 fusion: str | PairFusion = PairFusion.late):
         super().__init__(encoder, num_actions, feature_dim=feature_dim, hidden=hidden, first_key=observation_key,
-                         second_key=goal_key, out_key=out_key)
+                         second_key=goal_key, out_key=out_key, fusion=fusion)
 
 
 class InverseModel(PairHead):
@@ -223,9 +238,10 @@ class InverseModel(PairHead):
 
     def __init__(self, encoder: nn.Module | int, num_actions: int, *, feature_dim: int | None = None,
                  hidden: Sequence[int] = (256, 256), observation_key: NestedKey = "observation",
-                 next_observation_key: NestedKey = ("next", "observation"), out_key: NestedKey = "inverse_logits"):
+                 next_observation_key: NestedKey = ("next", "observation"), out_key: NestedKey = "inverse_logits",
+                 fusion: str | PairFusion = PairFusion.late):
         super().__init__(encoder, num_actions, feature_dim=feature_dim, hidden=hidden, first_key=observation_key,
-                         second_key=next_observation_key, out_key=out_key)
+                         second_key=next_observation_key, out_key=out_key, fusion=fusion)
 
 
 class GoalPolicy(PairHead):
@@ -238,9 +254,10 @@ class GoalPolicy(PairHead):
 
     def __init__(self, encoder: nn.Module | int, num_actions: int, *, feature_dim: int | None = None,
                  hidden: Sequence[int] = (256, 256), observation_key: NestedKey = "observation",
-                 goal_key: NestedKey = "goal", out_key: NestedKey = "logits"):
+                 goal_key: NestedKey = "goal", out_key: NestedKey = "logits",
+                 fusion: str | PairFusion = PairFusion.late):
         super().__init__(encoder, num_actions, feature_dim=feature_dim, hidden=hidden, first_key=observation_key,
-                         second_key=goal_key, out_key=out_key)
+                         second_key=goal_key, out_key=out_key, fusion=fusion)
 
 
 class _Scale(nn.Module):

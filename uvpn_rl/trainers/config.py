@@ -24,7 +24,7 @@ from .._config import Choice, as_config, check
 from ..collectors import CollectorConfig
 from ..envs.factory import ActionMode, EnvConfig
 from ..graph import Priority, WriterKind
-from ..modules import Encoder
+from ..modules import Encoder, PairFusion
 from ..objectives import GREDLoss, LocalMetricLoss
 from ..planners.factory import LowLevel, PlannerConfig
 
@@ -150,6 +150,8 @@ class AlgoConfig:
     #   distance; keep it above graph.r_max, or pairs many steps apart may sit within the edge radius unpushed
     encoder: Encoder = Encoder.auto  # auto (mlp for state, conv for pixels) | mlp | conv | resnet18 (paper 6.8)
     conv_downsample: int = 2  # conv encoder: average-pool frames by this factor first (64x64 seen at 32x32)
+    pair_fusion: PairFusion = PairFusion.auto  # two-input heads (inverse, advantage, GRED policy): auto (early for
+    #   the conv encoder on pixels, late otherwise) | late (Siamese) | early (one conv over [o, o', o' - o] + CoordConv)
     hidden: int = 256  # width of the MLP encoders
     metric_dim: int = 32  # local-metric embedding size (cached per vertex)
     latent_dim: int = 3  # value embedding size (2 or 3 for the paper's embedding plots)
@@ -192,6 +194,10 @@ class AlgoConfig:
         check(self.metric_margin > 0, f"algo.metric_margin must be > 0, got {self.metric_margin}")
         check(0.0 <= self.plan_epsilon <= 1.0, f"algo.plan_epsilon must be in [0, 1], got {self.plan_epsilon}")
         self.encoder = Encoder.parse(self.encoder, "algo.encoder")
+        self.pair_fusion = PairFusion.parse(self.pair_fusion, "algo.pair_fusion")
+        check(not (self.pair_fusion == PairFusion.early and self.encoder == Encoder.resnet18),
+              "algo.pair_fusion='early' stacks the pair into the small conv net; it cannot be combined with "
+              "algo.encoder='resnet18' (use pair_fusion=late or auto with it)")
         self.metric_objective = MetricObjective.parse(self.metric_objective, "algo.metric_objective")
         self.gred_relabel = GREDRelabel.parse(self.gred_relabel, "algo.gred_relabel")
         for k in ("hidden", "metric_dim", "latent_dim", "feature_dim", "batch_size", "gred_paths", "conv_downsample"):

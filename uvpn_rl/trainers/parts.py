@@ -25,8 +25,8 @@ from torch import nn
 from torchrl.objectives import LossModule
 
 from ..envs.factory import ObsMode, make_env
-from ..modules import (AdvantageHead, DistanceValue, GoalPolicy, InverseModel, LocalMetric, make_encoder,
-                       resolve_encoder)
+from ..modules import (AdvantageHead, DistanceValue, Encoder, GoalPolicy, InverseModel, LocalMetric, PairEncoder,
+                       PairFusion, make_encoder, resolve_encoder, resolve_pair_fusion)
 from ..objectives import GREDLoss, InverseModelLoss, LocalMetricLoss, UVPNLoss, ValueDistillationLoss
 from ..planners import (FollowerFactory, GoalReachingPolicy, GraphMirror, GraphPlanner, PlanCollectionPolicy,
                         PlanFollowingPolicy)
@@ -92,14 +92,23 @@ def make_networks(algo_cfg, spec: EnvSpec) -> Networks:
     def enc(out: int) -> nn.Module:
         return make_encoder(kind, spec.obs_shape, out, **kwargs)
 
+    # two-input heads: auto fuses the pair early with the small conv net (pixels), Siamese otherwise
+    fusion = (PairFusion.late if a.pair_fusion == PairFusion.auto and kind != Encoder.conv
+              else resolve_pair_fusion(a.pair_fusion, spec.obs_shape, "algo.pair_fusion"))
+
+    def pair_enc() -> nn.Module:
+        if fusion == PairFusion.late:
+            return enc(a.feature_dim)
+        return PairEncoder(spec.obs_shape, a.feature_dim, hidden=(a.hidden,), downsample=a.conv_downsample)
+
     o, g, nxt = spec.obs_key, spec.goal_key, spec.next_obs_key
     n = spec.num_actions
+    heads = dict(feature_dim=a.feature_dim, fusion=fusion)
     metric = LocalMetric(enc(a.metric_dim), observation_key=o, other_key=nxt)
     value = DistanceValue(enc(a.latent_dim), p=a.latent_p, observation_key=o, goal_key=g)
-    advantage = AdvantageHead(enc(a.feature_dim), n, feature_dim=a.feature_dim, observation_key=o, goal_key=g)
-    inverse = InverseModel(enc(a.feature_dim), n, feature_dim=a.feature_dim, observation_key=o,
-                           next_observation_key=nxt)
-    goal_policy = GoalPolicy(enc(a.feature_dim), n, feature_dim=a.feature_dim, observation_key=o, goal_key=g)
+    advantage = AdvantageHead(pair_enc(), n, observation_key=o, goal_key=g, **heads)
+    inverse = InverseModel(pair_enc(), n, observation_key=o, next_observation_key=nxt, **heads)
+    goal_policy = GoalPolicy(pair_enc(), n, observation_key=o, goal_key=g, **heads)
     return Networks(metric, value, advantage, inverse, goal_policy)
 
 

@@ -12,3 +12,8 @@ algo:
   #                    neighbours (468 of 722 stored failures under 1.5 moves apart), and pushing them apart let the
   #                    one-move pairs drift to 1.23 and 1,283 metric edges span over 3 moves. Without: 0.88, 639 edges,
   #                    value r 0.70 against 0.66, success_planner still 0.00 (README, pixels)
+planner:
+  low_level: advantage  # the UVPN head steers to the waypoint: on pixels the inverse model, trained on exact one-move
+  #                       pairs, does not carry over to a vertex frame at another offset (on one checkpoint its moves
+  #                       pointed toward one-move targets with a mean cosine of 0.39, the UVPN head's 0.93); seed 0:
+  #                       success_planner 0.88 against 0.24 with the inverse model (at 450 steps an iteration; README)

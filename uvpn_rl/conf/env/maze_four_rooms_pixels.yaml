@@ -7,3 +7,5 @@ graph:
   skip_duplicates: true  # frames repeat: see maze_c_pixels
 algo:
   failure_coef: 0.0  # see maze_c_pixels
+planner:
+  low_level: advantage  # see maze_c_pixels

@@ -95,6 +95,9 @@ def test_conv_encoder_downsample_and_flops():
         assert torch.allclose(_average_pool(img.float() / 255, d), ref, atol=1e-6)
     with pytest.raises(TypeError, match="uint8 or floating images, got dtype torch.int64"):
         pooled(img.long())
+    cc = ConvEncoder(8, coord_conv=True)  # CoordConv: two coordinate channels after pooling
+    assert cc.convs[0].in_channels == 5 and cc(img).shape == (2, 8)
+    torch.testing.assert_close(cc(img), cc(img.float() / 255), atol=1e-5, rtol=1e-5)
 
 
 def test_distance_value_keys_embed_and_cached_distance():
@@ -156,7 +159,7 @@ def test_early_fusion_pair_heads_share_the_feature_api_and_check_shapes():
     x = torch.randint(0, 256, (2, 5, 3, 64, 64), dtype=torch.uint8)
     y = torch.randint(0, 256, (2, 5, 3, 64, 64), dtype=torch.uint8)
     head = InverseModel(PairEncoder((3, 64, 64), 16), 8, hidden=(32,), fusion="early")
-    assert head.encoder.trunk.in_channels == 11  # [x, y, y - x] and two CoordConv channels
+    assert head.encoder.trunk.in_channels == 9 and head.encoder.trunk.coords is not None  # [x, y, y - x], CoordConv
     s = head.scores(x, y)
     assert s.shape == (2, 5, 8)
     z = head.encode(torch.stack([x, y]))

@@ -125,18 +125,21 @@ class ConvEncoder(_ImageEncoder):
         image_size: input height and width (default 64); used to size the final linear layer.
         channels: conv widths (default ``(16, 32, 32, 32)``; a 32x32 input ends as 32 x 2 x 2).
         downsample: average-pool factor applied to the input first (default 2; must divide ``image_size``).
+        coord_conv: append two coordinate channels after pooling (CoordConv, Liu et al. 2018; default False). Plain
+            convs are poor at telling *where* a small object is, the one thing that differs between maze frames.
     """
 
     def __init__(self, out_dim: int, in_channels: int = 3, image_size: int = 64,
-                 channels: Sequence[int] = (16, 32, 32, 32), downsample: int = 2):
+                 channels: Sequence[int] = (16, 32, 32, 32), downsample: int = 2, coord_conv: bool = False):
         super().__init__()
         self.in_channels, self.out_dim, self.image_size = int(in_channels), int(out_dim), int(image_size)
+        self.coords = AddCoords() if coord_conv else None
         self.downsample = int(downsample)
         if self.downsample < 1 or self.image_size % self.downsample:
             raise ValueError(f"ConvEncoder downsample must be >= 1 and divide image_size={self.image_size}, "
                              f"got {downsample!r}")
         layers: list[nn.Module] = []
-        c, s = self.in_channels, self.image_size // self.downsample
+        c, s = self.in_channels + (2 if coord_conv else 0), self.image_size // self.downsample
         for ch in channels:
             layers += [nn.Conv2d(c, int(ch), 3, stride=2, padding=1), nn.ReLU()]
             c, s = int(ch), (s + 1) // 2
@@ -148,6 +151,8 @@ class ConvEncoder(_ImageEncoder):
         return _pooled_image(x, self.image_size, self.downsample, "ConvEncoder")
 
     def _trunk(self, x: torch.Tensor) -> torch.Tensor:
+        if self.coords is not None:
+            x = self.coords(x)
         if self._channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
         return self.head(self.convs(x).flatten(1))
@@ -279,9 +284,8 @@ class PairEncoder(nn.Module):
             if self.downsample < 1 or h % self.downsample:
                 raise ValueError(f"PairEncoder downsample must be >= 1 and divide the image size {h}, got {downsample!r}")
             self.image_size = h
-            self.coords = AddCoords() if coord_conv else None
-            self.trunk = ConvEncoder(self.out_dim, in_channels=3 * c + (2 if coord_conv else 0),
-                                     image_size=h // self.downsample, channels=channels, downsample=1)
+            self.trunk = ConvEncoder(self.out_dim, in_channels=3 * c, image_size=h // self.downsample,
+                                     channels=channels, downsample=1, coord_conv=coord_conv)
             self.trunk._channels_last = self.downsample == 1  # as ConvEncoder: only at full resolution
         elif len(self.obs_shape) == 1:
             self.trunk = MLPEncoder(3 * self.obs_shape[0], self.out_dim, hidden=hidden)
@@ -302,10 +306,7 @@ class PairEncoder(nn.Module):
             return self.trunk(torch.cat([fx, fy, fy - fx], dim=-1))
         fx = _pooled_image(x.reshape(-1, *self.obs_shape), self.image_size, self.downsample, "PairEncoder")
         fy = _pooled_image(y.reshape(-1, *self.obs_shape), self.image_size, self.downsample, "PairEncoder")
-        z = torch.cat([fx, fy, fy - fx], dim=1)
-        if self.coords is not None:
-            z = self.coords(z)
-        out = self.trunk._trunk(z)
+        out = self.trunk._trunk(torch.cat([fx, fy, fy - fx], dim=1))
         return out.reshape(*lead, out.shape[-1])
 
 

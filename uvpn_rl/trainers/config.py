@@ -150,6 +150,7 @@ class AlgoConfig:
     #   distance; keep it above graph.r_max, or pairs many steps apart may sit within the edge radius unpushed
     encoder: Encoder = Encoder.auto  # auto (mlp for state, conv for pixels) | mlp | conv | resnet18 (paper 6.8)
     conv_downsample: int = 2  # conv encoder: average-pool frames by this factor first (64x64 seen at 32x32)
+    coord_conv: bool = False  # conv encoder: two coordinate channels after pooling (CoordConv, as the paper's trunk)
     pair_fusion: PairFusion = PairFusion.auto  # two-input heads (inverse, advantage, GRED policy): auto (early for
     #   the conv encoder on pixels, late otherwise) | late (Siamese) | early (one conv over [o, o', o' - o] + CoordConv)
     hidden: int = 256  # width of the MLP encoders

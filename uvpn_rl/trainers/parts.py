@@ -87,7 +87,7 @@ def make_networks(algo_cfg, spec: EnvSpec) -> Networks:
     the small conv net for pixels). An encoder that does not fit the observations raises, naming the key."""
     a = algo_cfg
     kind = resolve_encoder(a.encoder, spec.obs_shape, "algo.encoder")
-    kwargs = {"mlp": {"hidden": (a.hidden, a.hidden)}, "conv": {"downsample": a.conv_downsample}}.get(kind, {})
+    kwargs = {"mlp": {"hidden": (a.hidden, a.hidden)}, "conv": {"downsample": a.conv_downsample, "coord_conv": a.coord_conv}}.get(kind, {})
 
     def enc(out: int) -> nn.Module:
         return make_encoder(kind, spec.obs_shape, out, **kwargs)

@@ -282,7 +282,8 @@ class PairEncoder(nn.Module):
                 raise ValueError(f"PairEncoder needs square images, got obs_shape {self.obs_shape}")
             self.downsample = int(downsample)
             if self.downsample < 1 or h % self.downsample:
-                raise ValueError(f"PairEncoder downsample must be >= 1 and divide the image size {h}, got {downsample!r}")
+                raise ValueError(f"PairEncoder downsample must be >= 1 and divide the image size {h}, "
+                                 f"got {downsample!r}")
             self.image_size = h
             self.trunk = ConvEncoder(self.out_dim, in_channels=3 * c, image_size=h // self.downsample,
                                      channels=channels, downsample=1, coord_conv=coord_conv)
@@ -295,7 +296,8 @@ class PairEncoder(nn.Module):
 
     def forward(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         if x.shape != y.shape:
-            raise ValueError(f"PairEncoder takes two batches of the same shape, got {tuple(x.shape)} and {tuple(y.shape)}")
+            raise ValueError(f"PairEncoder takes two batches of the same shape, got {tuple(x.shape)} and "
+                             f"{tuple(y.shape)}")
         n = len(self.obs_shape)
         if tuple(x.shape[x.dim() - n:]) != self.obs_shape:
             raise ValueError(f"PairEncoder was built for observations of shape {self.obs_shape}, got {tuple(x.shape)}")

@@ -84,10 +84,13 @@ class Networks(nn.Module):
 
 def make_networks(algo_cfg, spec: EnvSpec) -> Networks:
     """Networks from the ``algo`` slice; the encoder is ``algo.encoder`` (``auto``: MLP for state observations,
-    the small conv net for pixels). An encoder that does not fit the observations raises, naming the key."""
+    the small conv net for pixels). An encoder that does not fit the observations raises, naming the key. The
+    two-input heads follow ``algo.pair_fusion`` (``auto``: one conv over the stacked pair with the small conv net,
+    Siamese otherwise)."""
     a = algo_cfg
     kind = resolve_encoder(a.encoder, spec.obs_shape, "algo.encoder")
-    kwargs = {"mlp": {"hidden": (a.hidden, a.hidden)}, "conv": {"downsample": a.conv_downsample, "coord_conv": a.coord_conv}}.get(kind, {})
+    kwargs = {"mlp": {"hidden": (a.hidden, a.hidden)},
+              "conv": {"downsample": a.conv_downsample, "coord_conv": a.coord_conv}}.get(kind, {})
 
     def enc(out: int) -> nn.Module:
         return make_encoder(kind, spec.obs_shape, out, **kwargs)

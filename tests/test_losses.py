@@ -254,6 +254,18 @@ def test_local_metric_regression_and_contrastive_learn(gw):
         assert sep >= 0.95
         if objective == "regression":
             assert (dist[near] - 1.0).abs().mean() < 0.15
+        else:  # the contrastive unit is arbitrary: calibration puts one step at 1, unseen by the loss
+            td = transitions(gw, 1024, g, drop_blocked=True)
+            before = loss(td)["loss_contrastive"]
+            scale = m.calibrate_(td["observation"], td["next", "observation"])
+            assert scale > 0 and float(m.scale) == pytest.approx(scale)
+            assert torch.allclose(loss(td)["loss_contrastive"], before)
+            with torch.no_grad():
+                dist = m.distance(gw.obs(S), gw.obs(G))
+            print(f"[local metric contrastive] scale {scale:.3f}; calibrated d(1-step) median "
+                  f"{dist[near].median():.3f}")
+            assert abs(float(dist[near].median()) - 1.0) < 0.15
+            assert (dist[far] > dist[near].max()).float().mean() >= 0.95
 
 
 # ------------------------------------------------------------------------------------------------ target network

@@ -105,6 +105,11 @@ class LocalMetric(EmbeddingDistance):
     Out keys: ``[out_key]``, float ``[*B]`` (default ``"local_distance"``).
     ``embed(obs) -> psi`` ``[*B, D]`` is what the graph caches per vertex (``"embedding"``) to scan neighbours.
 
+    ``psi = encoder(obs) / scale``: the buffer ``scale`` (1 by default, saved with the module) puts a metric whose
+    objective fixes no unit (the contrastive one) in env steps, so that thresholds in local-metric units (the graph's
+    ``r_max``, the planner's ``horizon``) mean the same whatever the objective and the seed.
+    :meth:`calibrate_` sets it from consecutive observations.
+
     Args:
         encoder: network mapping observations to ``psi``.
         p: norm order (default 2).
@@ -115,6 +120,32 @@ class LocalMetric(EmbeddingDistance):
     def __init__(self, encoder: nn.Module, *, p: float = 2.0, observation_key: NestedKey = "observation",
                  other_key: NestedKey = ("next", "observation"), out_key: NestedKey = "local_distance"):
         super().__init__(encoder, p, observation_key, other_key, out_key)
+        self.register_buffer("scale", torch.ones(()))
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        state_dict.setdefault(prefix + "scale", torch.ones(()))  # saved before the calibration existed: unscaled
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
+    def embed(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.encoder(obs) / self.scale
+
+    def distance(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        return super().distance(a, b) / self.scale
+
+    @torch.no_grad()
+    def calibrate_(self, obs: torch.Tensor, next_obs: torch.Tensor, step_length: float = 1.0) -> float:
+        """Set :attr:`scale` (in place) so that the median distance between ``obs[i]`` and ``next_obs[i]``, one env
+        step apart, is ``step_length``; returns the new scale. Pairs at distance 0 (a frame that did not change) are
+        left out; if every pair is, the scale stays as it is."""
+        check_same_shape(obs, next_obs, "observation", "next observation")
+        if not step_length > 0:
+            raise ValueError(f"calibrate_ needs step_length > 0, got {step_length}")
+        za, zb = _embed_pair(self.encoder, obs, next_obs)
+        d = _pdist(za, zb, self.p).flatten()
+        d = d[torch.isfinite(d) & (d > 0)]
+        if d.numel():
+            self.scale.copy_(d.median() / step_length)
+        return float(self.scale)
 
 
 class DistanceValue(EmbeddingDistance):

@@ -107,7 +107,9 @@ class LocalMetricLoss(_UVPNLossBase):
     * ``"contrastive"`` (noise-contrastive / InfoNCE): logits ``-d(psi(o_i), psi(o'_j)) / temperature`` over the
       batch, cross-entropy with the true successor as positive: ``loss_contrastive``.
 
-    Updates: the local metric's encoder only. Reads ``observation`` and ``next_observation``.
+    Updates: the local metric's encoder only, in the objective's own unit: a :class:`LocalMetric`'s calibration
+    (``scale``, :meth:`LocalMetric.calibrate_`) is not seen by the loss. Reads ``observation`` and
+    ``next_observation``.
     Diagnostics: ``distance_pos`` (mean d of true pairs), ``distance_neg`` (mean d of shuffled pairs) and, for the
     contrastive objective, ``accuracy`` (positive ranked first).
 
@@ -180,7 +182,7 @@ class LocalMetricLoss(_UVPNLossBase):
         if n < 2:
             raise ValueError(f"LocalMetricLoss needs a batch of at least 2 transitions for negatives, got {n}")
         with self.local_metric_params.to_module(self.local_metric):
-            z = self.local_metric.embed(torch.stack([obs, nxt]))
+            z = self.local_metric.encoder(torch.stack([obs, nxt]))  # the objective's own unit (no calibration)
             za, zb = z[0], z[1]
             d_pos = self.local_metric.distance_from_embeddings(za, zb)
             if self.objective == "regression":
@@ -208,7 +210,7 @@ class LocalMetricLoss(_UVPNLossBase):
                 fw = get_key(tensordict, k.failure_other, "LocalMetricLoss")
                 check_same_shape(fo, fw, str(k.failure_observation), str(k.failure_other))
                 fo, fw = fo.reshape(-1, *obs.shape[1:]), fw.reshape(-1, *obs.shape[1:])
-                zf = self.local_metric.embed(torch.stack([fo, fw]))
+                zf = self.local_metric.encoder(torch.stack([fo, fw]))
                 d_fail = self.local_metric.distance_from_embeddings(zf[0], zf[1])
                 out.set("loss_failure", self.failure_coef * reduce(F.relu(self.margin - d_fail), self.reduction))
                 out.set("distance_failed", d_fail.detach().mean())

@@ -164,6 +164,10 @@ class AlgoConfig:
     metric_batch_size: Optional[int] = None  # local-metric minibatch (null: batch_size; the paper: 16)
     value_batch_size: Optional[int] = None  # value-distillation minibatch (null: batch_size; the paper: 16)
     metric_objective: MetricObjective = MetricObjective.regression  # regression (L1 to the step + hinge) | contrastive
+    metric_calibration: Optional[bool] = None  # rescale the local metric after its steps so that one env step (the
+    #   median over replay transitions) is 1 (LocalMetric.calibrate_): null = on with the contrastive objective,
+    #   whose unit is arbitrary (graph.r_max, planner.horizon are in local-metric units), off with the regression,
+    #   whose targets are already steps
     metric_steps: int = 150  # local-metric steps per iteration
     value_steps: int = 400  # value distillation steps per iteration
     uvpn_steps: int = 300  # advantage + inverse (Eq. 3-4) steps per iteration

@@ -217,6 +217,8 @@ class UVPNTrainer:
                     extra = self.cfg.algo.final_uvpn_steps if last and name == "uvpn" else 0
                     metrics.update(self.fit(name, extra))  # 3-5. (the last iteration: a closing fit of the head)
                 if phase == "metric":
+                    if self._calibrate_metric and p.memory.ready:
+                        metrics["train/metric/scale"] = self.calibrate_metric()
                     p.memory.refresh(p.nets.metric.embed)  # 3. embeddings + metric edges
         p.policy.epsilon = self.cfg.algo.explore_epsilon
         p.collect_policy.mirror.capture(graph)  # think: the next batch follows plans on this graph
@@ -229,6 +231,21 @@ class UVPNTrainer:
         if "plan_row" in batch.keys():
             metrics["train/collect/plan_share"] = float(batch["plan_row"].float().mean())
         return metrics
+
+    @property
+    def _calibrate_metric(self) -> bool:
+        a = self.cfg.algo
+        return a.metric_objective.value == "contrastive" if a.metric_calibration is None else bool(a.metric_calibration)
+
+    def calibrate_metric(self, batches: int = 4) -> float:
+        """Put the local metric in env steps (:meth:`~uvpn_rl.modules.LocalMetric.calibrate_` on ``batches``
+        replay batches of transitions); returns the scale."""
+        p = self.parts
+        key_o, key_n = p.spec.obs_key, p.spec.next_obs_key
+        rows = [p.memory.transitions() for _ in range(batches)]
+        obs = torch.cat([r.get(key_o) for r in rows])
+        nxt = torch.cat([r.get(key_n) for r in rows])
+        return p.nets.metric.calibrate_(obs, nxt)
 
     def fit(self, name: str, extra_steps: int = 0) -> dict:
         """``steps`` (+ ``extra_steps``) optimiser steps of one loss entry; returns the mean of its outputs as
@@ -277,6 +294,7 @@ class UVPNTrainer:
 
     def load_state_dict(self, sd: dict) -> None:
         p = self.parts
+        sd["nets"]["metric"].setdefault("local_metric_params.scale", torch.ones(()))  # saved before calibration
         for k, e in p.losses.items():
             e.loss.load_state_dict(sd["nets"][k])
             e.optimizer.load_state_dict(sd["optims"][k])

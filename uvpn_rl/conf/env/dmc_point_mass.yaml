@@ -23,6 +23,10 @@ planner:
   stall_steps: 0
   evict_after: 0            # the arena does not change
 algo:
+  metric_objective: contrastive  # InfoNCE local metric, calibrated to env steps (algo.metric_calibration): regressing
+  #                                every transition to one step made the metric anisotropic where the replay hugs a
+  #                                wall (seed 4: 12.5 |dx| + 47.6 |dy|, planner 0.08); seeds 0-4: planner 0.96-1.00,
+  #                                UVPN policy 1.00 (README, dm-control)
   near_goal_fraction: 0.5   # half the UVPN head's relabelled goals drawn among the 8 batch rows nearest in V: with
   #                           uniform goals (mostly far) the head stalled 2-5 cm from goals (planner 0.80 -> 0.92)
   goal_rest_dims: [2, 3]    # its goals taken at rest, as the eval goals and the planner's targets are

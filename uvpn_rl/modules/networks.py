@@ -137,11 +137,9 @@ class LocalMetric(EmbeddingDistance):
         """Set :attr:`scale` (in place) so that the median distance between ``obs[i]`` and ``next_obs[i]``, one env
         step apart, is ``step_length``; returns the new scale. Pairs at distance 0 (a frame that did not change) are
         left out; if every pair is, the scale stays as it is."""
-        check_same_shape(obs, next_obs, "observation", "next observation")
         if not step_length > 0:
             raise ValueError(f"calibrate_ needs step_length > 0, got {step_length}")
-        za, zb = _embed_pair(self.encoder, obs, next_obs)
-        d = _pdist(za, zb, self.p).flatten()
+        d = EmbeddingDistance.distance(self, obs, next_obs).flatten()  # unscaled (checks the shapes)
         d = d[torch.isfinite(d) & (d > 0)]
         if d.numel():
             self.scale.copy_(d.median() / step_length)

@@ -18,6 +18,7 @@ from uvpn_rl.trainers import UVPNTrainer, load_config
     ({"graph": {"target_distance_power": -0.5}}, r"graph.target_distance_power must be a finite number >= 0, got -0.5"),
     ({"algo": {"latent_p": 0.0}}, r"algo.latent_p must be a finite number > 0, got 0.0"),
     ({"algo": {"final_uvpn_steps": -1}}, r"algo.final_uvpn_steps must be >= 0, got -1"),
+    ({"algo": {"final_value_steps": -2}}, r"algo.final_value_steps must be >= 0, got -2"),
     ({"algo": {"pair_fusion": "mid"}}, r"unknown TrainConfig.algo.pair_fusion 'mid'; expected one of \['auto', 'late', 'early'\]"),
     ({"algo": {"pair_fusion": "early", "encoder": "resnet18"}}, r"algo.pair_fusion='early' .* algo.encoder='resnet18'"),
     ({"env": {"kind": "dmc", "domain": "point_mass", "num_envs": 1}, "eval": {"max_steps": 3}},

@@ -61,18 +61,20 @@ def test_smoke_maze_outputs(tmp_path):
 def test_smoke_dmc_point_mass(tmp_path):
     cfg = tiny(tmp_path, env={"kind": "dmc", "domain": "point_mass", "task": "easy", "max_steps": 100},
                graph={"capacity": 200}, eval={"num_pairs": 2, "max_steps": 20, "value_pairs": 50},
-               algo={"final_uvpn_steps": 7, "metric_objective": "contrastive"})
+               algo={"final_uvpn_steps": 7, "final_value_steps": 5, "metric_objective": "contrastive"})
     trainer = UVPNTrainer(cfg)
     summary = trainer.train()
     assert summary["env_frames"] == 800
-    a = cfg["algo"]  # every loss's steps in each of the 2 iterations, and the closing fit's 7 in the last one only
+    a = cfg["algo"]  # every loss's steps in each of the 2 iterations, and the closing fits' 7 + 5 in the last only
     per_iteration = sum(a[k] for k in ("metric_steps", "value_steps", "uvpn_steps", "inverse_steps", "gred_steps"))
-    assert summary["optim_steps"] == 2 * per_iteration + 7
+    assert summary["optim_steps"] == 2 * per_iteration + 7 + 5
+    value_rows = (tmp_path / "uvpn" / "scalars" / "train" / "value" / "loss_value.csv").read_text().split()
+    assert len(value_rows) == 2  # the closing value fit is part of the last iteration's value phase
     # the contrastive metric is calibrated after its steps (algo.metric_calibration null: on), logged and saved
     scale = float(trainer.parts.nets.metric.scale)
     rows = (tmp_path / "uvpn" / "scalars" / "train" / "metric" / "scale.csv").read_text().strip().splitlines()
     assert len(rows) == 2 and float(rows[-1].split(",")[1]) == pytest.approx(scale) and scale != 1.0
-    with pytest.warns(RuntimeWarning, match="closing fit of the UVPN head"):  # extending the finished run
+    with pytest.warns(RuntimeWarning, match=r"closing fit \(algo.final_value_steps=5, algo.final_uvpn_steps=7\)"):
         resumed = UVPNTrainer({**cfg, "iterations": 3, "resume": True})
     assert float(resumed.parts.nets.metric.scale) == pytest.approx(scale)
     assert np.isfinite(summary["value_pearson_r"])  # against the task's reference (dmc_reference)

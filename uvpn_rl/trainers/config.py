@@ -170,6 +170,8 @@ class AlgoConfig:
     #   whose targets are already steps
     metric_steps: int = 150  # local-metric steps per iteration
     value_steps: int = 400  # value distillation steps per iteration
+    final_value_steps: int = 0  # the last iteration fits V this many steps more, on the final graph (a closing fit,
+    #   as final_uvpn_steps: no collection follows it; the planner's heuristic in the evaluation is this V)
     uvpn_steps: int = 300  # advantage + inverse (Eq. 3-4) steps per iteration
     final_uvpn_steps: int = 0  # the last iteration fits the UVPN head this many steps more, on all the replay (a
     #   closing fit: no collection follows it, so the extra fitting never changes what the agent collects)
@@ -215,7 +217,8 @@ class AlgoConfig:
         check(0.0 <= self.near_goal_fraction <= 1.0,
               f"algo.near_goal_fraction must be in [0, 1], got {self.near_goal_fraction}")
         check(self.near_goal_k >= 1, f"algo.near_goal_k must be >= 1, got {self.near_goal_k}")
-        for k in ("metric_steps", "value_steps", "uvpn_steps", "final_uvpn_steps", "inverse_steps", "gred_steps"):
+        for k in ("metric_steps", "value_steps", "final_value_steps", "uvpn_steps", "final_uvpn_steps", "inverse_steps",
+                  "gred_steps"):
             check(getattr(self, k) >= 0, f"algo.{k} must be >= 0, got {getattr(self, k)}")
         check(self.lr > 0, f"algo.lr must be > 0, got {self.lr}")
         check(self.beta > 0, f"algo.beta must be > 0, got {self.beta}")

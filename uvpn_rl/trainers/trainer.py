@@ -211,11 +211,12 @@ class UVPNTrainer:
             n.env_frames += frames
             n.max_episode = max(n.max_episode, max_episode)
         last = n.iteration + 1 == self.cfg.iterations
+        a = self.cfg.algo
+        closing = {"value": a.final_value_steps, "uvpn": a.final_uvpn_steps} if last else {}
         for phase, names in _PHASES:
             with t(phase):
-                for name in names:
-                    extra = self.cfg.algo.final_uvpn_steps if last and name == "uvpn" else 0
-                    metrics.update(self.fit(name, extra))  # 3-5. (the last iteration: a closing fit of the head)
+                for name in names:  # 3-5. (the last iteration: a closing fit of V and of the UVPN head)
+                    metrics.update(self.fit(name, closing.get(name, 0)))
                 if phase == "metric":
                     if self._calibrate_metric and p.memory.ready:
                         metrics["train/metric/scale"] = self.calibrate_metric()
@@ -339,12 +340,13 @@ class UVPNTrainer:
         self.load_state_dict(sd)
         saved = sd.get("config", {})
         done, was = self.counters.iteration, saved.get("iterations")
-        final = saved.get("algo", {}).get("final_uvpn_steps", 0)
-        if final and was is not None and done >= was and self.cfg.iterations > done:
-            warnings.warn(f"resume: the run finished its {was} iterations with a closing fit of the UVPN head "
-                          f"(algo.final_uvpn_steps={final}); going on to {self.cfg.iterations} iterations keeps that "
-                          f"fit and does another in the new last iteration, so it will not reproduce a run started "
-                          f"with iterations={self.cfg.iterations}", RuntimeWarning, stacklevel=2)
+        final = {k: saved.get("algo", {}).get(k, 0) for k in ("final_value_steps", "final_uvpn_steps")}
+        if any(final.values()) and was is not None and done >= was and self.cfg.iterations > done:
+            fits = ", ".join(f"algo.{k}={v}" for k, v in final.items() if v)
+            warnings.warn(f"resume: the run finished its {was} iterations with a closing fit ({fits}); going on to "
+                          f"{self.cfg.iterations} iterations keeps that fit and does another in the new last "
+                          f"iteration, so it will not reproduce a run started with iterations={self.cfg.iterations}",
+                          RuntimeWarning, stacklevel=2)
 
 
 #: Config keys a resumed run may change: how long it runs, where and how it reports, how it is evaluated and

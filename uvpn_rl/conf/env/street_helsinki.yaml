@@ -38,6 +38,11 @@ algo:
   latent_dim: 8       # V = ||phi(o) - phi(g)||_1 in 8-D: shortest paths along a street grid are L1-like, and no
   latent_p: 1.0       # low-dimensional L2 embedding fits them (6,400 steps fit offline to one run's graph: mean error
                       # 4.2 moves with 3-D L2, 4.2 with 16-D L2, 3.3 with 8-D L1)
+  final_value_steps: 19200  # a closing fit of V on the final graph (no collection follows it): between opposite
+                            # corners D + V is nearly flat and V's small errors decide what UVPN* expands (Manhattan
+                            # seed 0: 1.83 -> 1.52 expanded per step, 2,400 -> 19,200 closing steps)
+  gred_steps: 200     # the GRED baseline gets half the default steps, which pays for the closing fit in the
+                      # 10-minute budget (GRED's policy is not used to collect: it is only evaluated)
 collector:
   frames_per_batch: 3200  # acting is cheap here (0.5 s of a 32 s iteration): twice the default frames, so that
                           # short side streets are walked at all (1600 left 7-13 of the 834 views never seen)

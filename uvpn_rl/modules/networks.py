@@ -219,10 +219,9 @@ class PairHead(TensorDictModuleBase):
     def scores(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         """Action scores ``[*B, num_actions]`` for observation batches ``x`` and ``y`` of the same shape."""
         check_same_shape(x, y, f"{self.in_keys[0]}", f"{self.in_keys[1]}")
-        if self.fusion == PairFusion.early:
-            return self.head(self.encoder(x, y))
-        zx, zy = _embed_pair(self.encoder, x, y)
-        return self.scores_from_features(zx, zy)
+        if self.fusion == PairFusion.early:  # the features are the observations themselves (see encode)
+            return self.scores_from_features(x, y)
+        return self.scores_from_features(*_embed_pair(self.encoder, x, y))
 
     def encode(self, obs: torch.Tensor) -> torch.Tensor:
         """Encoder features ``[*B, feature_dim]`` (reuse them across several pairs); early fusion: ``obs`` itself."""

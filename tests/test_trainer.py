@@ -337,6 +337,13 @@ def test_encoder_follows_the_observation_kind_and_bad_choices_name_the_key(tmp_p
     pixels = make_env_spec(EnvConfig(num_envs=1, obs_mode="pixels", image_size=32))
     assert isinstance(make_networks(AlgoConfig(hidden=8), state).value.encoder, MLPEncoder)
     assert make_networks(AlgoConfig(), pixels).value.encoder.downsample == 2
+    from uvpn_rl.modules import KeypointEncoder, PairEncoder  # algo.encoder=keypoints: V and the metric on keypoints,
+
+    kp = make_networks(AlgoConfig(encoder="keypoints"), pixels)  # the two-input heads fused early (auto)
+    assert isinstance(kp.value.encoder, KeypointEncoder) and isinstance(kp.metric.encoder, KeypointEncoder)
+    assert isinstance(kp.advantage.encoder, PairEncoder) and kp.advantage.fusion == "early"
+    late = make_networks(AlgoConfig(encoder="keypoints", pair_fusion="late"), pixels)
+    assert isinstance(late.inverse.encoder, KeypointEncoder) and late.inverse.fusion == "late"
     with pytest.raises(ValueError, match="algo.encoder='mlp' needs flat"):
         make_networks(AlgoConfig(encoder="mlp"), pixels)
     with pytest.raises(ValueError, match="algo.encoder='conv' needs images"):

@@ -4,8 +4,9 @@ Sign convention: values are distances (``V(o, g) = ||phi(o) - phi(g)||_p >= 0``)
 """
 
 from uvpn_rl.modules.baselines import VAE, ConvDecoder, ReachabilityNetwork, make_decoder
-from uvpn_rl.modules.encoders import (ENCODER_KINDS, AddCoords, ConvEncoder, Encoder, MLPEncoder, PairEncoder,
-                                     PairFusion, ResNet18Encoder, make_encoder, resolve_encoder, resolve_pair_fusion)
+from uvpn_rl.modules.encoders import (ENCODER_KINDS, AddCoords, ConvEncoder, Encoder, KeypointEncoder, MLPEncoder,
+                                     PairEncoder, PairFusion, ResNet18Encoder, make_encoder, resolve_encoder,
+                                     resolve_pair_fusion)
 from uvpn_rl.modules.networks import (
     AdvantageHead,
     DistanceValue,
@@ -20,7 +21,8 @@ from uvpn_rl.modules.networks import (
 )
 
 __all__ = [
-    "ENCODER_KINDS", "Encoder", "EmbeddingDistance", "AddCoords", "ConvEncoder", "MLPEncoder", "ResNet18Encoder", "make_encoder", "resolve_encoder",
+    "ENCODER_KINDS", "Encoder", "EmbeddingDistance", "AddCoords", "ConvEncoder", "KeypointEncoder", "MLPEncoder",
+    "ResNet18Encoder", "make_encoder", "resolve_encoder",
     "PairEncoder", "PairFusion", "resolve_pair_fusion",
     "AdvantageHead", "DistanceValue", "GoalPolicy", "InverseModel", "LocalMetric", "PairHead", "UVPNPolicy",
     "check_same_shape", "make_categorical_policy", "VAE", "ConvDecoder", "ReachabilityNetwork", "make_decoder",

@@ -1,4 +1,5 @@
-"""Observation encoders: an MLP for state vectors, a small conv net and a ResNet-18 trunk for pixels.
+"""Observation encoders: an MLP for state vectors; for pixels a small conv net, spatial-softmax keypoints and a
+ResNet-18 trunk.
 
 Every encoder maps ``[*B, *obs_shape] -> [*B, out_dim]`` for any number of leading batch dimensions.
 Pixel encoders accept uint8 images (scaled to ``[0, 1]`` inside) or float images already in ``[0, 1]``.
@@ -13,8 +14,8 @@ from torch import nn
 
 from .._config import Choice
 
-__all__ = ["Encoder", "MLPEncoder", "ConvEncoder", "ResNet18Encoder", "AddCoords", "PairFusion", "PairEncoder",
-           "make_encoder", "resolve_encoder", "resolve_pair_fusion", "ENCODER_KINDS"]
+__all__ = ["Encoder", "MLPEncoder", "ConvEncoder", "KeypointEncoder", "ResNet18Encoder", "AddCoords", "PairFusion",
+           "PairEncoder", "make_encoder", "resolve_encoder", "resolve_pair_fusion", "ENCODER_KINDS"]
 
 
 def _check_trailing(x: torch.Tensor, shape: tuple[int, ...], name: str) -> None:
@@ -167,6 +168,76 @@ class ConvEncoder(_ImageEncoder):
         return flops + 2 * self.head.in_features * self.head.out_features
 
 
+class KeypointEncoder(_ImageEncoder):
+    """Spatial-softmax keypoints (Levine et al. 2016, *End-to-end training of deep visuomotor policies*; Finn et al.
+    2016, *Deep spatial autoencoders*): stride-1 3x3 convs, one softmax over the image per keypoint channel, the
+    expected ``(x, y)`` of each, and an MLP on those ``2 K`` coordinates.
+
+    ``[*B, C, image_size, image_size]`` (uint8 or float in [0, 1]) ``-> [*B, out_dim]``.
+
+    For scenes whose state is where a few small objects are (the dm-control point mass is a 2x2-pixel dot at 64x64,
+    and a 3 cm success radius is 3 pixels), the strided conv net has to carry a dot's place through four
+    downsamplings; the softmax reads it out to a fraction of a pixel instead. Regressing the point mass's position
+    from 2,500 random frames (Adam at batch 128, 500 frames held out), held-out median error after 1,200 steps, two
+    initialisations: 0.32 / 1.09 cm with the defaults here, 3.52 / 3.18 cm with :class:`ConvEncoder` (which stays
+    near there from step 800). ``channels=(16, 16), keypoints=16`` reached 0.32-0.35 cm after 400 steps over three
+    initialisations, at about 3x the cost.
+
+    Args:
+        out_dim: output size.
+        in_channels: image channels (default 3).
+        image_size: input height and width (default 64).
+        channels: widths of the stride-1 3x3 convs before the keypoint conv (default ``(8, 8)``).
+        keypoints: keypoint channels ``K`` (default 8).
+        downsample: average-pool factor applied to the input first (default 2; must divide ``image_size``).
+        hidden: width of the MLP on the keypoint coordinates (default 256).
+    """
+
+    def __init__(self, out_dim: int, in_channels: int = 3, image_size: int = 64,
+                 channels: Sequence[int] = (8, 8), keypoints: int = 8, downsample: int = 2, hidden: int = 256):
+        super().__init__()
+        self.in_channels, self.out_dim, self.image_size = int(in_channels), int(out_dim), int(image_size)
+        self.downsample, self.keypoints = int(downsample), int(keypoints)
+        if self.downsample < 1 or self.image_size % self.downsample:
+            raise ValueError(f"KeypointEncoder downsample must be >= 1 and divide image_size={self.image_size}, "
+                             f"got {downsample!r}")
+        if self.keypoints < 1:
+            raise ValueError(f"KeypointEncoder keypoints must be >= 1, got {keypoints!r}")
+        layers: list[nn.Module] = []
+        c = self.in_channels
+        for ch in channels:
+            layers += [nn.Conv2d(c, int(ch), 3, padding=1), nn.ReLU()]
+            c = int(ch)
+        layers.append(nn.Conv2d(c, self.keypoints, 3, padding=1))
+        self.convs = nn.Sequential(*layers)
+        self.log_temperature = nn.Parameter(torch.zeros(()))  # softmax sharpness, learned
+        self.head = nn.Sequential(nn.Linear(2 * self.keypoints, int(hidden)), nn.ReLU(),
+                                  nn.Linear(int(hidden), self.out_dim))
+        s = self.image_size // self.downsample
+        self.register_buffer("grid", torch.linspace(-1.0, 1.0, s), persistent=False)
+
+    def _prepare(self, x: torch.Tensor) -> torch.Tensor:
+        return _pooled_image(x, self.image_size, self.downsample, "KeypointEncoder")
+
+    def keypoints_of(self, x: torch.Tensor) -> torch.Tensor:
+        """``[N, C, H, W]`` prepared images -> ``[N, 2 K]``: each keypoint's expected x (first ``K``), then y."""
+        f = self.convs(x.contiguous(memory_format=torch.channels_last))  # oneDNN: stride-1 convs ~2x faster
+        n, k, h, w = f.shape
+        a = torch.softmax(f.flatten(2) * self.log_temperature.exp(), dim=-1).view(n, k, h, w)
+        ex = a.sum(dim=2) @ self.grid  # [N, K]: marginal over rows, expectation over columns
+        ey = a.sum(dim=3) @ self.grid
+        return torch.cat([ex, ey], dim=-1)
+
+    def _trunk(self, x: torch.Tensor) -> torch.Tensor:
+        return self.head(self.keypoints_of(x))
+
+    def forward_flops(self) -> int:
+        """Multiply-adds x 2 of one image's forward pass (convs and the MLP; pooling and the softmax ignored)."""
+        s = self.image_size // self.downsample
+        flops = sum(2 * s * s * m.out_channels * m.in_channels * 9 for m in self.convs if isinstance(m, nn.Conv2d))
+        return flops + sum(2 * m.in_features * m.out_features for m in self.head if isinstance(m, nn.Linear))
+
+
 class AddCoords(nn.Module):
     """CoordConv input layer (Liu et al. 2018): appends x and y coordinate channels in ``[-1, 1]``."""
 
@@ -233,17 +304,22 @@ class ResNet18Encoder(_ImageEncoder):
 class PairFusion(Choice):
     """How a two-input head (inverse model, advantage head, goal policy) sees its pair (``algo.pair_fusion``)."""
 
-    auto = "auto"  # follows the observation kind: early for images, late for flat (state) observations
+    auto = "auto"  # early with the small conv or keypoint encoders on images, late otherwise
     late = "late"  # Siamese: one encoder per observation, the head on [e(x), e(y), e(y) - e(x)]
     early = "early"  # one encoder over the stacked pair [x, y, y - x] (image channels), the head on its features
 
 
-def resolve_pair_fusion(kind: str | PairFusion, obs_shape: Sequence[int], key: str = "pair fusion") -> PairFusion:
-    """The concrete fusion for ``obs_shape``: ``auto`` is ``early`` for ``(C, H, W)`` and ``late`` for flat ones."""
+def resolve_pair_fusion(kind: str | PairFusion, obs_shape: Sequence[int], key: str = "pair fusion",
+                        encoder: str | Encoder = "auto") -> PairFusion:
+    """The concrete fusion for ``obs_shape`` beside ``encoder`` (the other heads' encoder kind): ``auto`` is
+    ``early`` for ``(C, H, W)`` observations with the ``conv`` or ``keypoints`` encoder (``auto`` resolves to
+    ``conv`` there) and ``late`` otherwise: flat observations, and ResNet-18, whose trunk takes single frames."""
     kind = PairFusion.parse(kind, key)
     if kind != PairFusion.auto:
         return kind
-    return PairFusion.early if len(tuple(obs_shape)) == 3 else PairFusion.late
+    image = len(tuple(obs_shape)) == 3
+    return (PairFusion.early if image and resolve_encoder(encoder, obs_shape) in (Encoder.conv, Encoder.keypoints)
+            else PairFusion.late)
 
 
 class PairEncoder(nn.Module):
@@ -318,6 +394,7 @@ class Encoder(Choice):
     auto = "auto"  # follows the observation kind: mlp for flat (state) observations, conv for images
     mlp = "mlp"  # flat (state) observations
     conv = "conv"  # small conv net, images (the CPU default for pixels)
+    keypoints = "keypoints"  # spatial-softmax keypoints, images of a few small objects (dm-control pixels)
     resnet18 = "resnet18"  # the paper's ResNet-18 + CoordConv, images
 
 
@@ -336,7 +413,7 @@ def resolve_encoder(kind: str | Encoder, obs_shape: Sequence[int], key: str = "e
         return Encoder.conv if image else Encoder.mlp
     if image and kind == Encoder.mlp:
         raise ValueError(f"{key}='mlp' needs flat (state) observations, got images of shape {obs_shape}; "
-                         f"use auto, conv or resnet18")
+                         f"use auto, conv, keypoints or resnet18")
     if not image and kind != Encoder.mlp:
         raise ValueError(f"{key}={kind.value!r} needs images (C, H, W), got flat observations of shape "
                          f"{obs_shape}; use auto or mlp")
@@ -347,7 +424,8 @@ def make_encoder(kind: str | Encoder, obs_shape: Sequence[int], out_dim: int, **
     """Builds an encoder by name.
 
     Args:
-        kind: ``"mlp"`` (``obs_shape=(obs_dim,)``), ``"conv"`` or ``"resnet18"`` (``obs_shape=(C, H, W)``), or
+        kind: ``"mlp"`` (``obs_shape=(obs_dim,)``), ``"conv"``, ``"keypoints"`` or ``"resnet18"``
+            (``obs_shape=(C, H, W)``), or
             ``"auto"`` (``mlp`` for flat, ``conv`` for image shapes).
         obs_shape: observation shape without batch dimensions.
         out_dim: output size.
@@ -361,11 +439,12 @@ def make_encoder(kind: str | Encoder, obs_shape: Sequence[int], out_dim: int, **
         if len(obs_shape) != 1:
             raise ValueError(f"make_encoder('mlp') needs a flat obs_shape (obs_dim,), got {obs_shape}")
         return MLPEncoder(obs_shape[0], out_dim, **kwargs)
-    if kind in ("conv", "resnet18"):
+    if kind in ("conv", "keypoints", "resnet18"):
         if len(obs_shape) != 3:
             raise ValueError(f"make_encoder({kind!r}) needs obs_shape (C, H, W), got {obs_shape}")
-        if kind == "conv":
+        if kind in ("conv", "keypoints"):
+            cls = ConvEncoder if kind == "conv" else KeypointEncoder
             if obs_shape[1] != obs_shape[2]:
-                raise ValueError(f"ConvEncoder needs square images, got obs_shape {obs_shape}")
-            return ConvEncoder(out_dim, in_channels=obs_shape[0], image_size=obs_shape[1], **kwargs)
+                raise ValueError(f"{cls.__name__} needs square images, got obs_shape {obs_shape}")
+            return cls(out_dim, in_channels=obs_shape[0], image_size=obs_shape[1], **kwargs)
         return ResNet18Encoder(out_dim, in_channels=obs_shape[0], **kwargs)

@@ -148,11 +148,13 @@ class AlgoConfig:
     failure_coef: float = 1.0  # local metric: hinge pushing the ends of failed traversals beyond the margin
     metric_margin: float = 2.0  # local metric (regression): random pairs and failed traversals pushed beyond this
     #   distance; keep it above graph.r_max, or pairs many steps apart may sit within the edge radius unpushed
-    encoder: Encoder = Encoder.auto  # auto (mlp for state, conv for pixels) | mlp | conv | resnet18 (paper 6.8)
-    conv_downsample: int = 2  # conv encoder: average-pool frames by this factor first (64x64 seen at 32x32)
+    encoder: Encoder = Encoder.auto  # auto (mlp for state, conv for pixels) | mlp | conv | keypoints (spatial
+    #   softmax, for frames of a few small objects) | resnet18 (paper 6.8)
+    conv_downsample: int = 2  # conv / keypoints encoders: average-pool frames by this factor first (64x64 at 32x32)
     coord_conv: bool = False  # conv encoder: two coordinate channels after pooling (CoordConv, as the paper's trunk)
-    pair_fusion: PairFusion = PairFusion.auto  # two-input heads (inverse, advantage, GRED policy): auto (early for
-    #   the conv encoder on pixels, late otherwise) | late (Siamese) | early (one conv over [o, o', o' - o] + CoordConv)
+    pair_fusion: PairFusion = PairFusion.auto  # two-input heads (inverse, advantage, GRED policy): auto (early beside
+    #   the conv / keypoint encoders on pixels, late otherwise) | late (Siamese) | early (one conv over [o, o', o' - o]
+    #   + CoordConv)
     hidden: int = 256  # width of the MLP encoders
     metric_dim: int = 32  # local-metric embedding size (cached per vertex)
     latent_dim: int = 3  # value embedding size (2 or 3 for the paper's embedding plots)

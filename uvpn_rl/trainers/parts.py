@@ -25,7 +25,7 @@ from torch import nn
 from torchrl.objectives import LossModule
 
 from ..envs.factory import ObsMode, make_env
-from ..modules import (AdvantageHead, DistanceValue, Encoder, GoalPolicy, InverseModel, LocalMetric, PairEncoder,
+from ..modules import (AdvantageHead, DistanceValue, GoalPolicy, InverseModel, LocalMetric, PairEncoder,
                        PairFusion, make_encoder, resolve_encoder, resolve_pair_fusion)
 from ..objectives import GREDLoss, InverseModelLoss, LocalMetricLoss, UVPNLoss, ValueDistillationLoss
 from ..planners import (FollowerFactory, GoalReachingPolicy, GraphMirror, GraphPlanner, PlanCollectionPolicy,
@@ -90,14 +90,14 @@ def make_networks(algo_cfg, spec: EnvSpec) -> Networks:
     a = algo_cfg
     kind = resolve_encoder(a.encoder, spec.obs_shape, "algo.encoder")
     kwargs = {"mlp": {"hidden": (a.hidden, a.hidden)},
-              "conv": {"downsample": a.conv_downsample, "coord_conv": a.coord_conv}}.get(kind, {})
+              "conv": {"downsample": a.conv_downsample, "coord_conv": a.coord_conv},
+              "keypoints": {"downsample": a.conv_downsample}}.get(kind, {})
 
     def enc(out: int) -> nn.Module:
         return make_encoder(kind, spec.obs_shape, out, **kwargs)
 
-    # two-input heads: auto fuses the pair early with the small conv net (pixels), Siamese otherwise
-    fusion = (PairFusion.late if a.pair_fusion == PairFusion.auto and kind != Encoder.conv
-              else resolve_pair_fusion(a.pair_fusion, spec.obs_shape, "algo.pair_fusion"))
+    # two-input heads: auto fuses the pair early with the conv / keypoint encoders (pixels), Siamese otherwise
+    fusion = resolve_pair_fusion(a.pair_fusion, spec.obs_shape, "algo.pair_fusion", encoder=kind)
 
     def pair_enc() -> nn.Module:
         if fusion == PairFusion.late:

@@ -21,3 +21,10 @@ planner:
   fail_steps: 20            # a subgoal 15 steps ahead is not reached in 4 steps
   stall_steps: 0
   evict_after: 0            # the arena does not change
+algo:
+  encoder: keypoints  # spatial-softmax keypoints: the mass is a 2x2-pixel dot, which the strided conv net could not
+  #                     place (V against the reference: r 0.156 with conv, 0.910 with keypoints; V fit to its own graph
+  #                     0.455 -> 0.984; success_planner 0.04 either way: the early-fused conv low level does not reach
+  #                     the 3 cm radius; 1587 -> 2807 s; README, dm-control)
+  metric_objective: contrastive  # calibrated InfoNCE local metric, as the state option (measured together with the
+  near_goal_fraction: 0.5        # encoder, seed 0)

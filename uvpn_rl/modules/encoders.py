@@ -180,7 +180,7 @@ class KeypointEncoder(_ImageEncoder):
     downsamplings; the softmax reads it out to a fraction of a pixel instead. Regressing the point mass's position
     from 2,500 random frames (Adam at batch 128, 500 frames held out), held-out median error after 1,200 steps, two
     initialisations: 0.32 / 1.09 cm with the defaults here, 3.52 / 3.18 cm with :class:`ConvEncoder` (which stays
-    near there from step 800). ``channels=(16, 16), keypoints=16`` reached 0.32-0.35 cm after 400 steps over three
+    near there from step 800). ``channels=(16, 16), keypoints=16`` reached 0.32-0.37 cm after 400 steps over three
     initialisations, at about 3x the cost.
 
     Args:

@@ -21,7 +21,8 @@ import argparse
 import json
 from pathlib import Path
 
-from uvpn_rl.experiments.value_comparison import OBS_KINDS, VALUE_METHODS, config_from_args, run_value_comparison
+from uvpn_rl.experiments.value_comparison import (OBS_KINDS, PIXEL_ENCODERS, VALUE_METHODS, config_from_args,
+                                                  run_value_comparison)
 
 COLUMNS = ("pearson_r", "spearman", "slope", "underestimated")
 
@@ -45,7 +46,8 @@ def main(argv=None) -> dict:
                     help="uniform transitions (paper 6.7, default) or random-walk episodes through a collector")
     ap.add_argument("--obs", nargs="+", default=None, choices=list(OBS_KINDS), help="observation kinds")
     ap.add_argument("--methods", nargs="+", default=None, choices=list(VALUE_METHODS), help="methods to run")
-    ap.add_argument("--encoder", default=None, choices=["conv", "resnet18"], help="pixel encoder (default conv)")
+    ap.add_argument("--encoder", default=None, choices=list(PIXEL_ENCODERS),
+                    help="pixel encoder (default conv)")
     ap.add_argument("--metric-objective", default=None, choices=["regression", "contrastive"],
                     help="UVPN / plan2vec local metric: plan2vec's noise-contrastive regression (default) or InfoNCE")
     ap.add_argument("--num-pairs", type=int, default=None, help="training transitions (default 400)")

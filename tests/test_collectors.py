@@ -104,6 +104,8 @@ def test_config_validation_and_mappings():
         CollectorConfig(kind="multi_sync", num_workers=2, frames_per_batch=101)
     with pytest.raises(ValueError, match="exploration_type"):
         CollectorConfig(exploration_type="greedy")
+    with pytest.raises(ValueError, match="main_threads=-1"):
+        CollectorConfig(main_threads=-1)
     with pytest.raises(ValueError, match="'workers'"):
         make_collector({"kind": "single", "workers": 2}, TickEnv)
     with pytest.raises(ValueError, match="'threads'"):
@@ -152,8 +154,10 @@ def test_single_collector_writes_into_replay_buffer():
 
 def test_multi_async_collector_spawned():
     cfg = CollectorConfig(kind="multi_async", num_workers=2, frames_per_batch=50, total_frames=600)
+    threads = torch.get_num_threads()
     collector = make_collector(cfg, TickEnv)
     assert type(collector) is MultiAsyncCollector
+    assert torch.get_num_threads() == max(1, threads - 2)  # TorchRL's default: the workers collect meanwhile
     batches, times = _drain(collector)
     assert sum(b.numel() for b in batches) >= 600 and all(b.shape == (50,) for b in batches)
     first_of_second_worker = next(i for i, b in enumerate(batches) if b["pid"][0] != batches[0]["pid"][0])
@@ -169,8 +173,10 @@ def test_multi_async_collector_spawned():
 def test_multi_sync_dmc_point_mass_with_weight_sync():
     policy = TensorDictModule(FixedAction(8, 3), in_keys=["observation"], out_keys=["action"])
     cfg = {"kind": "multi_sync", "num_workers": 2, "frames_per_batch": 200, "total_frames": 800, "seed": 0}
+    threads = torch.get_num_threads()
     collector = make_collector(cfg, partial(make_dmc_env, "point_mass", max_steps=60), policy)
     assert type(collector) is MultiSyncCollector
+    assert torch.get_num_threads() == threads  # the workers wait while a batch is used: the learner keeps its cores
     batches = []
     t0 = None
     try:

@@ -370,10 +370,13 @@ def test_uvpn_paper_option_holds_the_paper_settings():
 @pytest.mark.parametrize("kind", ["single", "multi_sync"])
 def test_planner_driven_collection_reports_back(tmp_path, kind):
     # every episode follows plans on the workers' snapshot of the graph; their failures come back by vertex id
-    trainer = UVPNTrainer(tiny(tmp_path, iterations=3, collector={"kind": kind},
+    trainer = UVPNTrainer(tiny(tmp_path, iterations=3, collector={"kind": kind}, threads=2,
                                algo={"planner_collect_fraction": 1.0}))
+    threads, learn = [], trainer.learn
+    trainer.learn = lambda batch: threads.append(torch.get_num_threads()) or learn(batch)
     summary = trainer.train()
     assert summary["env_frames"] == 1200
+    assert threads == [2, 2, 2]  # `threads` holds beside TorchRL's workers (which set this process to cores - 2)
     rows = {}
     for name in ("reports_failed", "pruned_edges", "blocked_pairs"):
         f = tmp_path / "uvpn" / "scalars" / "train" / "graph" / f"{name}.csv"

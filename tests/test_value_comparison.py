@@ -134,3 +134,9 @@ def test_quick_state_comparison(tmp_path):
     assert summary["pearson_r_uvpn_3d_state"] > summary["pearson_r_sptm_state"]
     assert summary["graph_pearson_r_state"] > 0.9 and "wall_time_s" in saved
     assert (tmp_path / "fig8_state.png").stat().st_size > 0 and (tmp_path / "fig9_state.png").stat().st_size > 0
+
+
+def test_pixel_encoder_choices_and_bad_values():
+    assert config_from_args(encoder="keypoints").encoder == "keypoints"
+    with pytest.raises(ValueError, match="'bogus'"):
+        config_from_args(encoder="bogus")

@@ -102,6 +102,11 @@ class CollectorConfig:
     seed: int | None = None
     # multi-process kinds: push weights to the workers at every batch (else call update_policy_weights_()).
     update_at_each_batch: bool = False
+    # multi-process kinds: torch threads of the process that drives the collector (the learner). None: multi_sync
+    # keeps the process's own (torch's default, or the trainer's `threads`), since its workers wait while a batch is
+    # used; multi_async takes TorchRL's default, the cores minus the workers, since its workers collect meanwhile.
+    # 0: the process's own; n: n. (TorchRL's default left the learner 1 of 2 cores; README, learner threads.)
+    main_threads: int | None = None
     # Ray: None starts a local Ray instance with num_workers * ray_num_cpus CPUs (shutdown() stops it);
     # "auto" or "host:port" / "ray://host:port" connects to an existing cluster (shutdown() disconnects, the
     # cluster keeps running). If Ray is already initialised in this process, that runtime is used and left alone.
@@ -129,6 +134,8 @@ class CollectorConfig:
               f"collector.frames_per_batch={self.frames_per_batch} is not divisible by num_workers={self.num_workers}"
               f" (kind={self.kind!r} splits each batch evenly across workers).")
         check(self.ray_num_cpus > 0, f"collector.ray_num_cpus={self.ray_num_cpus!r} must be > 0.")
+        check(self.main_threads is None or self.main_threads >= 0,
+              f"collector.main_threads={self.main_threads!r} must be an int >= 0 (0: this process's own), or None.")
 
     @property
     def splits_batches(self) -> bool:
@@ -244,6 +251,11 @@ def make_collector(
             from torchrl.weight_update import SharedMemWeightSyncScheme
 
             common.update(update_at_each_batch=cfg.update_at_each_batch)
+            threads = cfg.main_threads
+            if threads is None and cfg.kind == "multi_sync":
+                threads = 0
+            if threads is not None:  # else TorchRL sets this process to cores - workers
+                common["num_threads"] = threads or torch.get_num_threads()
             if isinstance(policy, torch.nn.Module):  # P6: workers read weights only at update_policy_weights_()
                 common["weight_sync_schemes"] = {"policy": SharedMemWeightSyncScheme(atomic=True)}
             envs = [create_env_fn] * cfg.num_workers

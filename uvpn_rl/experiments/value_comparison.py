@@ -60,9 +60,11 @@ from ..objectives import (LocalMetricLoss, NCELoss, Plan2VecLoss, SPTMReachabili
                           ValueDistillationLoss)
 
 __all__ = ["DataKind", "Budget", "ValueComparisonConfig", "ValueMethod", "Fitted", "VALUE_METHODS", "OBS_KINDS",
+           "PIXEL_ENCODERS",
            "collect_transitions", "score", "fit", "run_value_comparison", "QUICK"]
 
 OBS_KINDS = ("state", "pixels")
+PIXEL_ENCODERS = ("conv", "keypoints", "resnet18")  # the pixel trunk every method shares (``encoder``)
 #: observation key per observation kind (the maze's ``obs_mode="both"`` renders both)
 OBS_KEYS = {"state": "observation", "pixels": "pixels"}
 
@@ -105,7 +107,7 @@ class ValueComparisonConfig:
     eval_pairs: int = 2000  # held-out uniform pairs scored against the geodesic
     local_pairs: int = 500  # held-out local pairs (geodesic under two moves) for the calibration scale
     step_size: float = 0.1  # length of one move; geodesics are reported in these steps
-    encoder: str = "conv"  # pixel encoder: conv | resnet18 (state observations use an MLP)
+    encoder: str = "conv"  # pixel encoder: conv | keypoints | resnet18 (state observations use an MLP)
     coord_conv: bool = True  # conv encoder: CoordConv input channels (paper 6.8; resnet18 always has them)
     hidden: int = 256  # MLP width (state)
     metric_objective: str = "regression"  # local metric: regression (plan2vec's NCE objective) | contrastive
@@ -138,7 +140,7 @@ class ValueComparisonConfig:
         check(self.eval_pairs >= 10 and self.local_pairs >= 10, "eval_pairs and local_pairs must be >= 10")
         check(self.metric_objective in LocalMetricLoss.OBJECTIVES,
               f"metric_objective must be one of {LocalMetricLoss.OBJECTIVES}, got {self.metric_objective!r}")
-        check(self.encoder in ("conv", "resnet18"), f"encoder must be conv or resnet18, got {self.encoder!r}")
+        check(self.encoder in PIXEL_ENCODERS, f"encoder must be one of {PIXEL_ENCODERS}, got {self.encoder!r}")
 
 
 #: ``--quick``: the same protocol with fewer gradient steps (and a smaller pixel batch).
@@ -308,7 +310,7 @@ class Context:
         if self.kind == "conv" and self.cfg.coord_conv:
             c, h, w = self.obs_shape
             return CoordConvEncoder(make_encoder("conv", (c + 2, h, w), out_dim))
-        return make_encoder(self.kind, self.obs_shape, out_dim)  # resnet18: CoordConv built in
+        return make_encoder(self.kind, self.obs_shape, out_dim)  # resnet18: CoordConv built in; keypoints: x, y
 
     def decoder(self, latent_dim: int) -> nn.Module:
         kw = {"hidden": (self.cfg.hidden, self.cfg.hidden)} if self.kind == "mlp" else {}

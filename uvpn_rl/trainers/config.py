@@ -280,7 +280,7 @@ class TrainConfig:
     checkpoint_keep: int = 2  # checkpoint versions kept in run_dir/checkpoints (a corrupt newest falls back)
     resume: Any = False  # true: continue the run in run_dir; a path: continue that run directory
     progress: bool = True  # progress bar
-    threads: int = 0  # torch threads in the learner (0: torch's default)
+    threads: int = 0  # torch threads in the learner (0: torch's default, or collector.main_threads's figure)
     plots: bool = True  # write the PNG figures
     stop_after: int = 0  # testing aid: stop (as if killed) after this many iterations (0: never)
     objective: Optional[str] = "value_pearson_r"  # the summary key uvpn-train returns: what a Hydra sweeper

@@ -193,6 +193,8 @@ class UVPNTrainer:
         rng = (np.random.get_state(), random.getstate())
         with torch.random.fork_rng(devices=[]):
             collector = make_collector(cfg, EnvFactory(c.env, seed=seed), self.parts.collect_policy)
+        if c.threads:  # TorchRL's multi-process collectors set this process's threads (collector.main_threads)
+            torch.set_num_threads(c.threads)
         np.random.set_state(rng[0])
         random.setstate(rng[1])
         return collector

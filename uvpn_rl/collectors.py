@@ -251,11 +251,8 @@ def make_collector(
             from torchrl.weight_update import SharedMemWeightSyncScheme
 
             common.update(update_at_each_batch=cfg.update_at_each_batch)
-            threads = cfg.main_threads
-            if threads is None and cfg.kind == "multi_sync":
-                threads = 0
-            if threads is not None:  # else TorchRL sets this process to cores - workers
-                common["num_threads"] = threads or torch.get_num_threads()
+            if cfg.main_threads is not None or cfg.kind == "multi_sync":  # else TorchRL: cores - workers
+                common["num_threads"] = cfg.main_threads or torch.get_num_threads()
             if isinstance(policy, torch.nn.Module):  # P6: workers read weights only at update_policy_weights_()
                 common["weight_sync_schemes"] = {"policy": SharedMemWeightSyncScheme(atomic=True)}
             envs = [create_env_fn] * cfg.num_workers

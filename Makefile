@@ -1,12 +1,18 @@
 # Two commands do all set-up on a fresh machine:  `make run`  and  `make test`.
-# Each creates/refreshes the local virtual env (.venv) and installs the project into it, torch first, with only
+# Each creates/refreshes the local virtual env (.venv) and installs the project into it (torch first, then the rest at
+# the versions in constraints.txt), with only
 # the extras (pyproject.toml [project.optional-dependencies]) that its target uses.
 # torch: TORCH_SPEC, the CPU wheel by default (on this machine it comes from local disk). GPU users override it,
 # e.g.  make run TORCH_SPEC="torch==2.13.0 --index-url <the CUDA wheel index of your CUDA version>"
+# CONSTRAINTS: the versions the suite and the README's figures were measured with (pip -c: pins, adds nothing; made
+# on Python 3.11). On another Python, or to take the newest releases the ranges in pyproject.toml allow:
+#   make test CONSTRAINTS=
 PYTHON ?= python3
 VENV ?= .venv
 TORCH_SPEC ?= torch==2.13.0
+CONSTRAINTS ?= constraints.txt
 BIN := $(VENV)/bin
+PIP_C := $(if $(CONSTRAINTS),-c $(CONSTRAINTS))
 
 # The main job: csv logger, multi-process collector: no extra.
 RUN_EXTRAS :=
@@ -17,23 +23,23 @@ TEST_EXTRAS := test,distributed,launchers,optuna,street
 # The benchmarks: scripts/bench_envs.py measures the Ray collector too.
 BENCH_EXTRAS := distributed
 
-.PHONY: run explore test bench figures venv clean
+.PHONY: run explore test bench figures venv constraints clean
 
 # $(call install,EXTRAS): the venv, torch first, then the project (editable) with EXTRAS; the target is a stamp.
 define install
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q $(TORCH_SPEC)
-	$(BIN)/python -m pip install -q -e "$(if $(1),.[$(1)],.)"
+	$(BIN)/python -m pip install -q $(PIP_C) -e "$(if $(1),.[$(1)],.)"
 	touch $@
 endef
 
-$(VENV)/.installed-run: pyproject.toml Makefile
+$(VENV)/.installed-run: pyproject.toml Makefile $(CONSTRAINTS)
 	$(call install,$(RUN_EXTRAS))
 
-$(VENV)/.installed-test: pyproject.toml Makefile
+$(VENV)/.installed-test: pyproject.toml Makefile $(CONSTRAINTS)
 	$(call install,$(TEST_EXTRAS))
 
-$(VENV)/.installed-bench: pyproject.toml Makefile
+$(VENV)/.installed-bench: pyproject.toml Makefile $(CONSTRAINTS)
 	$(call install,$(BENCH_EXTRAS))
 
 venv: $(VENV)/.installed-run
@@ -70,6 +76,12 @@ figures: $(VENV)/.installed-test
 	MUJOCO_GL=egl $(BIN)/python scripts/bench_envs.py --out docs/bench/envs.json
 	MUJOCO_GL=egl $(BIN)/python scripts/bench_graph.py --out docs/bench/graph.json
 	MUJOCO_GL=egl $(BIN)/python scripts/bench_losses.py --out docs/bench/losses.json
+
+# Rewrite constraints.txt from the test venv (after changing a range in pyproject.toml, or to move to newer releases:
+# then re-run the suite and the figures the README quotes). torch stays with TORCH_SPEC.
+constraints: $(VENV)/.installed-test
+	{ sed -n '1,3p' constraints.txt; $(BIN)/python -m pip freeze --exclude-editable | grep -v -i -E '^(torch|uvpn.rl|py-spy)=='; } > constraints.txt.new
+	mv constraints.txt.new constraints.txt
 
 clean:
 	rm -rf $(VENV) outputs results .pytest_cache

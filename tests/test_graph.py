@@ -792,6 +792,37 @@ def test_pruned_edges_stay_pruned_through_rebuild_and_dumps(tmp_path):
     assert _usable(h, u2, v2)
 
 
+def test_walks_restore_failed_pairs_only_and_exact_vertices_name_bad_input():
+    """A walk (one env step from a vertex's exact observation to another's) is a traversal that succeeded: a pair
+    blocked by the planner's failures comes back, a pair without failures is left alone (no record is made)."""
+    g, _, u, v = _strip_graph(fail_threshold=2)
+    obs = g.vertex_data("observation", torch.tensor([u, v]))
+    far = torch.tensor([[9.0, 9.0]])
+    assert g.exact_vertices("observation", torch.cat([obs, far])).tolist() == [u, v, -1]
+    assert g.exact_vertices("no_such_key", far).tolist() == [-1]
+    with pytest.raises(ValueError, match=r"float64.*cannot match the stored torch.float32"):
+        g.exact_vertices("observation", far.double())
+    assert not g.has_failures()
+    ids = g.vertex_ids([u, v])
+    assert g.report_walks(ids[:1], ids[1:]) == 0 and len(g.records) == 0  # nothing failed: nothing changes
+    g.prune(u, v)
+    g.prune(u, v)
+    assert not _usable(g, u, v) and g.num_blocked_pairs == 1 and g.has_failures()
+    g.rebuild_metric_edges()
+    assert not _usable(g, u, v)
+    edges = g.num_edges()
+    assert g.report_walks(ids[:1], ids[1:]) == 1
+    assert _usable(g, u, v) and g.num_blocked_pairs == 0 and g.restored_events == 1 and g.num_edges() == edges
+    g.rebuild_metric_edges()
+    assert _usable(g, u, v) and not g.has_failures()
+    # one failure of two (not yet blocked) is reset by a walk too; unknown ids and self-walks are ignored
+    g.prune(u, v)
+    assert g.edge_record(u, v) == (1, 1)
+    assert g.report_walks(torch.tensor([int(ids[0]), 10_000, int(ids[1])]), torch.tensor([int(ids[1]), int(ids[1]),
+                                                                                          int(ids[1])])) == 1
+    assert g.edge_record(u, v) == (0, 2) and not g.has_failures()
+
+
 def test_soft_records_and_eviction_forgets():
     g, rb, u, v = _strip_graph(fail_threshold=2)
     g.prune(u, v)
@@ -906,3 +937,36 @@ def test_stock_samplers_that_cannot_skip_evicted_slots_raise():
     rb.set_sampler(SamplerWithoutReplacement())
     with pytest.raises(TypeError, match="SamplerWithoutReplacement is not supported"):
         rb.sample()
+
+
+def test_memory_applies_walks_after_reports_latest_in_time_wins():
+    """``Memory.apply_reports``: a collected step between two vertices' exact observations restores their pair,
+    unless a failure of that pair was reported later in the batch (and the other way round)."""
+    from torchrl.data import LazyTensorStorage
+
+    from uvpn_rl.trainers.memory import Memory
+
+    def batch(walk_t, fail_t, ids):
+        # one env, 3 steps: the walk u -> v at step walk_t (elsewhere: stays at a far place), a failure at fail_t
+        o, nx = torch.full((1, 3, 2), 9.0), torch.full((1, 3, 2), 9.0)
+        o[0, walk_t], nx[0, walk_t] = obs[0], obs[1]
+        fs, fd = torch.full((1, 3, 1), -1), torch.full((1, 3, 1), -1)
+        fs[0, fail_t], fd[0, fail_t] = ids[0], ids[1]
+        return TensorDict({"observation": o, ("next", "observation"): nx,
+                           ("graph_report", "failed_src"): fs, ("graph_report", "failed_dst"): fd,
+                           ("graph_report", "reached_src"): torch.full((1, 3, 1), -1),
+                           ("graph_report", "reached_dst"): torch.full((1, 3, 1), -1)}, batch_size=[1, 3])
+
+    for restore in (True, False):
+        g, rb, u, v = _strip_graph(fail_threshold=1)
+        obs = g.vertex_data("observation", torch.tensor([u, v]))
+        ids = g.vertex_ids([u, v])
+        mem = Memory(rb, TensorDictReplayBuffer(storage=LazyTensorStorage(8)), GoalPairSampler(return_path=True),
+                     restore_walked=restore)
+        out = mem.apply_reports(batch(walk_t=0, fail_t=2, ids=ids))  # walked, then failed: blocked
+        assert out == {"reports_failed": 1, "reports_reached": 0, "walks_restored": 0}
+        assert not _usable(g, u, v) and g.num_blocked_pairs == 1
+        out = mem.apply_reports(batch(walk_t=2, fail_t=0, ids=ids))  # failed, then walked: restored
+        assert out["walks_restored"] == int(restore) and g.num_blocked_pairs == int(not restore)
+        g.rebuild_metric_edges()
+        assert _usable(g, u, v) is restore

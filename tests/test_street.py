@@ -57,6 +57,24 @@ def test_shipped_cities_and_user_files(tmp_path):
         load_street_map("atlantis")
 
 
+def test_every_street_link_can_be_walked_both_ways():
+    """Two streets 20 degrees apart leave a junction within one heading's bin: the junction's headings are then
+    assigned one to each street, so the oracle's every link is a move (else one street is never entered there)."""
+    from uvpn_rl.envs.streets import StreetMap
+
+    angles = (0, 20, 90, 135, 180, 270)
+    xy = {"c": (0.0, 0.0), **{f"e{a}": (30 * math.cos(math.radians(a)), 30 * math.sin(math.radians(a)))
+                              for a in angles}}
+    edges = [("c", f"e{a}", np.array([xy["c"], xy[f"e{a}"]]), f"street {a}") for a in angles]
+    m = StreetMap.build("star", xy, edges, spacing=10.0)
+    T = m.transitions(8)
+    links = [(i, int(j)) for i in range(m.num_views) for j in m.neighbours[i] if j >= 0]
+    assert len(links) == 2 * len(angles) * 3
+    assert all((T[i] == j).any() for i, j in links)
+    junction = int(np.argmax((m.neighbours >= 0).sum(1)))
+    assert sorted(set(T[junction].tolist()) - {junction}) == sorted(int(j) for j in m.neighbours[junction] if j >= 0)
+
+
 def test_every_process_builds_the_same_views():
     # workers and learner build their maps in separate processes: the views must not depend on hash seeds
     import hashlib

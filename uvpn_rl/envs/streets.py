@@ -408,23 +408,34 @@ class StreetMap:
     def transitions(self, num_directions: int) -> np.ndarray:
         """``T[V, K]``: the view reached by heading ``k`` (bearing ``2 pi k / K``, east first, counter-clockwise)
         from each view: the adjacent view whose bearing is closest to the heading, if it is within one bin width
-        of it; else the view itself (blocked: no street that way)."""
+        of it; else the view itself (blocked: no street that way). Where that leaves an adjacent view with no
+        heading (several streets within one bin, e.g. eight streets at one junction), the view's headings are
+        assigned anew: each adjacent view its own heading, the one-to-one assignment of least total bearing
+        error (then every street link can be walked both ways, as the street-distance oracle assumes; with more
+        streets than headings, the nearest ``K`` streets by bearing error get one)."""
+        from scipy.optimize import linear_sum_assignment
+
         K = int(num_directions)
         V = self.num_views
         T = np.repeat(np.arange(V)[:, None], K, 1)
         heads = np.arange(K) * (2 * math.pi / K)
         width = 2 * math.pi / K
         for i in range(V):
+            nbrs = [j for j in self.neighbours[i] if j >= 0]
+            diffs = []
             best = np.full(K, np.inf)
-            for j in self.neighbours[i]:
-                if j < 0:
-                    continue
+            for j in nbrs:
                 d = self.positions[j] - self.positions[i]
                 ang = math.atan2(d[1], d[0])
                 diff = np.abs((heads - ang + math.pi) % (2 * math.pi) - math.pi)
+                diffs.append(diff)
                 better = (diff <= width) & (diff < best)
                 T[i, better] = j
                 best[better] = diff[better]
+            if nbrs and not np.isin(nbrs, T[i]).all():
+                rows, cols = linear_sum_assignment(np.stack(diffs))
+                for r, c in zip(rows, cols):
+                    T[i, c] = nbrs[r]
         return T
 
     def corner_views(self, corner: str, share: float = 0.05) -> np.ndarray:

@@ -248,6 +248,33 @@ class EpisodicMemoryGraph(LazyTensorStorage):
             v = v.round()
         return np.ascontiguousarray(v.reshape(B, -1)[:, 0].cpu().numpy().astype(np.int64))
 
+    def _exact_index(self, key, new: torch.Tensor, what: str) -> dict[bytes, int]:
+        """``bytes of a live vertex's key entry -> its slot`` (the lowest slot among equal entries)."""
+        index: dict[bytes, int] = {}
+        if self.initialized and key in self._storage.keys(True):
+            ref = self._storage.get(key)
+            if ref.dtype != new.dtype or ref.shape[1:] != new.shape[1:]:
+                raise ValueError(f"{what} {key!r}: rows of dtype {new.dtype} and shape "
+                                 f"{list(new.shape[1:])} cannot match the stored {ref.dtype} {list(ref.shape[1:])}")
+            live = np.nonzero(self._arrays["live"])[0]
+            if live.size:
+                stored = np.ascontiguousarray(ref[torch.from_numpy(live)].reshape(live.size, -1).cpu().numpy())
+                for s, r in zip(live.tolist(), stored):
+                    index.setdefault(r.tobytes(), s)
+        return index
+
+    def exact_vertices(self, key, values) -> torch.Tensor:
+        """The live slot whose ``key`` entry equals each row of ``values`` byte for byte (int64 ``[B]``, -1 where
+        none does; among equal vertices the lowest slot). ``values``: ``[B, *shape]`` of the stored dtype and shape
+        (else ``ValueError`` naming both); an unknown ``key`` gives all -1."""
+        new = torch.as_tensor(values)
+        B = new.shape[0]
+        index = self._exact_index(key, new, "key")
+        if not index:
+            return torch.full((B,), -1, dtype=torch.int64)
+        rows = np.ascontiguousarray(new.detach().reshape(B, -1).cpu().numpy())
+        return torch.tensor([index.get(r.tobytes(), -1) for r in rows], dtype=torch.int64)
+
     def _duplicate_refs(self, data, key) -> np.ndarray:
         """Per row of ``data``: the live slot whose ``key`` entry equals the row's byte for byte (``>= 0``), else
         an earlier row of the batch that it equals (``-2 - row``), else -1. Exact: rows are compared as bytes."""
@@ -256,17 +283,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         new = data.get(key)
         B = new.shape[0]
         rows = np.ascontiguousarray(new.detach().reshape(B, -1).cpu().numpy())
-        index: dict[bytes, int] = {}
-        if self.initialized and key in self._storage.keys(True):
-            ref = self._storage.get(key)
-            if ref.dtype != new.dtype or ref.shape[1:] != new.shape[1:]:
-                raise ValueError(f"duplicate key {key!r}: rows of dtype {new.dtype} and shape "
-                                 f"{list(new.shape[1:])} cannot match the stored {ref.dtype} {list(ref.shape[1:])}")
-            live = np.nonzero(self._arrays["live"])[0]
-            if live.size:
-                stored = np.ascontiguousarray(ref[torch.from_numpy(live)].reshape(live.size, -1).cpu().numpy())
-                for s, r in zip(live.tolist(), stored):
-                    index.setdefault(r.tobytes(), s)
+        index = self._exact_index(key, new, "duplicate key")
         out = np.full(B, -1, np.int64)
         first: dict[bytes, int] = {}
         for b in range(B):
@@ -983,6 +1000,30 @@ class EpisodicMemoryGraph(LazyTensorStorage):
     @property
     def num_blocked_pairs(self) -> int:
         return int(self.blocked_pairs()[0].numel())
+
+    def has_failures(self) -> bool:
+        """Whether any traversal failure is on record: a pair's record, or a failure count on an edge."""
+        return bool(self.records.blocked(1)) or bool(self._arrays["fail"].any())
+
+    def report_walks(self, src_ids, dst_ids) -> int:
+        """The agent walked ``u -> v`` (by persistent id): one env step led from the observation of vertex ``u``
+        to that of ``v``, exactly. That is a traversal that succeeded, whatever the planner's attempts at it
+        failed (the low level missed the move): a pair with failures on record is recorded as a success (failures
+        reset, its edges re-enabled, unblocked); pairs without failures are left as they are (no record is
+        made). Pairs whose vertices left the graph are ignored. Returns the number of pairs restored."""
+        src, dst = self.slots_of(src_ids).numpy(), self.slots_of(dst_ids).numpy()
+        ok = (src >= 0) & (dst >= 0) & (src != dst)
+        if not ok.any():
+            return 0
+        a = self._arrays
+        pairs = sorted({(int(u), int(v)) for u, v in zip(src[ok], dst[ok])})
+        failed = [(u, v) for u, v in pairs
+                  if self.records.get(a["vid"][u], a["vid"][v])[0] > 0
+                  or bool((a["fail"][u][a["nbr"][u] == v] > 0).any())]
+        if failed:
+            f = np.asarray(failed, np.int64)
+            self.record_success(f[:, 0], f[:, 1])
+        return len(failed)
 
     def report_traversals(self, src_ids, dst_ids, success: bool) -> int:
         """Apply traversals reported by id (e.g. by collector workers acting on a snapshot of this graph):

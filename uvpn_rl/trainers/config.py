@@ -92,6 +92,9 @@ class GraphConfig:
     insert_per_iteration: int = 4000  # at most this many new transitions are offered to the graph per iteration
     embed_batch_size: int = 4096  # vertices embedded per network call (metric refresh, planner value cache)
     persistent_pruning: bool = True  # failed traversals are remembered by vertex id: rebuilds never bring them back
+    restore_walked: bool = True  # a collected step from one vertex's exact observation to another's is a traversal
+    #   that succeeded: a pair the planner failed (its low level missed the move) but the agent walked is restored
+    #   (Manhattan: 4 street links walked 14-41 times each stayed blocked, and every corner plan detoured)
 
     def __post_init__(self) -> None:
         self.writer = WriterKind.parse(self.writer, "graph.writer")

@@ -95,18 +95,23 @@ class Memory:
         observation_key, goal_key: the env's observation and goal keys.
         insert_per_iteration: at most this many rows of each stored batch (the latest) enter the graph.
         embed_batch_size: vertices per local-metric call when the graph is re-embedded.
+        restore_walked: a collected step from one vertex's exact observation to another's counts as a
+            traversal that succeeded (:meth:`EpisodicMemoryGraph.report_walks`, in :meth:`apply_reports`): an edge
+            that the planner failed because its low level missed the move, but that the agent walked, is not lost.
     """
 
     def __init__(self, graph_rb: TensorDictReplayBuffer, replay: TensorDictReplayBuffer,
                  path_sampler: GoalPairSampler, *, observation_key="observation", goal_key="goal",
                  insert_per_iteration: int = 4000, embed_batch_size: int = 4096,
-                 failure_capacity: int = 20_000, failures: TensorDictReplayBuffer | None = None) -> None:
+                 failure_capacity: int = 20_000, failures: TensorDictReplayBuffer | None = None,
+                 restore_walked: bool = True) -> None:
         if not isinstance(graph_rb.storage, EpisodicMemoryGraph):
             raise TypeError(f"graph_rb must store into an EpisodicMemoryGraph, got {type(graph_rb.storage).__name__}")
         self.graph_rb, self.replay, self.path_sampler = graph_rb, replay, path_sampler
         self.obs_key, self.goal_key = observation_key, goal_key
         self.insert_per_iteration = int(insert_per_iteration)
         self.embed_batch_size = int(embed_batch_size)
+        self.restore_walked = bool(restore_walked)
         self._warned_no_trajectory = False
         # observations at both ends of failed traversals (negatives for the local metric), a FIFO ring
         self.failures = failures if failures is not None else TensorDictReplayBuffer(
@@ -141,7 +146,7 @@ class Memory:
         failures = TensorDictReplayBuffer(storage=make_storage(r.failure_capacity, memmap, sub("failures")))
         return cls(graph_rb, replay, path_sampler, observation_key=observation_key, goal_key=goal_key,
                    insert_per_iteration=g.insert_per_iteration, embed_batch_size=g.embed_batch_size,
-                   failures=failures)
+                   failures=failures, restore_walked=g.restore_walked)
 
     @property
     def graph(self) -> EpisodicMemoryGraph:
@@ -198,46 +203,76 @@ class Memory:
         graph.rebuild_metric_edges(embeddings=emb.float())
 
     def apply_reports(self, batch: TensorDictBase) -> dict:
-        """Apply the traversal reports of plan-following rows (``("graph_report", ...)`` keys, persistent vertex
-        ids, -1 padded) to the graph: per vertex pair the latest report in time wins (a failure prunes and is
-        remembered, a completed traversal is recorded as a success). The observations at both ends of each
-        failure join :attr:`failures`. Call it before storing the batch (its vertices may evict the reported
-        ones). Returns counts."""
-        if ("graph_report", "failed_src") not in batch.keys(True):
-            return {"reports_failed": 0, "reports_reached": 0}
+        """Apply what a collected batch tells about edges to the graph, before the batch is stored (its vertices
+        may evict the reported ones):
+
+        * the traversal reports of plan-following rows (``("graph_report", ...)`` keys, persistent vertex ids, -1
+          padded): a failure prunes and is remembered, a completed traversal is recorded as a success; the
+          observations at both ends of each failure join :attr:`failures`;
+        * with :attr:`restore_walked`, the walks: a step from the exact observation of one vertex to that of
+          another is a success of that pair (:meth:`EpisodicMemoryGraph.report_walks`: only pairs with failures
+          on record change).
+
+        Per vertex pair the latest of its reports and walks in time wins. Returns counts."""
         graph = self.graph
         t_len = batch.shape[-1] if batch.batch_dims else 1
 
-        def flat(key):  # [..., T, K] -> (ids [N], time [N])
-            x = batch["graph_report", key]
-            t = torch.arange(t_len).reshape(*([1] * (batch.batch_dims - 1)), t_len, 1).expand_as(x) \
-                if batch.batch_dims else torch.zeros_like(x)
-            return x.reshape(-1), t.reshape(-1)
+        def times(shape):  # the time index of each entry of a [..., T, *] tensor
+            if not batch.batch_dims:
+                return torch.zeros(shape, dtype=torch.int64)
+            rest = len(shape) - batch.batch_dims
+            return torch.arange(t_len).reshape(*([1] * (batch.batch_dims - 1)), t_len, *([1] * rest)).expand(shape)
 
-        fs, ft = flat("failed_src")
-        fd, _ = flat("failed_dst")
-        rs, rt = flat("reached_src")
-        rd, _ = flat("reached_dst")
-        ok, ok_r = (fs >= 0) & (fd >= 0), (rs >= 0) & (rd >= 0)
-        fs, fd, ft, rs, rd, rt = fs[ok], fd[ok], ft[ok], rs[ok_r], rd[ok_r], rt[ok_r]
-        if fs.numel():
-            su, sw = graph.slots_of(fs), graph.slots_of(fd)
-            known = (su >= 0) & (sw >= 0)
-            if known.any():
-                self.failures.extend(TensorDict(
-                    {"failure_observation": graph.vertex_data(self.obs_key, su[known]),
-                     "failure_other": graph.vertex_data(self.obs_key, sw[known])}, batch_size=[int(known.sum())]))
-        last: dict[tuple[int, int], tuple[int, bool]] = {}  # pair -> (time, success) of its latest report
-        for src, dst, times, success in ((fs, fd, ft, False), (rs, rd, rt, True)):
-            for u, v, t in zip(src.tolist(), dst.tolist(), times.tolist()):
-                if (u, v) not in last or t >= last[(u, v)][0]:
-                    last[(u, v)] = (t, success)
-        for success in (False, True):
-            pairs = [k for k, (_, s) in last.items() if s is success]
-            if pairs:
-                ids = torch.tensor(pairs, dtype=torch.int64)
-                graph.report_traversals(ids[:, 0], ids[:, 1], success=success)
-        return {"reports_failed": int(fs.numel()), "reports_reached": int(rs.numel())}
+        FAILED, REACHED, WALKED = 0, 1, 2
+        last: dict[tuple[int, int], tuple[int, int]] = {}  # pair -> (time, kind) of its latest report
+
+        def note(src, dst, t, kind):
+            for u, v, tt in zip(src.tolist(), dst.tolist(), t.tolist()):
+                if (u, v) not in last or tt >= last[(u, v)][0]:
+                    last[(u, v)] = (tt, kind)
+
+        counts = {"reports_failed": 0, "reports_reached": 0, "walks_restored": 0}
+        if ("graph_report", "failed_src") in batch.keys(True):
+            def flat(key):  # [..., T, K] -> (ids [N], time [N])
+                x = batch["graph_report", key]
+                return x.reshape(-1), times(x.shape).reshape(-1)
+
+            fs, ft = flat("failed_src")
+            fd, _ = flat("failed_dst")
+            rs, rt = flat("reached_src")
+            rd, _ = flat("reached_dst")
+            ok, ok_r = (fs >= 0) & (fd >= 0), (rs >= 0) & (rd >= 0)
+            fs, fd, ft, rs, rd, rt = fs[ok], fd[ok], ft[ok], rs[ok_r], rd[ok_r], rt[ok_r]
+            counts["reports_failed"], counts["reports_reached"] = int(fs.numel()), int(rs.numel())
+            if fs.numel():
+                su, sw = graph.slots_of(fs), graph.slots_of(fd)
+                known = (su >= 0) & (sw >= 0)
+                if known.any():
+                    self.failures.extend(TensorDict(
+                        {"failure_observation": graph.vertex_data(self.obs_key, su[known]),
+                         "failure_other": graph.vertex_data(self.obs_key, sw[known])}, batch_size=[int(known.sum())]))
+            note(fs, fd, ft, FAILED)
+            note(rs, rd, rt, REACHED)
+        nxt = ("next", self.obs_key)
+        if self.restore_walked and graph.num_vertices >= 2 and graph.has_failures() and nxt in batch.keys(True):
+            lead = batch.batch_size
+            obs, obs_next = batch.get(self.obs_key), batch.get(nxt)
+            u = graph.exact_vertices(self.obs_key, obs.reshape(-1, *obs.shape[len(lead):]))
+            v = graph.exact_vertices(self.obs_key, obs_next.reshape(-1, *obs_next.shape[len(lead):]))
+            ok = (u >= 0) & (v >= 0) & (u != v)
+            if ok.any():
+                ids = graph.vertex_ids()
+                note(ids[u[ok]], ids[v[ok]], times(tuple(lead)).reshape(-1)[ok], WALKED)
+        for kind in (FAILED, REACHED, WALKED):
+            pairs = [k for k, (_, kd) in last.items() if kd == kind]
+            if not pairs:
+                continue
+            ids = torch.tensor(pairs, dtype=torch.int64)
+            if kind == WALKED:
+                counts["walks_restored"] = graph.report_walks(ids[:, 0], ids[:, 1])
+            else:
+                graph.report_traversals(ids[:, 0], ids[:, 1], success=kind == REACHED)
+        return counts
 
     # ------------------------------------------------------------------------------------------- batches
     def transitions(self, batch_size: int | None = None) -> TensorDictBase:

@@ -230,7 +230,8 @@ class UVPNTrainer:
                         "train/graph/restored_edges": graph.restored_events - restored0,
                         "train/graph/blocked_pairs": graph.num_blocked_pairs,
                         "train/graph/reports_failed": reports["reports_failed"],
-                        "train/graph/reports_reached": reports["reports_reached"]})
+                        "train/graph/reports_reached": reports["reports_reached"],
+                        "train/graph/walks_restored": reports["walks_restored"]})
         if "plan_row" in batch.keys():
             metrics["train/collect/plan_share"] = float(batch["plan_row"].float().mean())
         return metrics

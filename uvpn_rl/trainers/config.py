@@ -28,7 +28,7 @@ from ..modules import Encoder, PairFusion
 from ..objectives import GREDLoss, LocalMetricLoss
 from ..planners.factory import LowLevel, PlannerConfig
 
-__all__ = ["Algo", "ALGO_OPTIONS", "LowLevel", "LoggerBackend", "EvalPairs", "GraphConfig", "ReplayConfig",
+__all__ = ["Algo", "ALGO_OPTIONS", "LowLevel", "LoggerBackend", "LrDecay", "EvalPairs", "GraphConfig", "ReplayConfig",
            "ReplayStorage", "PlannerConfig", "AlgoConfig", "LoggerConfig", "EvalConfig", "TrainConfig", "load_config",
            "register_configs", "SUMMARY_KEYS", "PER_PRIORITY_KEYS"]
 
@@ -52,6 +52,13 @@ class LoggerBackend(Choice):
     csv = "csv"
     tensorboard = "tensorboard"  # pip install "uvpn_rl[tensorboard]"
     wandb = "wandb"  # pip install "uvpn_rl[wandb]"
+
+
+class LrDecay(Choice):
+    """The learning rate of a closing fit (``algo.final_lr_decay``)."""
+
+    constant = "constant"  # algo.lr throughout
+    cosine = "cosine"  # from algo.lr down to 0 along a half cosine over the last iteration's fit of that loss
 
 
 class EvalPairs(Choice):
@@ -180,6 +187,9 @@ class AlgoConfig:
     uvpn_steps: int = 300  # advantage + inverse (Eq. 3-4) steps per iteration
     final_uvpn_steps: int = 0  # the last iteration fits the UVPN head this many steps more, on all the replay (a
     #   closing fit: no collection follows it, so the extra fitting never changes what the agent collects)
+    final_lr_decay: LrDecay = LrDecay.constant  # constant | cosine: the learning rate of the last iteration's fit of a
+    #   loss that has a closing fit (final_value_steps / final_uvpn_steps > 0); cosine ends it near a minimum of the
+    #   loss instead of where the last noisy step left it (it is algo.lr again afterwards)
     inverse_steps: int = 150  # stand-alone inverse model steps per iteration
     gred_steps: int = 400  # GRED steps per iteration (0: off)
     gred_relabel: GREDRelabel = GREDRelabel.backward  # GRED relabelling: forward | backward
@@ -212,6 +222,7 @@ class AlgoConfig:
               "algo.encoder='resnet18' (use pair_fusion=late or auto with it)")
         self.metric_objective = MetricObjective.parse(self.metric_objective, "algo.metric_objective")
         self.gred_relabel = GREDRelabel.parse(self.gred_relabel, "algo.gred_relabel")
+        self.final_lr_decay = LrDecay.parse(self.final_lr_decay, "algo.final_lr_decay")
         for k in ("hidden", "metric_dim", "latent_dim", "feature_dim", "batch_size", "gred_paths", "conv_downsample"):
             check(getattr(self, k) >= 1, f"algo.{k} must be >= 1, got {getattr(self, k)}")
         for k in ("metric_batch_size", "value_batch_size"):

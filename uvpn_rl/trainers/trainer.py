@@ -45,7 +45,7 @@ from .._timing import Timer
 from ..collectors import check_workers, make_collector, reseed, shutdown
 from ..envs.factory import EnvFactory
 from . import checkpoint as ckpt
-from .config import SUMMARY_KEYS, TrainConfig, load_config
+from .config import SUMMARY_KEYS, LrDecay, TrainConfig, load_config
 from .evaluation import check_evaluable, evaluate, progress_metrics
 from .parts import Parts, make_logger, make_parts
 
@@ -218,7 +218,8 @@ class UVPNTrainer:
         for phase, names in _PHASES:
             with t(phase):
                 for name in names:  # 3-5. (the last iteration: a closing fit of V and of the UVPN head)
-                    metrics.update(self.fit(name, closing.get(name, 0)))
+                    extra = closing.get(name, 0)
+                    metrics.update(self.fit(name, extra, a.final_lr_decay if extra else LrDecay.constant))
                 if phase == "metric":
                     if self._calibrate_metric and p.memory.ready:
                         metrics["train/metric/scale"] = self.calibrate_metric()
@@ -251,15 +252,22 @@ class UVPNTrainer:
         nxt = torch.cat([r.get(key_n) for r in rows])
         return p.nets.metric.calibrate_(obs, nxt)
 
-    def fit(self, name: str, extra_steps: int = 0) -> dict:
+    def fit(self, name: str, extra_steps: int = 0, decay: LrDecay | str = LrDecay.constant) -> dict:
         """``steps`` (+ ``extra_steps``) optimiser steps of one loss entry; returns the mean of its outputs as
-        ``train/<name>/<key>``."""
+        ``train/<name>/<key>``. ``decay="cosine"`` lowers the learning rate from its value to 0 along a half cosine
+        over these steps (and sets it back after them)."""
         entry = self.parts.losses[name]
         steps = entry.steps + (int(extra_steps) if entry.steps > 0 else 0)
         if steps <= 0 or not self.parts.memory.ready:
             return {}
+        cosine = LrDecay.parse(decay, "decay") is LrDecay.cosine
+        groups = entry.optimizer.param_groups
+        lr0 = [gr["lr"] for gr in groups]
         sums: dict[str, float] = {}
-        for _ in range(steps):
+        for k in range(steps):
+            if cosine:
+                for gr, lr in zip(groups, lr0):
+                    gr["lr"] = lr * 0.5 * (1.0 + math.cos(math.pi * k / steps))
             out = entry.loss(entry.batch())
             total = sum(v for k, v in out.items() if k.startswith("loss_"))
             entry.optimizer.zero_grad(set_to_none=True)
@@ -267,9 +275,11 @@ class UVPNTrainer:
             entry.optimizer.step()
             if entry.after_step is not None:
                 entry.after_step()
-            for k, v in out.items():
+            for key, v in out.items():
                 if v.numel() == 1:
-                    sums[k] = sums.get(k, 0.0) + float(v.detach())
+                    sums[key] = sums.get(key, 0.0) + float(v.detach())
+        for gr, lr in zip(groups, lr0):
+            gr["lr"] = lr
         self.counters.optim_steps += steps
         return {f"train/{name}/{k}": v / steps for k, v in sums.items()}
 

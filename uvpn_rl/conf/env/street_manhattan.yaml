@@ -38,6 +38,9 @@ algo:
   final_value_steps: 19200  # a closing fit of V on the final graph (no collection follows it): between opposite
                             # corners D + V is nearly flat and V's small errors decide what UVPN* expands (Manhattan
                             # seed 0: 1.83 -> 1.52 expanded per step, 2,400 -> 19,200 closing steps)
+  final_lr_decay: cosine  # the closing fit's learning rate falls to 0 along a half cosine: V ends near a minimum of
+                          # its loss, not where the last noisy step left it (4,800 more steps on two final
+                          # checkpoints: UVPN* 1.16 / 1.75 -> constant lr 1.46 / 1.70, cosine 1.27 / 1.43)
   gred_steps: 200     # the GRED baseline gets half the default steps, which pays for the closing fit in the
                       # 10-minute budget (GRED's policy is not used to collect: it is only evaluated)
 collector:

@@ -218,7 +218,7 @@ def test_gred_goal_policy_beats_random(gw, trained_inverse, relabel):
     pol = GoalPolicy(gw.obs_dim, 4, feature_dim=64, hidden=(128, 128))
     loss = GREDLoss(pol, trained_inverse, relabel=relabel, goal_stride=1)
     opt = torch.optim.Adam(pol.parameters(), 1e-3)
-    for it in range(1000):
+    for it in range(500):  # measured: success 0.70 (forward) / 1.00 (backward) at 500 steps, random 0.08
         out = loss(paths[it % len(paths)])
         opt.zero_grad()
         out["loss_gred"].backward()

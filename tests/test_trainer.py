@@ -59,6 +59,13 @@ def test_smoke_maze_outputs(tmp_path):
     assert summary["plan_length_ratio_astar"] == pytest.approx(1.0)  # A* finds Dijkstra's path lengths here
 
 
+def test_a_network_trained_zero_steps_gets_no_success_figure(tmp_path):
+    """``algo.gred_steps=0`` (GRED off): the untrained goal policy is not evaluated; its summary key is NaN."""
+    summary = UVPNTrainer(tiny(tmp_path, iterations=1, algo={"gred_steps": 0})).train()
+    assert math.isnan(summary["success_gred_policy"]) and "steps_gred_policy" not in summary
+    assert math.isfinite(summary["success_uvpn_policy"]) and math.isfinite(summary["success_planner"])
+
+
 def test_smoke_dmc_point_mass(tmp_path):
     cfg = tiny(tmp_path, env={"kind": "dmc", "domain": "point_mass", "task": "easy", "max_steps": 100},
                graph={"capacity": 200}, eval={"num_pairs": 2, "max_steps": 20, "value_pairs": 50},

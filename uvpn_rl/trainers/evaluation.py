@@ -244,12 +244,11 @@ def evaluate(parts: "Parts", run_dir: str | Path | None = None, details: dict | 
         planner_policy = parts.plan_following(n)
         keys = dict(observation_key=spec.obs_key, goal_key=spec.goal_key)
         policies = {"planner": planner_policy}
-        a = c.algo
-        untrained = {Baseline.uvpn: a.uvpn_steps + a.final_uvpn_steps == 0, Baseline.gred: a.gred_steps == 0,
-                     Baseline.inverse: a.inverse_steps == 0}
+        trains = {Baseline.uvpn: "uvpn", Baseline.gred: "gred", Baseline.inverse: "inverse"}  # the loss of each head
         for b in Baseline:
-            if untrained.get(b, False):  # e.g. algo.gred_steps=0: no success figure for a network never trained
-                continue
+            entry = parts.losses.get(trains.get(b))
+            if entry is not None and entry.steps == 0:  # e.g. algo.gred_steps=0: never trained (a closing fit adds
+                continue  # steps only to a loss that has some, UVPNTrainer.fit): no figure for that network
             policies[b.label] = make_baseline_policy(b, advantage=nets.advantage, goal_policy=nets.goal_policy,
                                                      inverse=nets.inverse, num_actions=spec.num_actions, **keys)
         for name, pol in policies.items():

@@ -269,7 +269,7 @@ class UVPNTrainer:
                 for gr, lr in zip(groups, lr0):
                     gr["lr"] = lr * 0.5 * (1.0 + math.cos(math.pi * k / steps))
             out = entry.loss(entry.batch())
-            total = sum(v for k, v in out.items() if k.startswith("loss_"))
+            total = sum(v for key, v in out.items() if key.startswith("loss_"))
             entry.optimizer.zero_grad(set_to_none=True)
             total.backward()
             entry.optimizer.step()

@@ -47,7 +47,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--obs", nargs="+", default=None, choices=list(OBS_KINDS), help="observation kinds")
     ap.add_argument("--methods", nargs="+", default=None, choices=list(VALUE_METHODS), help="methods to run")
     ap.add_argument("--encoder", default=None, choices=list(PIXEL_ENCODERS),
-                    help="pixel encoder (default conv)")
+                    help="pixel encoder (default keypoints)")
     ap.add_argument("--metric-objective", default=None, choices=["regression", "contrastive"],
                     help="UVPN / plan2vec local metric: plan2vec's noise-contrastive regression (default) or InfoNCE")
     ap.add_argument("--num-pairs", type=int, default=None, help="training transitions (default 400)")

@@ -107,20 +107,26 @@ class ValueComparisonConfig:
     eval_pairs: int = 2000  # held-out uniform pairs scored against the geodesic
     local_pairs: int = 500  # held-out local pairs (geodesic under two moves) for the calibration scale
     step_size: float = 0.1  # length of one move; geodesics are reported in these steps
-    encoder: str = "conv"  # pixel encoder: conv | keypoints | resnet18 (state observations use an MLP)
+    encoder: str = "keypoints"  # pixel encoder: keypoints | conv | resnet18 (state observations use an MLP). The
+    #   keypoint net places the robot (spatial-softmax x, y): distilled from the exact geodesic between the 800
+    #   training frames (no graph), the pixel V reached r 0.996 on held-out pairs with it, 0.965 with the conv net
     coord_conv: bool = True  # conv encoder: CoordConv input channels (paper 6.8; resnet18 always has them)
     hidden: int = 256  # MLP width (state)
     metric_objective: str = "regression"  # local metric: regression (plan2vec's NCE objective) | contrastive
-    metric_dim: int = 32  # local-metric embedding size
+    metric_dim: int = 4  # local-metric embedding size: a low one must bend its map around a wall to keep both
+    #   sides apart. Pixels (keypoints, the graph below, one torch seed): teacher r 0.974 and no edge across the
+    #   wall at 4 (2: 0.963, none), 0.660 and 14 crossing edges at 32; two more seeds at 4: 0.992 / 0.987, none.
+    #   State: UVPN r 0.986 - 0.989 at 4 and at 32 (data seeds 0 / 1)
     feature_dim: int = 64  # SPTM encoder features
     plan2vec_target_interval: int = 50  # plan2vec: steps between target-network refreshes
     vae_beta: float = 1.0  # VAE: weight of the KL term
     state: Budget = field(default_factory=lambda: Budget(steps=2000, batch=256))
-    # Pixels: the conv metric fits the 400 training pairs at 1 but puts held-out one-step neighbours further (it
-    # overfits), so with the paper's threshold of 1 the graph falls apart; each image is linked to its 4 nearest
-    # within 2 instead (c_maze diagnostic, 1500 metric steps: teacher r 0.93 against 0.81 with 16 within 1 at 16%
-    # of pairs connected). State keeps the paper's threshold: 4 within 2 there lets edges cross the wall.
-    pixels: Budget = field(default_factory=lambda: Budget(steps=1500, batch=64, r_max=2.0, max_degree=4))
+    # Pixels: the learned metric is noisier than the state's (pairs 0.5 - 1 move apart at 0.50 - 1.11, 10 - 90 %),
+    # so with the paper's threshold of 1 the graph thins out (teacher r 0.91 with 16 within 1); each image is linked
+    # to its 8 nearest within 1.2 (keypoint metric at metric_dim 4, c_maze, torch seeds 1 / 2 / 3: teacher r 0.974 /
+    # 0.992 / 0.987, no edge across the wall; 4 within 2: 0.965 / 0.982 / 0.973, 0 / 1 / 1 crossing edges). State
+    # keeps the paper's threshold: wider, edges cross the wall there.
+    pixels: Budget = field(default_factory=lambda: Budget(steps=1500, batch=64, r_max=1.2, max_degree=8))
     grid: int = 24  # Fig. 9: positions per side of the colour-coded grid
     seed: int = 0
     threads: int = 1  # torch threads (0: torch default). One: on a shared 2-core machine, intra-op threads

@@ -51,6 +51,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--metric-objective", default=None, choices=["regression", "contrastive"],
                     help="UVPN / plan2vec local metric: plan2vec's noise-contrastive regression (default) or InfoNCE")
     ap.add_argument("--num-pairs", type=int, default=None, help="training transitions (default 400)")
+    ap.add_argument("--metric-restarts", type=int, default=None,
+                    help="local metrics from fresh initialisations; the graph with the longest mean path is kept "
+                         "(default 1)")
     ap.add_argument("--seed", type=int, default=None)
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default 1; 0: torch default)")
     args = ap.parse_args(argv)
@@ -58,6 +61,7 @@ def main(argv=None) -> dict:
                            obs_kinds=tuple(args.obs) if args.obs else None,
                            methods=tuple(args.methods) if args.methods else None, encoder=args.encoder,
                            metric_objective=args.metric_objective, num_pairs=args.num_pairs, seed=args.seed,
+                           metric_restarts=args.metric_restarts,
                            threads=args.threads)
     out = Path(args.out)
     summary = run_value_comparison(cfg, out_dir=out)

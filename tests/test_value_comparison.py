@@ -140,3 +140,23 @@ def test_pixel_encoder_choices_and_bad_values():
     assert config_from_args(encoder="keypoints").encoder == "keypoints"
     with pytest.raises(ValueError, match="'bogus'"):
         config_from_args(encoder="bogus")
+    with pytest.raises(ValueError, match="metric_restarts must be >= 1, got 0"):
+        config_from_args(metric_restarts=0)
+
+
+def test_metric_restarts_keep_the_graph_with_the_longest_paths(data, monkeypatch):
+    """Of several local metrics, the graph kept is the one whose shortest paths are longest on average (an edge
+    across a wall only shortens them)."""
+    from uvpn_rl.experiments import value_comparison as vc
+
+    lengths = iter([2.0, 5.0, 3.0])
+
+    def fake_once(ctx):
+        d = torch.full((4, 4), next(lengths))
+        d.fill_diagonal_(0.0)
+        return {"dist": d, "info": {}}
+
+    monkeypatch.setattr(vc, "_build_graph_once", fake_once)
+    ctx = vc.Context(config_from_args(metric_restarts=3), "state", data, torch.zeros(0, 4))
+    g = vc._build_graph(ctx)
+    assert g["info"]["graph_mean_path"] == 5.0 and g["info"]["metric_restarts"] == 3

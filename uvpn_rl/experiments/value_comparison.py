@@ -113,6 +113,10 @@ class ValueComparisonConfig:
     coord_conv: bool = True  # conv encoder: CoordConv input channels (paper 6.8; resnet18 always has them)
     hidden: int = 256  # MLP width (state)
     metric_objective: str = "regression"  # local metric: regression (plan2vec's NCE objective) | contrastive
+    metric_restarts: int = 1  # local metrics trained from fresh initialisations; the graph kept is the one whose
+    #   shortest paths are longest on average (in one-step units), since an edge across a wall only shortens them.
+    #   The initialisation decides much of the pixel graph: three on seed 1's data gave graph r 0.701 / 0.539 /
+    #   0.983 (mean path 10.8 / 10.1 / 14.3 steps), on four_rooms 0.749 / 0.689 / 0.989 (13.0 / 12.8 / 16.0)
     metric_dim: int = 4  # local-metric embedding size: a low one must bend its map around a wall to keep both
     #   sides apart. Pixels (keypoints, the graph below, one torch seed): teacher r 0.974 and no edge across the
     #   wall at 4 (2: 0.963, none), 0.660 and 14 crossing edges at 32; two more seeds at 4: 0.992 / 0.987, none.
@@ -147,6 +151,7 @@ class ValueComparisonConfig:
         check(self.metric_objective in LocalMetricLoss.OBJECTIVES,
               f"metric_objective must be one of {LocalMetricLoss.OBJECTIVES}, got {self.metric_objective!r}")
         check(self.encoder in PIXEL_ENCODERS, f"encoder must be one of {PIXEL_ENCODERS}, got {self.encoder!r}")
+        check(self.metric_restarts >= 1, f"metric_restarts must be >= 1, got {self.metric_restarts}")
 
 
 #: ``--quick``: the same protocol with fewer gradient steps (and a smaller pixel batch).
@@ -344,6 +349,22 @@ def _embed_all(fn, x: torch.Tensor, chunk: int = 512) -> torch.Tensor:
 
 
 def _build_graph(ctx: Context) -> dict:
+    """:func:`_build_graph_once` ``metric_restarts`` times; keeps the graph with the longest mean shortest path over
+    the vertex pairs every candidate connects (edges across walls only shorten paths; lengths are in one-step
+    units, so candidates compare)."""
+    t0 = time.perf_counter()
+    cands = [_build_graph_once(ctx) for _ in range(ctx.cfg.metric_restarts)]
+    both = ~torch.eye(cands[0]["dist"].shape[0], dtype=torch.bool)
+    for c in cands:
+        both &= torch.isfinite(c["dist"])
+    means = [float(c["dist"][both].mean()) if both.any() else float("nan") for c in cands]
+    best = cands[int(np.nanargmax(means))] if np.isfinite(means).any() else cands[0]
+    best["info"].update(metric_restarts=len(cands), graph_mean_path=max(means) if np.isfinite(means).any()
+                        else float("nan"), metric_time_s=time.perf_counter() - t0)
+    return best
+
+
+def _build_graph_once(ctx: Context) -> dict:
     from ..trainers.evaluation import wall_crossing_share
 
     cfg, b = ctx.cfg, ctx.budget

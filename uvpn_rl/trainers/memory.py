@@ -62,7 +62,7 @@ def _by_reference(rb: TensorDictReplayBuffer) -> bool:
 
 def _buffer_state(rb: TensorDictReplayBuffer) -> dict:
     if not _by_reference(rb):
-        return rb.state_dict()
+        return _rows_only(rb.state_dict(), rb.storage)
     st = rb.storage
     if st.initialized:
         st.dumps(Path(st.scratch_dir))  # in place: refreshes the files' metadata, copies nothing
@@ -70,8 +70,31 @@ def _buffer_state(rb: TensorDictReplayBuffer) -> dict:
             "writer": rb.writer.state_dict(), "sampler": rb.sampler.state_dict()}
 
 
+def _rows_only(sd: dict, st) -> dict:
+    """An in-RAM replay's state with only the rows written so far (a lazy storage holds ``max_size`` rows from its
+    first write: a 200k street replay is 242 MB, of which a default run fills a quarter; checkpoints wrote it all each
+    iteration). A full storage, or one that is not a TensorDict, is kept as TorchRL gives it."""
+    if not (isinstance(st, LazyTensorStorage) and st.initialized and isinstance(st._storage, TensorDictBase)):
+        return sd
+    n = len(st)
+    if n >= st.max_size:
+        return sd
+    return {**sd, "_storage": {"rows": st._storage[:n].clone(), "max_size": int(st.max_size),
+                               "initialized": True, "_len": sd["_storage"]["_len"]}}
+
+
+def _full_rows(storage_sd: dict) -> dict:
+    """The storage state TorchRL loads, from :func:`_rows_only`'s: the rows at the start of a ``max_size`` storage."""
+    rows, size = storage_sd["rows"], storage_sd["max_size"]
+    full = rows.apply(lambda t: t.new_zeros((size, *t.shape[1:])), batch_size=[size])
+    full[: rows.shape[0]] = rows
+    return {"_storage": full.state_dict(), "initialized": True, "_len": storage_sd["_len"]}
+
+
 def _load_buffer(rb: TensorDictReplayBuffer, sd: dict) -> None:
     if "memmap_dir" not in sd:
+        if "rows" in sd["_storage"]:
+            sd = {**sd, "_storage": _full_rows(sd["_storage"])}
         rb.load_state_dict(sd)
         return
     if sd["initialized"]:

@@ -53,7 +53,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--num-pairs", type=int, default=None, help="training transitions (default 400)")
     ap.add_argument("--metric-restarts", type=int, default=None,
                     help="local metrics from fresh initialisations; the graph with the longest mean path is kept "
-                         "(default 1)")
+                         "(default 5; --quick: 1)")
     ap.add_argument("--seed", type=int, default=None)
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default 1; 0: torch default)")
     args = ap.parse_args(argv)

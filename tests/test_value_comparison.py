@@ -123,7 +123,7 @@ def test_score_calibration():
 def test_quick_state_comparison(tmp_path):
     """All six methods on state observations, small budgets: UVPN follows the geodesic, the keys are all there."""
     cfg = config_from_args(obs_kinds=("state",), eval_pairs=400, local_pairs=100, hidden=64, grid=10,
-                           state={"steps": 300, "batch": 128, "lr": 3e-3})
+                           state={"steps": 300, "batch": 128, "lr": 3e-3}, metric_restarts=1)
     summary = run_value_comparison(cfg, out_dir=tmp_path, progress=False)
     saved = json.loads((tmp_path / "value_comparison.json").read_text())
     for m in VALUE_METHODS:
@@ -140,6 +140,7 @@ def test_pixel_encoder_choices_and_bad_values():
     assert config_from_args(encoder="keypoints").encoder == "keypoints"
     with pytest.raises(ValueError, match="'bogus'"):
         config_from_args(encoder="bogus")
+    assert config_from_args().metric_restarts == 5 and config_from_args(quick=True).metric_restarts == 1
     with pytest.raises(ValueError, match="metric_restarts must be >= 1, got 0"):
         config_from_args(metric_restarts=0)
 

@@ -113,10 +113,12 @@ class ValueComparisonConfig:
     coord_conv: bool = True  # conv encoder: CoordConv input channels (paper 6.8; resnet18 always has them)
     hidden: int = 256  # MLP width (state)
     metric_objective: str = "regression"  # local metric: regression (plan2vec's NCE objective) | contrastive
-    metric_restarts: int = 1  # local metrics trained from fresh initialisations; the graph kept is the one whose
+    metric_restarts: int = 5  # local metrics trained from fresh initialisations; the graph kept is the one whose
     #   shortest paths are longest on average (in one-step units), since an edge across a wall only shortens them.
     #   The initialisation decides much of the pixel graph: three on seed 1's data gave graph r 0.701 / 0.539 /
-    #   0.983 (mean path 10.8 / 10.1 / 14.3 steps), on four_rooms 0.749 / 0.689 / 0.989 (13.0 / 12.8 / 16.0)
+    #   0.983 (mean path 10.8 / 10.1 / 14.3 steps), on four_rooms 0.749 / 0.689 / 0.989 (13.0 / 12.8 / 16.0).
+    #   Pixel uvpn_3d r with 1 / 3 / 5: seed 1 0.964 / 0.979 / 0.986, four_rooms 0.745 / 0.740 / 0.946; an S-maze
+    #   of two walls (no file of ours) 0.798 with 5 (none of the five graphs was clean). --quick: 1
     metric_dim: int = 4  # local-metric embedding size: a low one must bend its map around a wall to keep both
     #   sides apart. Pixels (keypoints, the graph below, one torch seed): teacher r 0.974 and no edge across the
     #   wall at 4 (2: 0.963, none), 0.660 and 14 crossing edges at 32; two more seeds at 4: 0.992 / 0.987, none.
@@ -154,8 +156,8 @@ class ValueComparisonConfig:
         check(self.metric_restarts >= 1, f"metric_restarts must be >= 1, got {self.metric_restarts}")
 
 
-#: ``--quick``: the same protocol with fewer gradient steps (and a smaller pixel batch).
-QUICK = {"state": {"steps": 400}, "pixels": {"steps": 150, "batch": 48}}
+#: ``--quick``: the same protocol with fewer gradient steps (a smaller pixel batch, one local metric).
+QUICK = {"state": {"steps": 400}, "pixels": {"steps": 150, "batch": 48}, "metric_restarts": 1}
 
 
 # ------------------------------------------------------------------------------------------------------- data

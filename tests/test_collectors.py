@@ -235,3 +235,26 @@ def test_ray_collector_two_local_workers():
     assert len(pids) == 2 and os.getpid() not in pids
     print(f"\n[collector ray w2 tick] {rate:.0f} frames/s after the first batch; 2000 frames in {total_s:.1f} s "
           "including Ray start-up")
+
+
+def test_a_worker_process_closed_by_torchrl_is_still_named():
+    """torchrl's watchdog may see a killed worker first, raise "At least one process failed: worker 1 (exit code -9)"
+    and close the process objects, whose pid and exit code then raise: the error still names the worker and why."""
+    from uvpn_rl.collectors import CollectorWorkerError, check_workers
+
+    class Closed:
+        def is_alive(self):
+            raise ValueError("process object is closed")
+
+        @property
+        def pid(self):
+            raise ValueError("process object is closed")
+
+    class Fake:
+        procs = [Closed(), Closed()]
+
+    cause = RuntimeError("At least one process failed: worker 1 (exit code -9). Check for more infos in the log.")
+    with pytest.raises(CollectorWorkerError, match=r"worker 1 \(exit code -9\).*; worker 1: killed by signal 9 "
+                                                   r"\(SIGKILL\)\. The batch in progress is lost") as e:
+        check_workers(Fake(), cause=cause)
+    assert "stopped" not in str(e.value) and e.value.__cause__ is cause

@@ -446,7 +446,8 @@ def test_dead_collector_worker_fails_loudly_and_keeps_the_checkpoint(tmp_path, k
 
     trainer._collector, trainer.learn = collector, learn_then_kill
     t0 = time.time()
-    with pytest.raises(CollectorWorkerError, match="Ray worker 1" if kind == "ray" else r"worker 1 \(pid \d+\): "
+    # the pid is gone when torchrl's own watchdog saw the death first and closed the process objects
+    with pytest.raises(CollectorWorkerError, match="Ray worker 1" if kind == "ray" else r"worker 1( \(pid \d+\))?: "
                                                                                         r"killed by signal 9"):
         trainer.train()
     assert time.time() - t0 < 60 + 30  # the first iterations and worker start-up included

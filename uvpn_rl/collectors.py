@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 import sys
 import warnings
 from collections.abc import Callable, Mapping
@@ -361,6 +362,9 @@ class CollectorWorkerError(RuntimeError):
     """A collector worker (process or Ray actor) died or stopped answering; the message names it."""
 
 
+_TORCHRL_FAILED = re.compile(r"worker (\d+) \(exit code (-?\d+)\)")  # torchrl's "At least one process failed: ..."
+
+
 def _exit_reason(code: int | None) -> str:
     if code is None:
         return "no exit code"
@@ -384,8 +388,9 @@ def dead_workers(collector: BaseCollector, timeout: float = 30.0) -> list[str]:
             try:
                 if not p.is_alive():
                     out.append(f"worker {i} (pid {p.pid}): {_exit_reason(p.exitcode)}")
-            except ValueError:  # closed by the collector's own shutdown after it saw a failure
-                out.append(f"worker {i} (pid {p.pid}): stopped (the collector shut its workers down)")
+            except ValueError:  # closed by the collector's own shutdown after it saw a failure: a closed process
+                #                 object has no pid or exit code left to read (both raise)
+                out.append(f"worker {i}: stopped (the collector shut its workers down)")
         return out
     remote = getattr(collector, "remote_collectors", None)
     if remote:
@@ -411,8 +416,13 @@ def check_workers(collector: BaseCollector, cause: BaseException | None = None, 
     if cause is not None and (isinstance(cause, (EOFError, BrokenPipeError, ConnectionResetError))
                               or "process failed" in str(cause)):
         dead = dead or [f"workers lost ({type(cause).__name__}: {cause})"]
-        if "process failed" in str(cause):  # torchrl names the worker and its exit code: keep that first
-            dead = [str(cause).splitlines()[0]] + [d for d in dead if "stopped" not in d]
+        if "process failed" in str(cause):  # torchrl names the worker and its exit code: keep that first, and say
+            #                                 what the code means when torchrl already closed that worker's process
+            first = str(cause).splitlines()[0]
+            described = {d.split()[1].rstrip(":") for d in dead if "stopped" not in d}
+            named = [f"worker {i}: {_exit_reason(int(code))}" for i, code in _TORCHRL_FAILED.findall(first)
+                     if i not in described]
+            dead = [first] + named + [d for d in dead if "stopped" not in d]
     if dead:
         raise CollectorWorkerError(f"{type(collector).__name__}: collector {'; '.join(dead)}. The batch in progress "
                                    f"is lost; resume the run from its last checkpoint") from cause

@@ -113,7 +113,7 @@ def test_resume_continues_counters_and_graph(tmp_path):
     assert len(resumed.parts.memory.replay) == 400
     storage = load_checkpoint(tmp_path)["replay"]["_storage"]  # the in-RAM replay: only the rows written are saved
     assert storage["rows"].shape == (400,) and storage["max_size"] == resumed.parts.memory.replay.storage.max_size
-    assert resumed.parts.memory.replay.storage.max_size == 200_000  # and it loads back at its full capacity
+    assert resumed.parts.memory.replay.storage._total_shape[0] == 200_000  # and it loads back at its full capacity
     for key in ("observation", ("next", "observation"), "action"):
         assert torch.equal(resumed.parts.memory.replay[:400][key], first.parts.memory.replay[:400][key]), key
     for p0, p1 in zip(first.parts.nets.value.parameters(), resumed.parts.nets.value.parameters()):

@@ -237,6 +237,43 @@ def test_dmc_eval_pairs_need_navigation(domain):
     assert obs.shape == (3, env.observation_spec["observation"].shape[-1]) and torch.all(obs[:, -2:] == 0)
 
 
+def test_frame_stack_shows_the_motion_and_goals_at_rest():
+    """``frame_stack=2``: the renders of the last two env steps, oldest first; the first render repeated at reset;
+    the goal (at rest) its render twice; ``observation_at`` stacks at rest; bad values name themselves."""
+    env = make_dmc_env("point_mass", from_pixels=True, frame_stack=2, action_repeat=8, seed=0)
+    check_env_specs(env)
+    td = env.reset(init_qpos=[-0.1, 0.0], desired_goal_position=[0.2, 0.1])
+    px, goal = td["pixels"], td["goal_pixels"]
+    assert px.shape == goal.shape == (6, 64, 64)
+    assert torch.equal(px[:3], px[3:]) and torch.equal(goal[:3], goal[3:])
+    prev = px[3:].clone()
+    east = torch.tensor(0)
+    for _ in range(4):
+        td = env.step(td.set("action", east))["next"]
+        assert torch.equal(td["pixels"][:3], prev)  # the older frame is the last step's render
+        prev = td["pixels"][3:].clone()
+    assert not torch.equal(td["pixels"][:3], td["pixels"][3:])  # moving: the two frames differ
+    at = env.observation_at(torch.tensor([[0.2, 0.1]]), "pixels")
+    assert at.shape == (1, 6, 64, 64) and torch.equal(at[0], goal)
+    assert env.observation_at(torch.zeros(0, 2), "pixels").shape == (0, 6, 64, 64)
+    with pytest.raises(ValueError, match="frame_stack=0"):
+        make_dmc_env("point_mass", from_pixels=True, frame_stack=0)
+    with pytest.raises(ValueError, match="frame_stack=2 needs pixel"):
+        make_dmc_env("point_mass", frame_stack=2)
+
+
+def test_frame_stack_config_must_agree():
+    from uvpn_rl.trainers.config import load_config
+
+    base = {"env": {"kind": "dmc", "obs_mode": "pixels", "num_envs": 1, "frame_stack": 2}}
+    cfg = load_config({**base, "algo": {"goal_rest_frames": 2}, "planner": {"target_rest_frames": 2}})
+    assert cfg.env.frame_stack == 2
+    with pytest.raises(ValueError, match=r"algo.goal_rest_frames=3 does not match env.frame_stack=2"):
+        load_config({**base, "algo": {"goal_rest_frames": 3}})
+    with pytest.raises(ValueError, match=r"env.frame_stack=2 needs env.kind=dmc with obs_mode=pixels"):
+        load_config({"env": {"kind": "dmc", "num_envs": 1, "frame_stack": 2}})
+
+
 @pytest.mark.parametrize("option", ["dmc_point_mass", "dmc_reacher", "dmc_point_mass_pixels", "dmc_reacher_pixels"])
 def test_dmc_options_keep_the_task(option):
     """The measured options change how the agent acts and learns, never the task: success radius (the domain's
@@ -285,6 +322,42 @@ def test_plan_follower_targets_at_rest():
         t = seen["target"][0]
         torch.testing.assert_close(t[:2], obs[2, :2])
         assert bool((t[2:] != 0).any()) is expect_vel
+
+
+def test_plan_follower_targets_of_stacked_frames_at_rest():
+    """``target_rest_frames=2``: a target of two stacked frames becomes its latest frame twice."""
+    from tensordict.nn import TensorDictModule
+
+    from uvpn_rl.graph import DensityEvictionWriter, EpisodicMemoryGraph
+    from uvpn_rl.planners import GraphPlanner, PlanFollowingPolicy
+
+    seen = {}
+
+    def scores(o, t):
+        seen["target"] = t.clone()
+        return torch.zeros(o.shape[0], 8)
+
+    low = TensorDictModule(scores, in_keys=["pixels", "target"], out_keys=["scores"])
+    frames = torch.randint(0, 255, (3, 6, 8, 8), dtype=torch.uint8)
+    graph = EpisodicMemoryGraph(8, max_degree=4, r_max=1.5, num_masks=1, trajectory_edges=False)
+    w = DensityEvictionWriter()
+    w.register_storage(graph)
+    pos = torch.tensor([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    w.extend(TensorDict(pixels=frames, embedding=pos, batch_size=[3]))
+    lookup = {bytes(f.numpy()): p for f, p in zip(frames, pos)}
+
+    def embed(o):
+        return torch.stack([lookup.get(bytes(x.numpy()), torch.tensor([2.0, 0.0])) for x in o.reshape(-1, 6, 8, 8)])
+
+    planner = GraphPlanner(graph, embed, priority="dijkstra", observation_key="pixels", goal_key="goal_pixels",
+                           vertex_observation_key="pixels")
+    for k, rest in ((1, False), (2, True)):
+        pol = PlanFollowingPolicy(planner, low, num_envs=1, horizon=5.0, target_rest_frames=k)
+        td = TensorDict({"pixels": frames[:1].clone(), "goal_pixels": frames[2:].clone()}, batch_size=[1])
+        pol(td)
+        t = seen["target"][0]
+        expect = torch.cat([frames[2, 3:], frames[2, 3:]]) if rest else frames[2]
+        assert torch.equal(t, expect.to(t.dtype))
 
 
 def test_collected_dmc_steps_become_trajectory_edges():

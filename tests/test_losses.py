@@ -427,6 +427,29 @@ def test_uvpn_near_goals_come_from_the_nearest_rows_and_rest_dims_are_zeroed(gw)
                  goal_rest_dims=(7,))(td4)
 
 
+def test_uvpn_goals_of_stacked_frames_are_taken_at_rest():
+    """goal_rest_frames=2: a relabelled goal of two stacked frames is its latest frame twice (dm-control pixels with
+    env.frame_stack=2); the observations stay as they are; a goal that cannot hold 2 frames names itself."""
+    from uvpn_rl.modules import ConvEncoder
+
+    obs = torch.rand(16, 6, 16, 16)
+    td = TensorDict({"observation": obs, "action": torch.randint(4, (16,)), "next": {"observation": obs.flip(0)}},
+                    [16])
+    enc = lambda: ConvEncoder(8, in_channels=6, image_size=16)  # noqa: E731
+    loss = UVPNLoss(AdvantageHead(enc(), 4, feature_dim=8), DistanceValue(enc()), relabel_goals=True,
+                    goal_rest_frames=2)
+    o, _, _, goal = loss._inputs(td)
+    assert torch.equal(o, obs) and torch.equal(goal[:, :3], goal[:, 3:])
+    latest = {bytes(x.numpy()) for x in obs[:, 3:]}
+    assert all(bytes(x.numpy()) in latest for x in goal[:, :3])
+    assert torch.isfinite(loss(td)["loss_advantage"])
+    with pytest.raises(ValueError, match="goal_rest_frames=4 needs image goals"):
+        UVPNLoss(AdvantageHead(enc(), 4, feature_dim=8), DistanceValue(enc()), relabel_goals=True,
+                 goal_rest_frames=4)._inputs(td)
+    with pytest.raises(ValueError, match="goal_rest_frames must be >= 1"):
+        UVPNLoss(AdvantageHead(enc(), 4, feature_dim=8), DistanceValue(enc()), goal_rest_frames=0)
+
+
 # ------------------------------------------------------------------------------------------------ bad input
 def test_bad_input_raises_clear_errors(gw):
     g = torch.Generator().manual_seed(8)

@@ -205,8 +205,11 @@ class GoalDMControlEnv(EnvBase):
           ``pixels_only=False``.
         * ``"goal"`` float32 ``[obs_dim]``: the observation of the goal state (goal configuration at rest),
           alongside ``"observation"``.
-        * ``"pixels"`` / ``"goal_pixels"`` uint8 ``[3, H, W]`` (pixel mode): top-down renders of the current
-          and the goal state. The dm-control target marker is hidden, so pixels show the state only.
+        * ``"pixels"`` / ``"goal_pixels"`` uint8 ``[3 k, H, W]`` (pixel mode, ``k = frame_stack``): top-down
+          renders of the current and the goal state. The dm-control target marker is hidden, so pixels show the
+          state only. With ``frame_stack`` k > 1 ``"pixels"`` holds the renders of the last k env steps, oldest
+          first (as torchrl's ``CatFrames``; at reset the first render repeated), so that the motion between them
+          shows the velocity a single frame lacks; ``"goal_pixels"`` is the goal at rest, its render k times.
         * ``"position"`` / ``"goal_position"`` float32 ``[2]``: point-mass xy or reacher fingertip xy
           (ground truth for evaluation).
         * ``"success"`` bool ``[1]``: ``||position - goal_position|| < success_radius``.
@@ -240,6 +243,7 @@ class GoalDMControlEnv(EnvBase):
         success_radius: float | None = None,
         discrete: bool = True,
         action_repeat: int = 1,
+        frame_stack: int = 1,
         seed: int | None = None,
         device: torch.device | str = "cpu",
     ):
@@ -251,6 +255,11 @@ class GoalDMControlEnv(EnvBase):
             raise ValueError(f"image_size={image_size!r} is too small: need an int >= {_MIN_IMAGE_SIZE}.")
         if not isinstance(action_repeat, int) or action_repeat < 1:
             raise ValueError(f"action_repeat={action_repeat!r} must be an int >= 1.")
+        if not isinstance(frame_stack, int) or isinstance(frame_stack, bool) or frame_stack < 1:
+            raise ValueError(f"frame_stack={frame_stack!r} must be an int >= 1.")
+        if frame_stack > 1 and not from_pixels:
+            raise ValueError(f"frame_stack={frame_stack} needs pixel observations (from_pixels=True): a state "
+                             f"observation already holds the velocity.")
         if max_steps is not None and (not isinstance(max_steps, int) or max_steps < 1):
             raise ValueError(f"max_steps={max_steps!r} must be None or an int >= 1.")
         if success_radius is not None and not success_radius > 0:
@@ -260,6 +269,8 @@ class GoalDMControlEnv(EnvBase):
         self.from_pixels, self.image_size, self.discrete = bool(from_pixels), int(image_size), bool(discrete)
         self.pixels_only = bool(pixels_only) and self.from_pixels
         self.action_repeat = action_repeat
+        self.frame_stack = int(frame_stack)
+        self._frames: list[torch.Tensor] = []  # the last frame_stack renders, oldest first
 
         self._env = suite.load(domain, task, task_kwargs={"random": 0, "time_limit": float("inf")})
         self.physics = self._env.physics
@@ -298,7 +309,8 @@ class GoalDMControlEnv(EnvBase):
             obs["observation"] = Unbounded(shape=(d,), dtype=torch.float32, device=dev)
             obs["goal"] = Unbounded(shape=(d,), dtype=torch.float32, device=dev)
         if self.from_pixels:
-            px = lambda: Bounded(0, 255, shape=(3, n, n), dtype=torch.uint8, device=dev)  # noqa: E731
+            c = 3 * self.frame_stack
+            px = lambda: Bounded(0, 255, shape=(c, n, n), dtype=torch.uint8, device=dev)  # noqa: E731
             obs["pixels"], obs["goal_pixels"] = px(), px()
         obs["position"] = Unbounded(shape=(2,), dtype=torch.float32, device=dev)
         obs["goal_position"] = Unbounded(shape=(2,), dtype=torch.float32, device=dev)
@@ -330,6 +342,21 @@ class GoalDMControlEnv(EnvBase):
         )
         return torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1))).to(self.device)
 
+    def _stacked(self, frame: torch.Tensor, reset: bool) -> torch.Tensor:
+        """``frame`` pushed onto the last ``frame_stack`` renders (filling them at reset), the stack ``[3 k, H, W]``."""
+        if self.frame_stack == 1:
+            return frame
+        if reset or not self._frames:
+            self._frames = [frame] * self.frame_stack
+        else:
+            self._frames = self._frames[1:] + [frame]
+        return torch.cat(self._frames, dim=0)
+
+    def _render_at_rest(self, qpos: np.ndarray) -> torch.Tensor:
+        """The observation of configuration ``qpos`` at rest: its render ``frame_stack`` times."""
+        img = self._render_qpos(qpos)
+        return img.repeat(self.frame_stack, 1, 1) if self.frame_stack > 1 else img
+
     def _render_qpos(self, qpos: np.ndarray) -> torch.Tensor:
         p = self.physics
         state = p.get_state()
@@ -344,14 +371,14 @@ class GoalDMControlEnv(EnvBase):
     def _success(self, pos: np.ndarray) -> bool:
         return bool(np.hypot(*(pos - self._goal_xy)) < self.radius)
 
-    def _state_td(self, success: bool) -> dict:
+    def _state_td(self, success: bool, reset: bool = False) -> dict:
         p, dev = self.physics, self.device
         out = {}
         pos = self._dom.position()
         if not self.pixels_only:
             out["observation"] = torch.from_numpy(self._dom.observation(p.data.qpos, p.data.qvel)).to(dev)
         if self.from_pixels:
-            out["pixels"] = self._render()
+            out["pixels"] = self._stacked(self._render(), reset)
         out["position"] = torch.from_numpy(pos).to(dev)
         for k, v in self._goal_td.items():
             out[k] = v.clone()
@@ -404,11 +431,11 @@ class GoalDMControlEnv(EnvBase):
         if not self.pixels_only:
             goal["goal"] = torch.from_numpy(self._dom.observation(self._goal_qpos, np.zeros(2))).to(dev)
         if self.from_pixels:
-            goal["goal_pixels"] = self._render_qpos(self._goal_qpos)
+            goal["goal_pixels"] = self._render_at_rest(self._goal_qpos)
         self._goal_td = goal
         self._t = 0
         success = self._success(start_xy)
-        out = self._state_td(success)
+        out = self._state_td(success, reset=True)
         false = torch.zeros(1, dtype=torch.bool, device=dev)
         # done is never set at reset (TorchRL rejects done-after-reset); a start that already satisfies a
         # requested goal shows success=True and terminates at the first step.
@@ -463,6 +490,8 @@ class GoalDMControlEnv(EnvBase):
         p.data.qpos[:2] = qpos
         p.data.qvel[:] = 0.0
         p.forward()
+        if self.from_pixels and self.frame_stack > 1:  # at rest there: the stack holds its render only
+            self._frames = [self._render()] * self.frame_stack
 
     @property
     def step_duration(self) -> float:
@@ -486,9 +515,9 @@ class GoalDMControlEnv(EnvBase):
         if key in ("pixels", "goal_pixels"):
             if not self.from_pixels:
                 raise ValueError("observation_at(key='pixels') needs an env built with from_pixels=True")
-            return torch.stack([self._render_qpos(x) for x in q]) if len(q) else torch.zeros(0, 3, self.image_size,
-                                                                                              self.image_size,
-                                                                                              dtype=torch.uint8)
+            if not len(q):
+                return torch.zeros(0, 3 * self.frame_stack, self.image_size, self.image_size, dtype=torch.uint8)
+            return torch.stack([self._render_at_rest(x) for x in q])
         obs = [torch.from_numpy(self._dom.observation(x, np.zeros(2))) for x in q]
         return torch.stack(obs).to(self.device) if obs else torch.zeros(0, self._dom.obs_dim)
 
@@ -524,6 +553,8 @@ class GoalDMControlEnv(EnvBase):
 
     def __repr__(self) -> str:
         mode = f"pixels {self.image_size}x{self.image_size}" if self.from_pixels else "state"
+        if self.frame_stack > 1:
+            mode += f" x {self.frame_stack} frames"
         return (f"{type(self).__name__}({self.domain}-{self.task_name}, {mode}, "
                 f"{'discrete' if self.discrete else 'continuous'}, max_steps={self.max_steps})")
 
@@ -540,6 +571,7 @@ def make_dmc_env(
     num_directions: int = 8,
     discrete: bool = True,
     action_repeat: int = 1,
+    frame_stack: int = 1,
     seed: int | None = None,
     device: torch.device | str = "cpu",
 ) -> GoalDMControlEnv:
@@ -547,7 +579,7 @@ def make_dmc_env(
 
     Args:
         domain, task: ``"point_mass"`` or ``"reacher"``, task ``"easy"``.
-        from_pixels: emit ``"pixels"``/``"goal_pixels"`` (uint8 ``[3, image_size, image_size]``).
+        from_pixels: emit ``"pixels"``/``"goal_pixels"`` (uint8 ``[3 * frame_stack, image_size, image_size]``).
         pixels_only: in pixel mode, drop ``"observation"``/``"goal"`` (default True).
         image_size: square render size, >= 16.
         max_steps: steps before ``truncated`` (default: point_mass 500, reacher 200).
@@ -556,6 +588,9 @@ def make_dmc_env(
         num_directions: size of the discrete action set; only 8 is supported (the fixed direction sets).
         discrete: discrete action index (default) or continuous 2-D action in ``[-1, 1]``.
         action_repeat: control steps per env step (stops early on success).
+        frame_stack: pixel mode: the renders of the last ``frame_stack`` env steps in ``"pixels"`` (channels
+            ``3 * frame_stack``, oldest first), so that an observation shows the velocity; the goal at rest is its
+            render repeated (default 1: one frame, no velocity).
         seed: seeds dm-control's start states and the goal generator (None: fresh entropy).
         device: device of the output tensors (the simulation runs on CPU).
 
@@ -576,5 +611,5 @@ def make_dmc_env(
     return GoalDMControlEnv(
         domain, task, from_pixels=from_pixels, pixels_only=pixels_only, image_size=image_size,
         max_steps=max_steps, success_radius=success_radius, discrete=discrete, action_repeat=action_repeat,
-        seed=seed, device=device,
+        frame_stack=frame_stack, seed=seed, device=device,
     )

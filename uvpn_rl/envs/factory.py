@@ -63,6 +63,8 @@ class EnvConfig:
     max_steps: int = 100  # episode length before truncation
     image_size: int = 64  # side of pixel observations
     action_repeat: int = 1  # dmc: control steps (0.02 s each) per env step (the env stops a repeat on success)
+    frame_stack: int = 1  # dmc pixels: the renders of the last k env steps in one observation (3 k channels), so
+    #   that it shows the velocity a single frame lacks; the goal at rest is its render k times
     num_envs: int = 8  # maze, street: episodes batched in one env (dmc envs are single)
     seed: int = 0  # env seed (collectors offset it per worker)
 
@@ -74,6 +76,11 @@ class EnvConfig:
         check(self.num_envs >= 1, f"env.num_envs must be >= 1, got {self.num_envs}")
         check(self.step_size > 0, f"env.step_size must be > 0, got {self.step_size}")
         check(self.action_repeat >= 1, f"env.action_repeat must be >= 1, got {self.action_repeat}")
+        check(isinstance(self.frame_stack, int) and self.frame_stack >= 1,
+              f"env.frame_stack must be an int >= 1, got {self.frame_stack!r}")
+        check(self.frame_stack == 1 or (self.kind == EnvKind.dmc and self.obs_mode == ObsMode.pixels),
+              f"env.frame_stack={self.frame_stack} needs env.kind=dmc with obs_mode=pixels (got kind={self.kind}, "
+              f"obs_mode={self.obs_mode}): state observations hold the velocity, maze and street moves have none")
         check(self.kind == EnvKind.maze or self.obs_mode != ObsMode.both,
               f"{self.kind} obs_mode must be 'state' or 'pixels', got {self.obs_mode!r}")
         check(self.kind != EnvKind.street or self.action_mode == ActionMode.discrete,
@@ -104,7 +111,8 @@ def make_env(cfg: Any = None, *, seed: int | None = None, device: Any = "cpu") -
         kwargs = {} if cfg.success_radius is None else {"success_radius": cfg.success_radius}
         return make_dmc_env(cfg.domain, cfg.task, from_pixels=cfg.obs_mode == "pixels", image_size=cfg.image_size,
                             max_steps=cfg.max_steps, num_directions=cfg.num_directions,
-                            discrete=cfg.action_mode == "discrete", action_repeat=cfg.action_repeat, seed=seed,
+                            discrete=cfg.action_mode == "discrete", action_repeat=cfg.action_repeat,
+                            frame_stack=cfg.frame_stack, seed=seed,
                             device=device, **kwargs)
     if cfg.kind == "street":
         from .street import StreetEnv

@@ -16,6 +16,7 @@ from uvpn_rl.modules.networks import (
     LocalMetric,
     PairHead,
     UVPNPolicy,
+    at_rest,
     check_same_shape,
     make_categorical_policy,
 )
@@ -25,5 +26,5 @@ __all__ = [
     "ResNet18Encoder", "make_encoder", "resolve_encoder",
     "PairEncoder", "PairFusion", "resolve_pair_fusion",
     "AdvantageHead", "DistanceValue", "GoalPolicy", "InverseModel", "LocalMetric", "PairHead", "UVPNPolicy",
-    "check_same_shape", "make_categorical_policy", "VAE", "ConvDecoder", "ReachabilityNetwork", "make_decoder",
+    "at_rest", "check_same_shape", "make_categorical_policy", "VAE", "ConvDecoder", "ReachabilityNetwork", "make_decoder",
 ]

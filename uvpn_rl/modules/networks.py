@@ -38,6 +38,7 @@ __all__ = [
     "make_categorical_policy",
     "UVPNPolicy",
     "check_same_shape",
+    "at_rest",
 ]
 
 
@@ -46,6 +47,33 @@ def check_same_shape(a: torch.Tensor, b: torch.Tensor, name_a: str, name_b: str)
     if a.shape != b.shape:
         raise ValueError(f"{name_a} has shape {tuple(a.shape)} but {name_b} has shape {tuple(b.shape)}; "
                          "they must match exactly (same batch and observation shape)")
+
+
+def at_rest(obs: torch.Tensor, dims: Sequence[int] = (), frames: int = 1) -> torch.Tensor:
+    """``obs`` as the same configuration at rest (goals are given at rest; the planner's targets are taken so).
+
+    ``dims``: flat observation dims zeroed (dm-control state: the velocities). ``frames`` > 1: image observations
+    ``[*B, frames * C, H, W]`` stacking the renders of the last ``frames`` steps (oldest first); at rest each
+    frame is the latest one. A copy; ``obs`` itself is left as it is.
+    """
+    dims, frames = tuple(int(d) for d in dims), int(frames)
+    if frames < 1:
+        raise ValueError(f"at_rest frames must be >= 1, got {frames}")
+    if not dims and frames == 1:
+        return obs
+    out = obs.clone()
+    if dims:
+        if obs.dim() < 1 or max(dims) >= obs.shape[-1] or min(dims) < -obs.shape[-1]:
+            raise ValueError(f"rest dims {list(dims)} do not fit flat observations of shape {tuple(obs.shape)}")
+        out[..., list(dims)] = 0
+    if frames > 1:
+        if obs.dim() < 3 or obs.shape[-3] % frames:
+            raise ValueError(f"{frames} stacked frames need image observations [*B, {frames} x C, H, W], got shape "
+                             f"{tuple(obs.shape)}")
+        c = obs.shape[-3] // frames
+        last = out[..., -c:, :, :]
+        out = last.repeat(*[1] * (obs.dim() - 3), frames, 1, 1)
+    return out
 
 
 def _embed_pair(encoder: nn.Module, a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

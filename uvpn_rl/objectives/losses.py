@@ -33,7 +33,7 @@ from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
 
 from uvpn_rl._stats import pearson
-from uvpn_rl.modules.networks import DistanceValue, LocalMetric, PairHead, check_same_shape
+from uvpn_rl.modules.networks import DistanceValue, LocalMetric, PairHead, at_rest, check_same_shape
 from uvpn_rl.objectives._checks import (
     check_actions,
     check_batch,
@@ -417,7 +417,9 @@ class UVPNLoss(_UVPNLossBase):
     goals far, where the first moves matter least; ``near_goal_fraction`` (relabelling only) draws that share
     of the goals instead from the ``near_goal_k`` rows nearest to ``o`` in V (detached), so the head also learns
     the last moves of an approach. ``goal_rest_dims`` zeroes those observation dims of every goal (dm-control state:
-    the velocities, since goals are given at rest and the planner aims at vertices at rest).
+    the velocities, since goals are given at rest and the planner aims at vertices at rest); ``goal_rest_frames``
+    k > 1 takes goals of k stacked frames at rest (every frame the latest: dm-control pixels with
+    ``frame_stack``), :func:`~uvpn_rl.modules.at_rest`.
     ``loss.parameters()`` includes V's (online) parameters, shared with the value network passed in (train V
     with :class:`ValueDistillationLoss`); they never get a gradient here, so optimizers skip them.
     Diagnostics: ``advantage_target_mean``, ``advantage_mae``, ``inverse_accuracy`` (argmax of
@@ -456,7 +458,8 @@ class UVPNLoss(_UVPNLossBase):
                  advantage_coef: float = 1.0, inverse_coef: float = 1.0, awr_coef: float = 0.0,
                  awr_beta: float = 1.0, min_step_cost: float = 0.0, advantage_clip: float | None = None,
                  target_value_network: bool = False, relabel_goals: bool = False, near_goal_fraction: float = 0.0,
-                 near_goal_k: int = 8, goal_rest_dims: tuple = (), reduction: str = "mean"):
+                 near_goal_k: int = 8, goal_rest_dims: tuple = (), goal_rest_frames: int = 1,
+                 reduction: str = "mean"):
         super().__init__()
         if not 0.0 <= near_goal_fraction <= 1.0:
             raise ValueError(f"near_goal_fraction must be in [0, 1], got {near_goal_fraction}")
@@ -478,6 +481,9 @@ class UVPNLoss(_UVPNLossBase):
         self.relabel = bool(relabel_goals)
         self.near_goal_fraction, self.near_goal_k = float(near_goal_fraction), int(near_goal_k)
         self.goal_rest_dims = tuple(int(d) for d in goal_rest_dims)
+        if int(goal_rest_frames) < 1:
+            raise ValueError(f"goal_rest_frames must be >= 1, got {goal_rest_frames}")
+        self.goal_rest_frames = int(goal_rest_frames)
         self.reduction = check_reduction(reduction)
         self.num_actions = advantage_network.num_actions
         self.convert_to_functional(advantage_network, "advantage_network")
@@ -505,6 +511,11 @@ class UVPNLoss(_UVPNLossBase):
         check_same_shape(obs, goal, str(k.observation), str(k.goal))
         if self.near_goal_fraction > 0:  # only with relabel_goals (checked at construction)
             goal = self._near_goals(obs, goal)
+        if self.goal_rest_frames > 1:
+            if goal.dim() != 4 or goal.shape[1] % self.goal_rest_frames:
+                raise ValueError(f"goal_rest_frames={self.goal_rest_frames} needs image goals [N, "
+                                 f"{self.goal_rest_frames} x C, H, W], got goals of shape {tuple(goal.shape)}")
+            goal = at_rest(goal, frames=self.goal_rest_frames)
         if self.goal_rest_dims:
             if goal.dim() != 2 or max(self.goal_rest_dims) >= goal.shape[-1]:
                 raise ValueError(f"goal_rest_dims {list(self.goal_rest_dims)} need flat goals with more dims, got "

@@ -46,6 +46,8 @@ class PlannerConfig:
     mark_visited: bool = True  # mark traversed edges visited (mask reset with the goal)
     target_rest_dims: List[int] = field(default_factory=list)  # observation dims zeroed in the low-level target
     #   (dm-control state: the velocities; goals are given at rest, so the low level heads for the vertex's place)
+    target_rest_frames: int = 1  # k > 1: a low-level target of k stacked frames (env.frame_stack) taken at rest,
+    #   every frame its latest (dm-control pixels, as target_rest_dims for states)
 
     def __post_init__(self) -> None:
         self.priority = Priority.parse(self.priority, "planner.priority")
@@ -55,6 +57,7 @@ class PlannerConfig:
         check(self.heuristic_weight >= 0, f"planner.heuristic_weight must be >= 0, got {self.heuristic_weight}")
         for k in ("reach_radius", "prune_radius", "horizon"):
             check(getattr(self, k) >= 0, f"planner.{k} must be >= 0, got {getattr(self, k)}")
+        check(self.target_rest_frames >= 1, f"planner.target_rest_frames must be >= 1, got {self.target_rest_frames}")
         for k in ("evict_after", "stall_steps"):
             check(getattr(self, k) >= 0, f"planner.{k} must be >= 0, got {getattr(self, k)}")
 
@@ -79,7 +82,7 @@ def make_plan_following(cfg: Any, planner: GraphPlanner, low_level, *, num_envs:
     kwargs = dict(fail_steps=p.fail_steps, reach_radius=p.reach_radius, horizon=p.horizon, stall_steps=p.stall_steps,
                   prune=p.prune, prune_radius=p.prune_radius, evict_after=p.evict_after, soft_prune=p.soft_prune,
                   prune_abandoned=p.prune_abandoned, cache_plans=p.cache_plans, mark_visited=p.mark_visited,
-                  target_rest_dims=tuple(p.target_rest_dims))
+                  target_rest_dims=tuple(p.target_rest_dims), target_rest_frames=p.target_rest_frames)
     unknown = sorted(set(overrides) - set(kwargs))
     if unknown:
         raise ValueError(f"unknown plan-following arguments {unknown}; expected some of {sorted(kwargs)}")

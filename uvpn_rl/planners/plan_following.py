@@ -10,6 +10,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
+from ..modules.networks import at_rest
 from .graph_planner import GraphPlanner
 
 __all__ = ["PlanFollowingPolicy"]
@@ -47,7 +48,8 @@ class PlanFollowingPolicy(TensorDictModuleBase):
        transitions better than a vertex a fraction of a step away. Failure then means not reaching the target,
        and the edge pruned is still the plan's first edge ``u -> w``. With ``target_rest_dims`` those
        observation dims of a vertex target are zeroed (dm-control state observations: the velocities, so that the
-       low level heads for the vertex's place at rest, as it does for a goal).
+       low level heads for the vertex's place at rest, as it does for a goal); with ``target_rest_frames`` k > 1
+       a target of k stacked frames is taken at rest (every frame its latest, :func:`~uvpn_rl.modules.at_rest`).
 
     Cached plans are dropped when vertices are written; after ``rebuild_metric_edges`` call :meth:`reset_state`.
     The mask of a row is reset when its goal changes. In keys: the planner's. Out keys: the planner's plus
@@ -61,7 +63,7 @@ class PlanFollowingPolicy(TensorDictModuleBase):
                  prune: bool = True, prune_radius: float = 0.0, evict_after: int = 0,
                  soft_prune: bool = False, prune_abandoned: bool = False, cache_plans: bool = True,
                  mark_visited: bool = True,
-                 target_rest_dims: tuple = (), action_key: NestedKey = "action",
+                 target_rest_dims: tuple = (), target_rest_frames: int = 1, action_key: NestedKey = "action",
                  active_key: NestedKey | None = None) -> None:
         super().__init__()
         if planner.graph.num_masks < num_envs:
@@ -77,6 +79,9 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         self.prune, self.soft_prune, self.prune_abandoned = bool(prune), bool(soft_prune), bool(prune_abandoned)
         self.cache_plans, self.mark_visited = bool(cache_plans), bool(mark_visited)
         self.target_rest_dims = tuple(int(d) for d in target_rest_dims)
+        if int(target_rest_frames) < 1:
+            raise ValueError(f"target_rest_frames must be >= 1, got {target_rest_frames!r}")
+        self.target_rest_frames = int(target_rest_frames)
         self.in_keys = list(planner.in_keys)
         self.out_keys = list(planner.out_keys) + [action_key, "edges_pruned", "plan_reused"]
         self.action_key = action_key
@@ -188,9 +193,8 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         wp_t = torch.as_tensor(wp)
         wp_obs = planner.vertex_observations(wp_t).to(obs.dtype)
         tgt_obs = planner.vertex_observations(torch.as_tensor(target)).to(obs.dtype)
-        if self.target_rest_dims:
-            tgt_obs = tgt_obs.clone()
-            tgt_obs[..., list(self.target_rest_dims)] = 0
+        if self.target_rest_dims or self.target_rest_frames > 1:
+            tgt_obs = at_rest(tgt_obs, self.target_rest_dims, self.target_rest_frames)
         reachable = stats["reachable"]
         tgt_obs = torch.where(torch.as_tensor(reachable).reshape(n, *[1] * (obs.ndim - 1)), tgt_obs, goal)
         ll_in = tensordict.empty().set(self.low_level.in_keys[0], obs).set(self.low_level.in_keys[1], tgt_obs)

@@ -204,6 +204,8 @@ class AlgoConfig:
     near_goal_k: int = 8  # ... among this many nearest rows
     goal_rest_dims: List[int] = field(default_factory=list)  # UVPN loss: observation dims zeroed in every goal
     #   (dm-control state: the velocities; goals are given at rest)
+    goal_rest_frames: int = 1  # UVPN loss: k > 1 takes goals of k stacked frames (env.frame_stack) at rest, every
+    #   frame the latest (dm-control pixels, as goal_rest_dims for states)
     explore_epsilon: float = 0.3  # uniform-action probability of the collection policy after the first batch
     target_value: bool = False  # use a soft-updated target value network in the UVPN loss
     target_tau: float = 0.01  # soft-update rate of the target network
@@ -233,6 +235,7 @@ class AlgoConfig:
         check(0.0 <= self.near_goal_fraction <= 1.0,
               f"algo.near_goal_fraction must be in [0, 1], got {self.near_goal_fraction}")
         check(self.near_goal_k >= 1, f"algo.near_goal_k must be >= 1, got {self.near_goal_k}")
+        check(self.goal_rest_frames >= 1, f"algo.goal_rest_frames must be >= 1, got {self.goal_rest_frames}")
         for k in ("metric_steps", "value_steps", "final_value_steps", "uvpn_steps", "final_uvpn_steps", "inverse_steps",
                   "gred_steps"):
             check(getattr(self, k) >= 0, f"algo.{k} must be >= 0, got {getattr(self, k)}")
@@ -317,6 +320,11 @@ class TrainConfig:
               f"(iterations x collector.frames_per_batch frames); leave collector.total_frames null")
         check(self.env.action_mode == ActionMode.discrete,
               f"the trainer needs a discrete action set (env.action_mode={self.env.action_mode!r})")
+        for key, k in (("algo.goal_rest_frames", self.algo.goal_rest_frames),
+                       ("planner.target_rest_frames", self.planner.target_rest_frames)):
+            check(k in (1, self.env.frame_stack),
+                  f"{key}={k} does not match env.frame_stack={self.env.frame_stack}: observations stack "
+                  f"{self.env.frame_stack} frame(s); take them at rest with {self.env.frame_stack} (or 1: off)")
         check(not (self.algo.value_steps == 0 and self.planner.priority.heuristic == "value"),
               f"planner.priority {self.planner.priority!r} needs a value net, but algo.value_steps=0 trains none")
         keys = [*SUMMARY_KEYS, *(f"{k}_{p.value}" for k in PER_PRIORITY_KEYS for p in self.eval.priorities)]

@@ -149,7 +149,8 @@ def make_losses(algo_cfg, nets: Networks, spec: EnvSpec, memory: Memory) -> dict
         "uvpn": UVPNLoss(nets.advantage, nets.value, beta=a.beta, advantage_clip=a.advantage_clip,
                          min_step_cost=a.min_step_cost, target_value_network=a.target_value, relabel_goals=True,
                          awr_coef=a.awr_coef, awr_beta=a.awr_beta, near_goal_fraction=a.near_goal_fraction,
-                         near_goal_k=a.near_goal_k, goal_rest_dims=tuple(a.goal_rest_dims)),
+                         near_goal_k=a.near_goal_k, goal_rest_dims=tuple(a.goal_rest_dims),
+                         goal_rest_frames=a.goal_rest_frames),
         "inverse": InverseModelLoss(nets.inverse),
         "gred": GREDLoss(nets.goal_policy, nets.inverse, relabel=a.gred_relabel.value),
     }

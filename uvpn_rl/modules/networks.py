@@ -59,20 +59,18 @@ def at_rest(obs: torch.Tensor, dims: Sequence[int] = (), frames: int = 1) -> tor
     dims, frames = tuple(int(d) for d in dims), int(frames)
     if frames < 1:
         raise ValueError(f"at_rest frames must be >= 1, got {frames}")
-    if not dims and frames == 1:
-        return obs
-    out = obs.clone()
-    if dims:
-        if obs.dim() < 1 or max(dims) >= obs.shape[-1] or min(dims) < -obs.shape[-1]:
-            raise ValueError(f"rest dims {list(dims)} do not fit flat observations of shape {tuple(obs.shape)}")
-        out[..., list(dims)] = 0
-    if frames > 1:
+    out = obs
+    if frames > 1:  # repeat copies
         if obs.dim() < 3 or obs.shape[-3] % frames:
             raise ValueError(f"{frames} stacked frames need image observations [*B, {frames} x C, H, W], got shape "
                              f"{tuple(obs.shape)}")
         c = obs.shape[-3] // frames
-        last = out[..., -c:, :, :]
-        out = last.repeat(*[1] * (obs.dim() - 3), frames, 1, 1)
+        out = obs[..., -c:, :, :].repeat(*[1] * (obs.dim() - 3), frames, 1, 1)
+    if dims:
+        if obs.dim() < 1 or max(dims) >= obs.shape[-1] or min(dims) < -obs.shape[-1]:
+            raise ValueError(f"rest dims {list(dims)} do not fit flat observations of shape {tuple(obs.shape)}")
+        out = out.clone() if out is obs else out
+        out[..., list(dims)] = 0
     return out
 
 

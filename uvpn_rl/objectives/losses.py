@@ -515,13 +515,11 @@ class UVPNLoss(_UVPNLossBase):
             if goal.dim() != 4 or goal.shape[1] % self.goal_rest_frames:
                 raise ValueError(f"goal_rest_frames={self.goal_rest_frames} needs image goals [N, "
                                  f"{self.goal_rest_frames} x C, H, W], got goals of shape {tuple(goal.shape)}")
-            goal = at_rest(goal, frames=self.goal_rest_frames)
         if self.goal_rest_dims:
             if goal.dim() != 2 or max(self.goal_rest_dims) >= goal.shape[-1]:
                 raise ValueError(f"goal_rest_dims {list(self.goal_rest_dims)} need flat goals with more dims, got "
                                  f"goals of shape {tuple(goal.shape)}")
-            goal = goal.clone()
-            goal[:, list(self.goal_rest_dims)] = 0
+        goal = at_rest(goal, self.goal_rest_dims, self.goal_rest_frames)  # a copy when either is set
         action = get_key(tensordict, k.action, "UVPNLoss")
         check_actions(action, self.num_actions, tensordict.batch_size, str(k.action))
         return obs, action, nxt, goal

@@ -193,8 +193,7 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         wp_t = torch.as_tensor(wp)
         wp_obs = planner.vertex_observations(wp_t).to(obs.dtype)
         tgt_obs = planner.vertex_observations(torch.as_tensor(target)).to(obs.dtype)
-        if self.target_rest_dims or self.target_rest_frames > 1:
-            tgt_obs = at_rest(tgt_obs, self.target_rest_dims, self.target_rest_frames)
+        tgt_obs = at_rest(tgt_obs, self.target_rest_dims, self.target_rest_frames)  # unchanged when neither is set
         reachable = stats["reachable"]
         tgt_obs = torch.where(torch.as_tensor(reachable).reshape(n, *[1] * (obs.ndim - 1)), tgt_obs, goal)
         ll_in = tensordict.empty().set(self.low_level.in_keys[0], obs).set(self.low_level.in_keys[1], tgt_obs)

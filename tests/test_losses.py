@@ -10,10 +10,12 @@ from torch import nn
 from torchrl.objectives import SoftUpdate
 
 from tests.gridworld import GridWorld
-from uvpn_rl.modules import AdvantageHead, DistanceValue, GoalPolicy, InverseModel, LocalMetric, MLPEncoder
+from uvpn_rl.modules import (AdvantageHead, DistanceValue, GoalPolicy, InverseModel, LatentModel, LocalMetric,
+                             MLPEncoder)
 from uvpn_rl.objectives import (
     GREDLoss,
     InverseModelLoss,
+    LatentModelLoss,
     LocalMetricLoss,
     UVPNLoss,
     ValueDistillationLoss,
@@ -181,6 +183,68 @@ def test_uvpn_loss_recovers_optimal_actions_from_data(gw):
     print(f"\n[UVPNLoss] argmax A optimal on {frac:.3f} of {len(S)} (s, g) pairs; "
           f"inverse-term accuracy {out['inverse_accuracy']:.3f}")
     assert frac >= 0.95
+
+
+def test_latent_model_in_v_embedding_steers_as_v_greedy_does_with_the_true_moves(gw):
+    """Learning quality: a one-step model in a learned V's embedding (V frozen) predicts the moves, and its V-greedy
+    scores reach as many goals as V-greedy with the grid's true next cells, where a random policy reaches few."""
+    g = torch.Generator().manual_seed(0)
+    S, G = all_pairs(gw, min_dist=0)
+    value = DistanceValue(MLPEncoder(gw.obs_dim, 8, hidden=(128, 128)), p=1.0)  # V: distilled from the geodesic
+    vloss = ValueDistillationLoss(value)
+    opt = torch.optim.Adam(vloss.parameters(), 3e-3)
+    for _ in range(400):
+        i = torch.randint(len(S), (256,), generator=g)
+        out = vloss(TensorDict(observation=gw.obs(S[i]), goal=gw.obs(G[i]), target_length=gw.dist_t[S[i], G[i]],
+                               batch_size=[256]))
+        opt.zero_grad()
+        out["loss_value"].backward()
+        opt.step()
+    value.zero_grad(set_to_none=True)
+    frozen = {k: v.clone() for k, v in value.state_dict().items()}
+    model = LatentModel(value, 4, 8, hidden=(64, 64))
+    loss = LatentModelLoss(model)
+    opt = torch.optim.Adam(model.delta.parameters(), 3e-3)
+    for _ in range(500):
+        out = loss(transitions(gw, 256, g))
+        opt.zero_grad()
+        out["loss_model"].backward()
+        opt.step()
+    assert all(p.grad is None for p in value.parameters())  # no gradient reaches V ...
+    assert all(torch.equal(frozen[k], v) for k, v in value.state_dict().items())  # ... nor does any update
+    s, a = torch.arange(gw.N).repeat_interleave(4), torch.arange(4).repeat(gw.N)  # every cell and move
+    with torch.no_grad():
+        res = loss(TensorDict({"observation": gw.obs(s), "action": a, "next": {"observation": gw.obs(gw.next_t[s, a])}},
+                              [len(s)]))
+        zs = value.embed(gw.features)  # V-greedy with the true next cells: the bound the model aims at
+
+        def true_greedy(obs, goal):
+            idx = (obs[:, None, :] == gw.features[None]).all(-1).float().argmax(-1)
+            return value.distance_from_embeddings(zs[gw.next_t[idx]], value.embed(goal)[:, None]).argmin(-1)
+
+        def model_greedy(obs, goal):
+            return model.scores(obs, goal).argmax(-1)
+
+        far = gw.dist_t[S, G] >= 4
+        st, gl = S[far], G[far]
+        steps = 30
+        success = {name: gw.rollout_success(f, st, gl, steps) for name, f in
+                   (("model", model_greedy), ("true", true_greedy),
+                    ("random", lambda o, _: torch.randint(4, (len(o),), generator=g)))}
+    print(f"\n[latent model] error {res['error']:.3f} against {res['error_no_move']:.3f} predicting no move; "
+          f"V-greedy success over {len(st)} pairs: model {success['model']:.3f}, true moves {success['true']:.3f}, "
+          f"random {success['random']:.3f}")
+    assert res["error"] < 0.3 * res["error_no_move"], res
+    assert success["model"] >= 0.9 and success["model"] >= success["true"] - 0.05, success
+    assert success["random"] < 0.5, success
+    with pytest.raises(TypeError, match="needs the DistanceValue"):
+        LatentModel(MLPEncoder(4, 4), 4, 8)
+    with pytest.raises(ValueError, match="latent_dim=3"):
+        LatentModel(value, 4, 3).scores(gw.obs(S[:2]), gw.obs(G[:2]))
+    with pytest.raises(ValueError, match="num_actions must be >= 1, got 0"):
+        LatentModel(value, 0, 8)
+    with pytest.raises(TypeError, match="needs a LatentModel, got DistanceValue"):
+        LatentModelLoss(value)
 
 
 @pytest.fixture(scope="module")

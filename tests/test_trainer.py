@@ -167,6 +167,45 @@ def test_sigkill_at_a_random_point_resumes_exactly(tmp_path):
     assert _same_summary(saved, json.loads((tmp_path / "straight" / "summary.json").read_text())) == {}
 
 
+def test_latent_model_low_level_trains_resumes_and_is_evaluated(tmp_path):
+    """``algo.model_steps`` builds and trains the latent model (its steps counted, its policy evaluated), plan
+    following uses it (``planner.low_level=model``), a resume restores it; a checkpoint of a run without it does
+    not load into a config that has it."""
+    cfg = tiny(tmp_path / "model", algo={"model_steps": 15, "final_model_steps": 6}, planner={"low_level": "model"})
+    trainer = UVPNTrainer(cfg)
+    assert trainer.parts.low_level() is trainer.parts.nets.model and trainer.parts.nets.model.value is \
+        trainer.parts.nets.value
+    summary = trainer.train()
+    a = cfg["algo"]
+    per_iteration = sum(a[k] for k in ("metric_steps", "value_steps", "uvpn_steps", "inverse_steps", "gred_steps",
+                                       "model_steps"))
+    assert summary["optim_steps"] == 2 * per_iteration + 6  # and the closing fit's 6 in the last iteration
+    assert math.isfinite(summary["success_model_policy"])
+    assert (tmp_path / "model" / "uvpn" / "scalars" / "train" / "model" / "error.csv").exists()
+    saved = {k: v.clone() for k, v in trainer.parts.nets.model.delta.state_dict().items()}
+    with pytest.warns(RuntimeWarning, match="algo.final_model_steps=6"):  # its closing fit is kept
+        resumed = UVPNTrainer({**cfg, "resume": True, "iterations": 3})
+    assert all(torch.equal(saved[k], v) for k, v in resumed.parts.nets.model.delta.state_dict().items())
+    assert resumed.train()["optim_steps"] == 3 * per_iteration + 2 * 6  # iterations 2 and 3 both closed
+    plain = tiny(tmp_path / "plain", iterations=1)
+    summary = UVPNTrainer(plain).train()
+    assert math.isnan(summary["success_model_policy"])  # no model built: no figure
+    with pytest.raises(ValueError, match=r"algo.model_steps: 0 -> 5"):  # the config check at resume ...
+        UVPNTrainer(tiny(tmp_path / "plain", iterations=2, resume=True, algo={"model_steps": 5}))
+    sd = resumed.state_dict()
+    del sd["nets"]["model"]
+    with pytest.raises(ValueError, match="the checkpoint has no 'model' network"):  # ... and a state without it
+        resumed.load_state_dict(sd)
+    with pytest.raises(ValueError, match="planner.low_level='model' follows plans with the latent model, but "
+                                         "algo.model_steps=0"):
+        load_config({"planner": {"low_level": "model"}})
+    with pytest.raises(ValueError, match="algo.value_steps=0 trains no value net"):
+        load_config({"planner": {"low_level": "model", "priority": "dijkstra"}, "algo": {"model_steps": 5,
+                                                                                        "value_steps": 0}})
+    with pytest.raises(ValueError, match="algo.model_steps must be >= 0, got -1"):
+        load_config({"algo": {"model_steps": -1}})
+
+
 def test_bad_config_and_checkpoints(tmp_path):
     with pytest.raises(ValueError, match=r"unknown TrainConfig key 'graph.capacty'"):
         load_config({"graph": {"capacty": 10}})

@@ -35,6 +35,7 @@ __all__ = [
     "AdvantageHead",
     "InverseModel",
     "GoalPolicy",
+    "LatentModel",
     "make_categorical_policy",
     "UVPNPolicy",
     "check_same_shape",
@@ -312,6 +313,78 @@ class GoalPolicy(PairHead):
                  fusion: str | PairFusion = PairFusion.late):
         super().__init__(encoder, num_actions, feature_dim=feature_dim, hidden=hidden, first_key=observation_key,
                          second_key=goal_key, out_key=out_key, fusion=fusion)
+
+
+class LatentModel(TensorDictModuleBase):
+    """A one-step model in the value's embedding: ``z(o') ~ z(o) + delta(z(o))[a]``, where ``z`` is the embedding
+    of ``V(o, g) = ||z(o) - z(g)||_p`` (:class:`DistanceValue`), and V-greedy action scores through it.
+
+    ``scores(o, g)[a] = V(o, g) - ||z(o) + delta(z(o))[a] - z(g)||_p``: how much nearer to ``g`` (in V's steps) the
+    model predicts action ``a`` takes the agent. Its argmax is one-step V-greedy control without a simulator: the
+    low level of plan following (``planner.low_level=model``) or a policy of its own (``success_model_policy``).
+    Only ``delta`` (an MLP on the ``latent_dim`` embedding, ``num_actions x latent_dim`` outputs) is this module's
+    to train (:class:`uvpn_rl.objectives.LatentModelLoss`); the value network is read through ``z.detach()`` and
+    trained by its own loss. Unlike the advantage head, which has to learn ``A(o, a, g)`` for every goal, the model
+    is goal-free and V supplies the goal: on the pixel point mass (two stacked frames) a model of this form fitted
+    offline on a finished run's replay, that run's V kept as it was, steered all 50 evaluation pairs to the goal,
+    where the run's advantage head reached 0.04 of them (README, dm-control).
+
+    In keys: ``[observation_key, goal_key]`` (same shape); out keys: ``[out_key]`` float ``[*B, num_actions]``
+    (default ``"model_scores"``).
+
+    Args:
+        value: the :class:`DistanceValue` whose embedding the model predicts (held as a submodule, not copied).
+        num_actions: size of the discrete action set.
+        latent_dim: the size of ``value``'s embedding.
+        hidden: widths of ``delta``'s MLP (default ``(256, 256)``).
+    """
+
+    def __init__(self, value: DistanceValue, num_actions: int, latent_dim: int, *, hidden: Sequence[int] = (256, 256),
+                 observation_key: NestedKey = "observation", goal_key: NestedKey = "goal",
+                 out_key: NestedKey = "model_scores"):
+        super().__init__()
+        if not isinstance(value, DistanceValue):
+            raise TypeError(f"LatentModel needs the DistanceValue whose embedding it predicts, got {value!r}")
+        if int(num_actions) < 1:
+            raise ValueError(f"num_actions must be >= 1, got {num_actions}")
+        if int(latent_dim) < 1:
+            raise ValueError(f"latent_dim must be >= 1, got {latent_dim}")
+        self.value = value
+        self.num_actions, self.latent_dim = int(num_actions), int(latent_dim)
+        self.delta = MLPEncoder(self.latent_dim, self.num_actions * self.latent_dim, hidden=hidden)
+        self.in_keys = [observation_key, goal_key]
+        self.out_keys = [out_key]
+
+    def _checked(self, z: torch.Tensor) -> torch.Tensor:
+        if z.shape[-1] != self.latent_dim:
+            raise ValueError(f"LatentModel was built for latent_dim={self.latent_dim}, but its value embeds "
+                             f"observations to {z.shape[-1]} dims")
+        return z.detach()
+
+    def embed(self, obs: torch.Tensor) -> torch.Tensor:
+        """The value's embedding ``z(obs)`` ``[*B, latent_dim]``, detached."""
+        return self._checked(self.value.embed(obs))
+
+    def predict_from_embeddings(self, z: torch.Tensor) -> torch.Tensor:
+        """``[*B, latent_dim]`` embeddings -> the predicted next embeddings ``[*B, num_actions, latent_dim]``."""
+        return z.unsqueeze(-2) + self.delta(z).unflatten(-1, (self.num_actions, self.latent_dim))
+
+    def predict(self, obs: torch.Tensor) -> torch.Tensor:
+        """Predicted ``z(o')`` for each action ``[*B, num_actions, latent_dim]``."""
+        return self.predict_from_embeddings(self.embed(obs))
+
+    def scores(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """``V(x, y) - V(x'_a, y)`` for each action ``[*B, num_actions]`` (``x'_a``: the model's next embedding)."""
+        check_same_shape(x, y, f"{self.in_keys[0]}", f"{self.in_keys[1]}")
+        zx, zy = (self._checked(z) for z in _embed_pair(self.value.encoder, x, y))  # one encoder call, as V's
+        d_now = self.value.distance_from_embeddings(zx, zy)
+        d_next = self.value.distance_from_embeddings(self.predict_from_embeddings(zx), zy.unsqueeze(-2))
+        return d_now.unsqueeze(-1) - d_next
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        x, y = (tensordict.get(k) for k in self.in_keys)
+        tensordict.set(self.out_keys[0], self.scores(x, y))
+        return tensordict
 
 
 class _Scale(nn.Module):

@@ -9,11 +9,12 @@ from uvpn_rl.objectives.baselines import NCELoss, Plan2VecLoss, SPTMReachability
 from uvpn_rl.objectives.losses import (
     GREDLoss,
     InverseModelLoss,
+    LatentModelLoss,
     LocalMetricLoss,
     UVPNLoss,
     ValueDistillationLoss,
     relabel_goals,
 )
 
-__all__ = ["GREDLoss", "InverseModelLoss", "LocalMetricLoss", "UVPNLoss", "ValueDistillationLoss", "relabel_goals",
+__all__ = ["GREDLoss", "InverseModelLoss", "LatentModelLoss", "LocalMetricLoss", "UVPNLoss", "ValueDistillationLoss", "relabel_goals",
            "VAELoss", "SPTMReachabilityLoss", "NCELoss", "Plan2VecLoss"]

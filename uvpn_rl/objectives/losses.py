@@ -33,7 +33,7 @@ from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
 
 from uvpn_rl._stats import pearson
-from uvpn_rl.modules.networks import DistanceValue, LocalMetric, PairHead, at_rest, check_same_shape
+from uvpn_rl.modules.networks import DistanceValue, LatentModel, LocalMetric, PairHead, at_rest, check_same_shape
 from uvpn_rl.objectives._checks import (
     check_actions,
     check_batch,
@@ -48,6 +48,7 @@ __all__ = [
     "ValueDistillationLoss",
     "UVPNLoss",
     "InverseModelLoss",
+    "LatentModelLoss",
     "GREDLoss",
     "relabel_goals",
 ]
@@ -587,16 +588,12 @@ class UVPNLoss(_UVPNLossBase):
 
 
 # --------------------------------------------------------------------------------------------------------------
-class InverseModelLoss(_UVPNLossBase):
-    """Cross-entropy of the inverse model ``l_inv(o, o')`` against the action taken.
-
-    Updates: the inverse model only. Reads ``observation``, ``action`` (int64 ``[*B]``) and ``next_observation``.
-    Out: ``loss_inverse`` and the diagnostic ``accuracy``. ``reduction="none"``: ``loss_inverse`` is ``[*B]``.
-    """
+class _TransitionLoss(_UVPNLossBase):
+    """A loss on action-labelled transitions ``(o, a, o')``: their keys and the checked read of them."""
 
     @dataclass
     class _AcceptedKeys:
-        """Keys read by :class:`InverseModelLoss`.
+        """Keys read by the transition losses (:class:`InverseModelLoss`, :class:`LatentModelLoss`).
 
         Attributes:
             observation (NestedKey): o. Defaults to ``"observation"``.
@@ -610,6 +607,31 @@ class InverseModelLoss(_UVPNLossBase):
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
+    num_actions: int
+
+    @property
+    def in_keys(self):
+        k = self.tensor_keys
+        return [k.observation, k.action, k.next_observation]
+
+    def _transitions(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(o, a, o')`` read from ``tensordict``, shapes and actions checked (errors name the key)."""
+        k, name = self.tensor_keys, type(self).__name__
+        obs = get_key(tensordict, k.observation, name)
+        nxt = get_key(tensordict, k.next_observation, name)
+        check_same_shape(obs, nxt, str(k.observation), str(k.next_observation))
+        action = get_key(tensordict, k.action, name)
+        check_actions(action, self.num_actions, tensordict.batch_size, str(k.action))
+        return obs, action, nxt
+
+
+class InverseModelLoss(_TransitionLoss):
+    """Cross-entropy of the inverse model ``l_inv(o, o')`` against the action taken.
+
+    Updates: the inverse model only. Reads ``observation``, ``action`` (int64 ``[*B]``) and ``next_observation``.
+    Out: ``loss_inverse`` and the diagnostic ``accuracy``. ``reduction="none"``: ``loss_inverse`` is ``[*B]``.
+    """
+
     out_keys = ["loss_inverse", "accuracy"]
     inverse_model: PairHead
     inverse_model_params: TensorDictParams
@@ -621,24 +643,53 @@ class InverseModelLoss(_UVPNLossBase):
         self.reduction = check_reduction(reduction)
         self.convert_to_functional(inverse_model, "inverse_model")
 
-    @property
-    def in_keys(self):
-        k = self.tensor_keys
-        return [k.observation, k.action, k.next_observation]
-
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        k = self.tensor_keys
-        obs = get_key(tensordict, k.observation, "InverseModelLoss")
-        nxt = get_key(tensordict, k.next_observation, "InverseModelLoss")
-        check_same_shape(obs, nxt, str(k.observation), str(k.next_observation))
-        action = get_key(tensordict, k.action, "InverseModelLoss")
-        check_actions(action, self.num_actions, tensordict.batch_size, str(k.action))
+        obs, action, nxt = self._transitions(tensordict)
         with self.inverse_model_params.to_module(self.inverse_model):
             logits = self.inverse_model.scores(obs, nxt)
         ce = F.cross_entropy(logits.reshape(-1, self.num_actions), action.reshape(-1), reduction="none")
         return TensorDict(loss_inverse=reduce(_rows(ce, action.shape, self.reduction), self.reduction),
                           accuracy=(logits.detach().argmax(-1) == action).float().mean())
+
+
+# --------------------------------------------------------------------------------------------------------------
+class LatentModelLoss(_TransitionLoss):
+    """Squared error of a :class:`~uvpn_rl.modules.LatentModel`'s prediction for the action taken against the
+    value's embedding of the next observation: ``||z(o) + delta(z(o))[a] - z(o')||^2``.
+
+    Updates: the model's ``delta`` only (``z`` is detached: V is trained by its own loss). Reads ``observation``,
+    ``action`` (int64 ``[*B]``) and ``next_observation``. Out: ``loss_model`` and the diagnostics ``error`` (mean
+    ``||prediction - z(o')||``) and ``error_no_move`` (mean ``||z(o) - z(o')||``, the error of predicting no
+    change: the model has learned something where ``error`` is below it). ``reduction="none"``: ``loss_model`` is
+    ``[*B]``.
+    """
+
+    out_keys = ["loss_model", "error", "error_no_move"]
+    latent_model: LatentModel
+    latent_model_params: TensorDictParams
+    target_latent_model_params: TensorDictParams
+
+    def __init__(self, latent_model: LatentModel, *, reduction: str = "mean"):
+        super().__init__()
+        if not isinstance(latent_model, LatentModel):
+            raise TypeError(f"LatentModelLoss needs a LatentModel, got {type(latent_model).__name__}")
+        self.num_actions = latent_model.num_actions
+        self.reduction = check_reduction(reduction)
+        self.convert_to_functional(latent_model, "latent_model")
+
+    @dispatch
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        obs, action, nxt = self._transitions(tensordict)
+        with self.latent_model_params.to_module(self.latent_model):
+            m = self.latent_model
+            z, z_next = (m._checked(t) for t in m.value.encoder(torch.stack([obs, nxt])))
+            pred = m.predict_from_embeddings(z)
+            pred = pred.gather(-2, action[..., None, None].expand(*action.shape, 1, m.latent_dim)).squeeze(-2)
+        sq = (pred - z_next).pow(2).sum(-1)
+        return TensorDict(loss_model=reduce(_rows(sq, action.shape, self.reduction), self.reduction),
+                          error=(pred.detach() - z_next).norm(dim=-1).mean(),
+                          error_no_move=(z - z_next).norm(dim=-1).mean())
 
 
 # --------------------------------------------------------------------------------------------------------------

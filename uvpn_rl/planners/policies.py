@@ -36,12 +36,14 @@ class Baseline(Choice):
     uvpn = "uvpn"  # softmax(beta A) of the UVPN advantage head
     gred = "gred"  # the GRED goal policy
     inverse = "inverse"  # the inverse model pointed at the goal (SPTM-style, no planner)
+    model = "model"  # one-step V-greedy through the latent model toward the goal (modules.LatentModel)
     random = "random"  # uniform actions
 
     @property
     def label(self) -> str:
         """The name in evaluation metrics (``success_uvpn_policy``, ``success_inverse_only``, ...)."""
-        return {"uvpn": "uvpn_policy", "gred": "gred_policy", "inverse": "inverse_only", "random": "random"}[self.value]
+        return {"uvpn": "uvpn_policy", "gred": "gred_policy", "inverse": "inverse_only", "model": "model_policy",
+                "random": "random"}[self.value]
 
 
 BASELINES = Baseline.names()
@@ -106,11 +108,12 @@ class GoalReachingPolicy(TensorDictModuleBase):
         return tensordict
 
 
-def make_baseline_policy(name: str, *, advantage=None, goal_policy=None, inverse=None, num_actions: int,
+def make_baseline_policy(name: str, *, advantage=None, goal_policy=None, inverse=None, model=None, num_actions: int,
                          **kwargs) -> GoalReachingPolicy:
-    """``uvpn`` (advantage head), ``gred`` (goal policy), ``inverse`` (inverse model toward the goal), ``random``."""
+    """``uvpn`` (advantage head), ``gred`` (goal policy), ``inverse`` (inverse model toward the goal), ``model``
+    (the latent model's V-greedy scores toward the goal), ``random``."""
     name = Baseline.parse(name, "baseline policy")
-    heads = {"uvpn": advantage, "gred": goal_policy, "inverse": inverse, "random": None}
+    heads = {"uvpn": advantage, "gred": goal_policy, "inverse": inverse, "model": model, "random": None}
     if name != "random" and heads[name] is None:
         raise ValueError(f"policy {name!r} needs its network, which was not given")
     return GoalReachingPolicy(heads[name.value], num_actions, **kwargs)

@@ -35,7 +35,8 @@ __all__ = ["Algo", "ALGO_OPTIONS", "LowLevel", "LoggerBackend", "LrDecay", "Eval
 #: Keys ``summary.json`` always holds, with ``<prefix>_<p>`` for each prefix of :data:`PER_PRIORITY_KEYS` and
 #: each priority ``p`` of ``eval.priorities``.
 SUMMARY_KEYS = ("value_pearson_r", "value_rel_error", "success_planner", "success_uvpn_policy",
-                "success_gred_policy", "success_inverse_only", "graph_size", "env_frames", "wall_time_s")
+                "success_gred_policy", "success_inverse_only", "success_model_policy", "graph_size", "env_frames",
+                "wall_time_s")
 PER_PRIORITY_KEYS = ("expanded_per_step", "generated_per_step")
 
 
@@ -188,9 +189,15 @@ class AlgoConfig:
     final_uvpn_steps: int = 0  # the last iteration fits the UVPN head this many steps more, on all the replay (a
     #   closing fit: no collection follows it, so the extra fitting never changes what the agent collects)
     final_lr_decay: LrDecay = LrDecay.constant  # constant | cosine: the learning rate of the last iteration's fit of a
-    #   loss that has a closing fit (final_value_steps / final_uvpn_steps > 0); cosine ends it near a minimum of the
-    #   loss instead of where the last noisy step left it (it is algo.lr again afterwards)
+    #   loss that has a closing fit (final_value_steps / final_uvpn_steps / final_model_steps > 0); cosine ends it
+    #   near a minimum of the loss instead of where the last noisy step left it (it is algo.lr again afterwards)
     inverse_steps: int = 150  # stand-alone inverse model steps per iteration
+    model_steps: int = 0  # latent-model steps per iteration (0: off; no model is built): a one-step model in V's
+    #   embedding, z(o') ~ z(o) + delta(z(o))[a] (modules.LatentModel), whose V-greedy scores are a low level
+    #   (planner.low_level=model) and a policy of their own (success_model_policy)
+    final_model_steps: int = 0  # the last iteration fits the latent model this many steps more, on all the replay and
+    #   the final V (a closing fit, as final_uvpn_steps: V moves every iteration, and the model predicts in its
+    #   embedding)
     gred_steps: int = 400  # GRED steps per iteration (0: off)
     gred_relabel: GREDRelabel = GREDRelabel.backward  # GRED relabelling: forward | backward
     gred_paths: int = 16  # planned paths per GRED step (each gives one student pair per vertex)
@@ -237,7 +244,7 @@ class AlgoConfig:
         check(self.near_goal_k >= 1, f"algo.near_goal_k must be >= 1, got {self.near_goal_k}")
         check(self.goal_rest_frames >= 1, f"algo.goal_rest_frames must be >= 1, got {self.goal_rest_frames}")
         for k in ("metric_steps", "value_steps", "final_value_steps", "uvpn_steps", "final_uvpn_steps", "inverse_steps",
-                  "gred_steps"):
+                  "model_steps", "final_model_steps", "gred_steps"):
             check(getattr(self, k) >= 0, f"algo.{k} must be >= 0, got {getattr(self, k)}")
         check(self.lr > 0, f"algo.lr must be > 0, got {self.lr}")
         check(self.beta > 0, f"algo.beta must be > 0, got {self.beta}")
@@ -325,6 +332,11 @@ class TrainConfig:
             check(k in (1, self.env.frame_stack),
                   f"{key}={k} does not match env.frame_stack={self.env.frame_stack}: observations stack "
                   f"{self.env.frame_stack} frame(s); take them at rest with {self.env.frame_stack} (or 1: off)")
+        check(not (self.planner.low_level == LowLevel.model and self.algo.model_steps == 0),
+              "planner.low_level='model' follows plans with the latent model, but algo.model_steps=0 trains none "
+              "(set algo.model_steps > 0)")
+        check(not (self.planner.low_level == LowLevel.model and self.algo.value_steps == 0),
+              "planner.low_level='model' predicts in V's embedding, but algo.value_steps=0 trains no value net")
         check(not (self.algo.value_steps == 0 and self.planner.priority.heuristic == "value"),
               f"planner.priority {self.planner.priority!r} needs a value net, but algo.value_steps=0 trains none")
         keys = [*SUMMARY_KEYS, *(f"{k}_{p.value}" for k in PER_PRIORITY_KEYS for p in self.eval.priorities)]

@@ -244,13 +244,17 @@ def evaluate(parts: "Parts", run_dir: str | Path | None = None, details: dict | 
         planner_policy = parts.plan_following(n)
         keys = dict(observation_key=spec.obs_key, goal_key=spec.goal_key)
         policies = {"planner": planner_policy}
-        trains = {Baseline.uvpn: "uvpn", Baseline.gred: "gred", Baseline.inverse: "inverse"}  # the loss of each head
+        trains = {Baseline.uvpn: "uvpn", Baseline.gred: "gred", Baseline.inverse: "inverse",
+                  Baseline.model: "model"}  # the loss of each head
         for b in Baseline:
             entry = parts.losses.get(trains.get(b))
             if entry is not None and entry.steps == 0:  # e.g. algo.gred_steps=0: never trained (a closing fit adds
                 continue  # steps only to a loss that has some, UVPNTrainer.fit): no figure for that network
+            if b is Baseline.model and nets.model is None:  # not built (algo.model_steps=0)
+                continue
             policies[b.label] = make_baseline_policy(b, advantage=nets.advantage, goal_policy=nets.goal_policy,
-                                                     inverse=nets.inverse, num_actions=spec.num_actions, **keys)
+                                                     inverse=nets.inverse, model=nets.model,
+                                                     num_actions=spec.num_actions, **keys)
         for name, pol in policies.items():
             if reset_td is None:
                 env.set_seed(c.eval.seed)  # same start/goal draws for every policy

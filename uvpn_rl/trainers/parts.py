@@ -25,9 +25,9 @@ from torch import nn
 from torchrl.objectives import LossModule
 
 from ..envs.factory import ObsMode, make_env
-from ..modules import (AdvantageHead, DistanceValue, GoalPolicy, InverseModel, LocalMetric, PairEncoder,
-                       PairFusion, make_encoder, resolve_encoder, resolve_pair_fusion)
-from ..objectives import GREDLoss, InverseModelLoss, LocalMetricLoss, UVPNLoss, ValueDistillationLoss
+from ..modules import (AdvantageHead, DistanceValue, GoalPolicy, InverseModel, LatentModel, LocalMetric,
+                       PairEncoder, PairFusion, make_encoder, resolve_encoder, resolve_pair_fusion)
+from ..objectives import GREDLoss, InverseModelLoss, LatentModelLoss, LocalMetricLoss, UVPNLoss, ValueDistillationLoss
 from ..planners import (FollowerFactory, GoalReachingPolicy, GraphMirror, GraphPlanner, PlanCollectionPolicy,
                         PlanFollowingPolicy)
 from ..planners import make_plan_following as _make_plan_following
@@ -73,13 +73,24 @@ def make_env_spec(env_cfg) -> EnvSpec:
 
 # ---------------------------------------------------------------------------------------------------- model
 class Networks(nn.Module):
-    """The five networks of UVPN: local metric, value, advantage head, inverse model, GRED goal policy."""
+    """The five networks of UVPN: local metric, value, advantage head, inverse model, GRED goal policy; and, where
+    configured (``algo.model_steps > 0``), the latent model in the value's embedding (``model``, else ``None``)."""
 
     def __init__(self, metric: LocalMetric, value: DistanceValue, advantage: AdvantageHead, inverse: InverseModel,
-                 goal_policy: GoalPolicy) -> None:
+                 goal_policy: GoalPolicy, model: LatentModel | None = None) -> None:
         super().__init__()
         self.metric, self.value, self.advantage, self.inverse, self.goal_policy = (
             metric, value, advantage, inverse, goal_policy)
+        self.model = model
+
+    def low_level(self, low_level) -> nn.Module:
+        """The plan follower's waypoint -> action network for ``planner.low_level``."""
+        low_level = LowLevel.parse(low_level, "planner.low_level")
+        net = {LowLevel.inverse: self.inverse, LowLevel.advantage: self.advantage, LowLevel.model: self.model}[low_level]
+        if net is None:
+            raise ValueError(f"planner.low_level={low_level.value!r} needs the latent model, which is built only with "
+                             f"algo.model_steps > 0")
+        return net
 
 
 def make_networks(algo_cfg, spec: EnvSpec) -> Networks:
@@ -112,7 +123,10 @@ def make_networks(algo_cfg, spec: EnvSpec) -> Networks:
     advantage = AdvantageHead(pair_enc(), n, observation_key=o, goal_key=g, **heads)
     inverse = InverseModel(pair_enc(), n, observation_key=o, next_observation_key=nxt, **heads)
     goal_policy = GoalPolicy(pair_enc(), n, observation_key=o, goal_key=g, **heads)
-    return Networks(metric, value, advantage, inverse, goal_policy)
+    model = None  # built last, so that the other networks' initialisations do not depend on it
+    if a.model_steps > 0:
+        model = LatentModel(value, n, a.latent_dim, hidden=(a.hidden, a.hidden), observation_key=o, goal_key=g)
+    return Networks(metric, value, advantage, inverse, goal_policy, model)
 
 
 # --------------------------------------------------------------------------------------------------- memory
@@ -154,6 +168,9 @@ def make_losses(algo_cfg, nets: Networks, spec: EnvSpec, memory: Memory) -> dict
         "inverse": InverseModelLoss(nets.inverse),
         "gred": GREDLoss(nets.goal_policy, nets.inverse, relabel=a.gred_relabel.value),
     }
+    if nets.model is not None:
+        losses["model"] = LatentModelLoss(nets.model)
+        losses["model"].set_keys(observation=o, next_observation=nxt)
     losses["metric"].set_keys(observation=o, next_observation=nxt)
     losses["value"].set_keys(observation=o, goal=g)
     losses["uvpn"].set_keys(goal=g, observation=o, next_observation=nxt)
@@ -161,6 +178,8 @@ def make_losses(algo_cfg, nets: Networks, spec: EnvSpec, memory: Memory) -> dict
     losses["gred"].set_keys(observation=o, next_observation=nxt)
     trained = {"metric": nets.metric, "value": nets.value, "uvpn": nets.advantage, "inverse": nets.inverse,
                "gred": nets.goal_policy}
+    if nets.model is not None:
+        trained["model"] = nets.model.delta  # V inside the model is trained by the value loss only
     optims = {k: torch.optim.Adam(m.parameters(), lr=a.lr) for k, m in trained.items()}
     target_update = None
     if a.target_value:
@@ -168,11 +187,12 @@ def make_losses(algo_cfg, nets: Networks, spec: EnvSpec, memory: Memory) -> dict
 
         target_update = SoftUpdate(losses["uvpn"], tau=a.target_tau).step
     steps = {"metric": a.metric_steps, "value": a.value_steps, "uvpn": a.uvpn_steps, "inverse": a.inverse_steps,
-             "gred": a.gred_steps}
+             "gred": a.gred_steps, "model": a.model_steps}
     metric_bs, value_bs = a.metric_batch_size or a.batch_size, a.value_batch_size or a.batch_size
     batches = {"metric": lambda: memory.metric_batch(metric_bs), "value": lambda: memory.value_batch(value_bs),
                "uvpn": memory.transitions,
-               "inverse": memory.transitions, "gred": lambda: memory.path_batch(a.gred_paths, a.gred_spacing)}
+               "inverse": memory.transitions, "gred": lambda: memory.path_batch(a.gred_paths, a.gred_spacing),
+               "model": memory.transitions}
     return {k: LossEntry(losses[k], optims[k], steps[k], batches[k], target_update if k == "uvpn" else None)
             for k in losses}
 
@@ -189,7 +209,7 @@ def make_policies(algo_cfg, planner_cfg, nets: Networks, spec: EnvSpec, graph,
                                 observation_key=spec.obs_key, goal_key=spec.goal_key)
     mirror = GraphMirror(graph, {spec.obs_key: (spec.obs_shape, spec.obs_dtype),
                                  graph.embedding_key: ((a.metric_dim,), torch.float32)})
-    low = nets.inverse if planner_cfg.low_level == LowLevel.inverse else nets.advantage
+    low = nets.low_level(planner_cfg.low_level)
     follower = FollowerFactory(planner_cfg, nets.metric, nets.value, low, observation_key=spec.obs_key,
                                goal_key=spec.goal_key, chunk_size=chunk_size)
     collect = PlanCollectionPolicy(policy, mirror, follower, fraction=a.planner_collect_fraction,
@@ -231,7 +251,7 @@ class Parts:
 
     def low_level(self) -> nn.Module:
         """The plan follower's waypoint -> action network (``planner.low_level``)."""
-        return self.nets.inverse if self.cfg.planner.low_level == LowLevel.inverse else self.nets.advantage
+        return self.nets.low_level(self.cfg.planner.low_level)
 
     def planner(self, priority=None, graph=None, goal_test=None) -> GraphPlanner:
         """A :class:`GraphPlanner` on the run's graph (or ``graph``) and networks; ``priority`` and ``goal_test``

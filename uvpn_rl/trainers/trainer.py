@@ -52,7 +52,7 @@ from .parts import Parts, make_logger, make_parts
 __all__ = ["UVPNTrainer", "SUMMARY_KEYS", "print_summary", "config_changes", "RESUME_FREE"]
 
 #: Learn-phase order: (timing phase, losses trained in it). The metric phase also refreshes the graph.
-_PHASES = (("metric", ("metric",)), ("value", ("value",)), ("policy", ("uvpn", "inverse", "gred")))
+_PHASES = (("metric", ("metric",)), ("value", ("value",)), ("policy", ("uvpn", "inverse", "gred", "model")))
 
 
 @dataclasses.dataclass
@@ -214,10 +214,11 @@ class UVPNTrainer:
             n.max_episode = max(n.max_episode, max_episode)
         last = n.iteration + 1 == self.cfg.iterations
         a = self.cfg.algo
-        closing = {"value": a.final_value_steps, "uvpn": a.final_uvpn_steps} if last else {}
+        closing = ({"value": a.final_value_steps, "uvpn": a.final_uvpn_steps, "model": a.final_model_steps}
+                   if last else {})
         for phase, names in _PHASES:
             with t(phase):
-                for name in names:  # 3-5. (the last iteration: a closing fit of V and of the UVPN head)
+                for name in names:  # 3-5. (the last iteration: closing fits of V, the UVPN head, the latent model)
                     extra = closing.get(name, 0)
                     metrics.update(self.fit(name, extra, a.final_lr_decay if extra else LrDecay.constant))
                 if phase == "metric":
@@ -256,7 +257,9 @@ class UVPNTrainer:
         """``steps`` (+ ``extra_steps``) optimiser steps of one loss entry; returns the mean of its outputs as
         ``train/<name>/<key>``. ``decay="cosine"`` lowers the learning rate from its value to 0 along a half cosine
         over these steps (and sets it back after them)."""
-        entry = self.parts.losses[name]
+        entry = self.parts.losses.get(name)
+        if entry is None:  # a loss this run does not have (the latent model without algo.model_steps)
+            return {}
         steps = entry.steps + (int(extra_steps) if entry.steps > 0 else 0)
         if steps <= 0 or not self.parts.memory.ready:
             return {}
@@ -310,6 +313,10 @@ class UVPNTrainer:
         p = self.parts
         sd["nets"]["metric"].setdefault("local_metric_params.scale", torch.ones(()))  # saved before calibration
         for k, e in p.losses.items():
+            if k not in sd["nets"]:
+                raise ValueError(f"the checkpoint has no {k!r} network (written by a run without it): this run's "
+                                 f"config builds it (e.g. algo.model_steps > 0 for 'model'); resume with the config "
+                                 f"the checkpoint was written with")
             e.loss.load_state_dict(sd["nets"][k])
             e.optimizer.load_state_dict(sd["optims"][k])
         p.memory.load_state_dict(sd)
@@ -353,7 +360,7 @@ class UVPNTrainer:
         self.load_state_dict(sd)
         saved = sd.get("config", {})
         done, was = self.counters.iteration, saved.get("iterations")
-        final = {k: saved.get("algo", {}).get(k, 0) for k in ("final_value_steps", "final_uvpn_steps")}
+        final = {k: saved.get("algo", {}).get(k, 0) for k in ("final_value_steps", "final_uvpn_steps", "final_model_steps")}
         if any(final.values()) and was is not None and done >= was and self.cfg.iterations > done:
             fits = ", ".join(f"algo.{k}={v}" for k, v in final.items() if v)
             warnings.warn(f"resume: the run finished its {was} iterations with a closing fit ({fits}); going on to "

@@ -26,6 +26,7 @@ __all__ = [
     "ENCODER_KINDS", "Encoder", "EmbeddingDistance", "AddCoords", "ConvEncoder", "KeypointEncoder", "MLPEncoder",
     "ResNet18Encoder", "make_encoder", "resolve_encoder",
     "PairEncoder", "PairFusion", "resolve_pair_fusion",
-    "AdvantageHead", "DistanceValue", "GoalPolicy", "InverseModel", "LatentModel", "LocalMetric", "PairHead", "UVPNPolicy",
+    "AdvantageHead", "DistanceValue", "GoalPolicy", "InverseModel", "LatentModel", "LocalMetric", "PairHead",
+    "UVPNPolicy",
     "at_rest", "check_same_shape", "make_categorical_policy", "VAE", "ConvDecoder", "ReachabilityNetwork", "make_decoder",
 ]

@@ -16,5 +16,5 @@ from uvpn_rl.objectives.losses import (
     relabel_goals,
 )
 
-__all__ = ["GREDLoss", "InverseModelLoss", "LatentModelLoss", "LocalMetricLoss", "UVPNLoss", "ValueDistillationLoss", "relabel_goals",
-           "VAELoss", "SPTMReachabilityLoss", "NCELoss", "Plan2VecLoss"]
+__all__ = ["GREDLoss", "InverseModelLoss", "LatentModelLoss", "LocalMetricLoss", "UVPNLoss", "ValueDistillationLoss",
+           "relabel_goals", "VAELoss", "SPTMReachabilityLoss", "NCELoss", "Plan2VecLoss"]

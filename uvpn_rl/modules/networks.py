@@ -327,7 +327,8 @@ class LatentModel(TensorDictModuleBase):
     trained by its own loss. Unlike the advantage head, which has to learn ``A(o, a, g)`` for every goal, the model
     is goal-free and V supplies the goal: on the pixel point mass (two stacked frames) a model of this form fitted
     offline on a finished run's replay, that run's V kept as it was, steered all 50 evaluation pairs to the goal,
-    where the run's advantage head reached 0.04 of them (README, dm-control).
+    where the run's advantage head reached 0.04 of them; trained in the loop (``env=dmc_point_mass_pixels``), plan
+    following through it reached 1.00 (README, dm-control).
 
     In keys: ``[observation_key, goal_key]`` (same shape); out keys: ``[out_key]`` float ``[*B, num_actions]``
     (default ``"model_scores"``).

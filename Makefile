@@ -52,9 +52,9 @@ run: $(VENV)/.installed-run
 explore: $(VENV)/.installed-run
 	MUJOCO_GL=egl $(BIN)/uvpn-explore $(ARGS)
 
-# The whole test suite.
+# The whole test suite (PYTHONFAULTHANDLER: a native crash prints every thread's Python stack).
 test: $(VENV)/.installed-test
-	MUJOCO_GL=egl $(BIN)/python -m pytest -q tests $(ARGS)
+	MUJOCO_GL=egl PYTHONFAULTHANDLER=1 $(BIN)/python -m pytest -q tests $(ARGS)
 
 # Benchmarks (quick variants; drop --quick for the full runs). Figures go to results/*.json.
 bench: $(VENV)/.installed-bench

@@ -103,6 +103,12 @@ def test_pixels_follow_the_point_mass():
     assert td["position"][0] > -0.1 + 0.02
     assert not torch.equal(start, td["pixels"])
 
+    # close frees the renderer (an OpenGL context and its render thread) now, not at interpreter exit
+    assert env.physics._contexts is not None
+    env.close()
+    assert env.is_closed and env.physics._contexts is None
+    env.close()  # a second close is a no-op
+
 
 def test_seeded_and_reproducible():
     actions = torch.randint(8, (30,), generator=torch.Generator().manual_seed(0))

@@ -551,6 +551,15 @@ class GoalDMControlEnv(EnvBase):
         """Joint configuration of the current goal."""
         return self._goal_qpos.copy()
 
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        """Closes the env and frees its MuJoCo data and renderer now. dm-control keeps one OpenGL context and one
+        render thread per physics that has rendered, until garbage collection or interpreter exit otherwise; the env
+        must not be used after this."""
+        physics = self.__dict__.get("physics")
+        if physics is not None:
+            physics.free()  # its rendering contexts (if any) and its MjData; a second call is a no-op
+        super().close(raise_if_closed=raise_if_closed)
+
     def __repr__(self) -> str:
         mode = f"pixels {self.image_size}x{self.image_size}" if self.from_pixels else "state"
         if self.frame_stack > 1:

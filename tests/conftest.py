@@ -11,8 +11,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 # thread pool, torch's threads. The handler below is registered when pytest configures, before any of those are
 # imported, so it runs after their own atexit handlers (atexit runs last-registered first): ray's shutdown and
 # dm-control's context frees still run, under the fault handler (`make test` sets PYTHONFAULTHANDLER, which prints
-# every thread's stack on a crash). It then ends the process with pytest's exit status, skipping only the module
-# teardown that follows atexit.
+# every thread's stack on a crash). It then ends the process with pytest's exit status, skipping the module
+# teardown that follows atexit and the handlers registered before it (at configure only the standard library's
+# logging.shutdown, whose stream and file handlers flush every record anyway).
 _EXIT_STATUS: list[int] = []
 
 

@@ -970,3 +970,52 @@ def test_memory_applies_walks_after_reports_latest_in_time_wins():
         assert out["walks_restored"] == int(restore) and g.num_blocked_pairs == int(not restore)
         g.rebuild_metric_edges()
         assert _usable(g, u, v) is restore
+
+
+def test_shortcut_filter_unlinks_short_circuits_and_keeps_the_local_edges():
+    """A metric that is right but for a few pairs of far places it puts close (wormholes): the graph's shortest
+    paths run through them; the shortcut filter unlinks them and keeps the local edges and the path lengths."""
+    rng = np.random.default_rng(0)
+    n = 300
+    xy = torch.from_numpy(rng.uniform(0, 5, (n, 2))).float()  # places about 0.3 apart, as a run's vertices
+    xy[0], xy[1] = torch.tensor([0.0, 0.0]), torch.tensor([5.0, 5.0])
+    emb = torch.cat([xy, torch.arange(n, dtype=torch.float32)[:, None]], 1)  # [x, y, vertex id]
+    worm = set()
+    while len(worm) < 12:
+        i, j = (int(x) for x in rng.integers(0, n, 2))
+        if float((xy[i] - xy[j]).norm()) > 2.5:
+            worm |= {(i, j), (j, i)}
+    wi, wj = torch.tensor([p[0] for p in worm]), torch.tensor([p[1] for p in worm])
+
+    def metric(a, b):  # Euclidean on the places, 0.25 for the wormhole pairs
+        d = torch.cdist(a[:, :2].double(), b[:, :2].double()).to(a.dtype)
+        ia, ib = a[:, 2].round().long(), b[:, 2].round().long()
+        hit = ((ia[:, None, None] == wi) & (ib[None, :, None] == wj)).any(-1)
+        return torch.where(hit, torch.full_like(d, 0.25), d)
+
+    far_corner = {}
+    for jac in (0.0, 0.2):
+        g = EpisodicMemoryGraph(n, max_degree=16, r_max=1.5, metric=metric, trajectory_edges=False,
+                                shortcut_jaccard=jac)
+        rb = TensorDictReplayBuffer(storage=g, writer=DensityEvictionWriter(), batch_size=4)
+        rb.extend(TensorDict(embedding=emb, observation=emb.clone(), batch_size=[n]))
+        g.rebuild_metric_edges()
+        check_invariants(g)
+        ids = g.vertex_data("embedding")[:, 2].round().long()
+        src, dst, _, _ = g.edge_list(kind="metric")
+        length = (xy[ids[src]] - xy[ids[dst]]).norm(dim=-1)
+        worm_edges, local_edges = int((length > 2.5).sum()), int((length < 1.0).sum())
+        slot = {int(v): s for s, v in enumerate(ids.tolist())}
+        dist, _, _ = g.shortest_lengths_from([slot[0]])
+        far_corner[jac] = (worm_edges, local_edges, float(dist[0, slot[1]]), g.shortcuts_filtered)
+    euclid = float((xy[0] - xy[1]).norm())
+    (w0, l0, d0, f0), (w1, l1, d1, f1) = far_corner[0.0], far_corner[0.2]
+    print(f"\n[shortcut filter] wormhole edges {w0} -> {w1}, local edges {l0} -> {l1} ({f1} unlinked); "
+          f"corner-to-corner path {d0:.2f} -> {d1:.2f} (straight line {euclid:.2f})")
+    assert w0 >= 12 and f0 == 0 and d0 < 0.7 * euclid  # the short circuits carry the paths
+    assert w1 == 0 and l1 >= 0.85 * l0  # the local edges unlinked are the longest, whose neighbourhoods overlap least
+    assert euclid <= d1 <= 1.1 * euclid
+    with pytest.raises(ValueError, match=r"shortcut_jaccard must be a number in \[0, 1\), got 1.5"):
+        EpisodicMemoryGraph(4, shortcut_jaccard=1.5)
+    with pytest.raises(ValueError, match="passes must be an int >= 1, got 0"):
+        g.filter_shortcuts(0.2, passes=0)

@@ -80,13 +80,18 @@ class EpisodicMemoryGraph(LazyTensorStorage):
             metric fit to step counts): plans along walked steps then add exact step counts, not the metric's errors.
             ``add_edges(kind="trajectory")`` and loaded graphs get it too; ``kind="user"`` edges keep their weight.
             With equal weights, a vertex whose trajectory slots are full keeps its first walked edges.
+        shortcut_jaccard: ``> 0`` turns on the shortcut filter of :meth:`rebuild_metric_edges`
+            (:meth:`filter_shortcuts`): a metric edge whose two ends share less than this Jaccard overlap of their
+            neighbours is unlinked. Default 0 (off).
+        shortcut_passes: how many times the filter recomputes the overlaps on the edges it kept (default 2).
     """
 
     def __init__(self, capacity: int, *, max_degree: int = 16, trajectory_degree: int = 2, r_max: float = math.inf,
                  r_min: float = 0.0, metric: str | Callable = "l2", embedding_key="embedding", episode_key="episode",
                  step_key="step", action_key="action", trajectory_edges: bool = True, fail_threshold: int = 1,
                  num_masks: int = 1, density_p: float = 2.0, density_eps: float = 1e-6, persistent_pruning: bool = True,
-                 reverse_trajectory: bool = False, trajectory_weight: float | None = None, device="cpu"):
+                 reverse_trajectory: bool = False, trajectory_weight: float | None = None,
+                 shortcut_jaccard: float = 0.0, shortcut_passes: int = 2, device="cpu"):
         if isinstance(capacity, bool) or not isinstance(capacity, (int, np.integer)) or capacity <= 0:
             raise ValueError(f"capacity must be a positive int, got {capacity!r}")
         for name, v in (("max_degree", max_degree), ("num_masks", num_masks), ("fail_threshold", fail_threshold)):
@@ -105,6 +110,11 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         if trajectory_weight is not None and (isinstance(trajectory_weight, bool) or not isinstance(
                 trajectory_weight, (int, float, np.integer, np.floating)) or not 0 < float(trajectory_weight) < math.inf):
             raise ValueError(f"trajectory_weight must be None or a finite number > 0, got {trajectory_weight!r}")
+        if isinstance(shortcut_jaccard, bool) or not isinstance(shortcut_jaccard, (int, float, np.integer, np.floating)) \
+                or not 0.0 <= float(shortcut_jaccard) < 1.0:
+            raise ValueError(f"shortcut_jaccard must be a number in [0, 1), got {shortcut_jaccard!r}")
+        if isinstance(shortcut_passes, bool) or not isinstance(shortcut_passes, (int, np.integer)) or shortcut_passes < 1:
+            raise ValueError(f"shortcut_passes must be an int >= 1, got {shortcut_passes!r}")
         if torch.device(device).type != "cpu":
             raise ValueError(f"EpisodicMemoryGraph keeps its edges on the CPU; device must be 'cpu', got {device!r}")
         super().__init__(int(capacity), device=device)
@@ -118,6 +128,8 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         self.trajectory_edges = bool(trajectory_edges)
         self.reverse_trajectory = bool(reverse_trajectory)
         self.trajectory_weight = None if trajectory_weight is None else float(trajectory_weight)
+        self.shortcut_jaccard, self.shortcut_passes = float(shortcut_jaccard), int(shortcut_passes)
+        self.shortcuts_filtered = 0  # metric edges the shortcut filter unlinked at the last rebuild
         self.fail_threshold = int(fail_threshold)
         self.num_masks = int(num_masks)
         self._set_p(density_p)
@@ -1093,6 +1105,8 @@ class EpisodicMemoryGraph(LazyTensorStorage):
                    live.numpy().astype(np.int64), idx_all, d_all, ref.numpy(), self.metric == "l2",
                    self.r_min, self.r_max)
         self._enforce_records()
+        if self.shortcut_jaccard > 0:
+            self.filter_shortcuts()
         if self.trajectory_degree and self.trajectory_weight is None:
             if self.metric == "l2":
                 K.reweigh_trajectory(a["nbr"], a["wgt"], a["kind"], ref.numpy(), M, M + self.trajectory_degree)
@@ -1104,6 +1118,62 @@ class EpisodicMemoryGraph(LazyTensorStorage):
                     w = torch.stack([self._distances(x[q:q + 1], y[q:q + 1])[0, 0] for q in range(u.size)])
                     a["wgt"][u, k + M] = w.double().numpy()
         self._bump_edges()
+
+    def filter_shortcuts(self, threshold: float | None = None, passes: int | None = None) -> int:
+        """Unlink the metric edges whose two ends share too few neighbours; returns how many were unlinked.
+
+        A learned metric that puts two distant places close (the two sides of a thin wall, two similar-looking
+        spots several moves apart) links them by an edge the graph's shortest paths then run through: a
+        short circuit, the failure mode of neighbourhood graphs known from Isomap. The ends of a true local edge
+        have overlapping neighbourhoods, because the places around them are near both; the ends of a short
+        circuit do not, beyond other short circuits. So an edge ``u -> v`` is kept when the Jaccard overlap
+        ``|N(u) & N(v)| / |N(u) | N(v)|`` of their neighbour sets (every usable edge, in either direction, every
+        kind) is at least ``threshold`` (default :attr:`shortcut_jaccard`). The overlaps are computed again on the
+        kept edges ``passes`` times (default :attr:`shortcut_passes`): short circuits that share neighbours only
+        through each other lose them together. Only metric edges are unlinked (trajectory and user edges, walked
+        or given, are kept and count as neighbours); unlike a pruned edge, an unlinked one is not remembered, and
+        the next :meth:`rebuild_metric_edges` proposes it again from the metric and filters it again. Densities of
+        the rows changed are recomputed. :meth:`rebuild_metric_edges` calls this when :attr:`shortcut_jaccard` > 0.
+        """
+        t = self.shortcut_jaccard if threshold is None else threshold
+        passes = self.shortcut_passes if passes is None else passes
+        if isinstance(t, bool) or not isinstance(t, (int, float, np.integer, np.floating)) or not 0.0 <= float(t) < 1.0:
+            raise ValueError(f"threshold must be a number in [0, 1), got {t!r}")
+        if isinstance(passes, bool) or not isinstance(passes, (int, np.integer)) or passes < 1:
+            raise ValueError(f"passes must be an int >= 1, got {passes!r}")
+        self.shortcuts_filtered = 0
+        if not self.initialized or float(t) == 0.0 or self.num_vertices < 3:
+            return 0
+        from scipy import sparse
+
+        a, M, C = self._arrays, self.max_degree, self.capacity
+        touched: set[int] = set()
+        for _ in range(int(passes)):
+            nb = a["nbr"]
+            usable = (nb >= 0) & ~a["dis"] & np.isfinite(a["wgt"])
+            u, k = np.nonzero(usable)
+            v = nb[u, k]
+            adj = sparse.csr_matrix((np.ones(u.size, np.float32), (u, v)), shape=(C, C))
+            adj = ((adj + adj.T) > 0).astype(np.float32).tocsr()  # undirected neighbour sets
+            deg = np.diff(adj.indptr)
+            cand = (k < M) & (a["kind"][u, k] == KIND_METRIC)
+            cu, ck, cv = u[cand], k[cand], v[cand]
+            if cu.size == 0:
+                break
+            shared = np.asarray(adj[cu].multiply(adj[cv]).sum(axis=1)).ravel()
+            jac = shared / np.maximum(deg[cu] + deg[cv] - shared, 1)
+            drop = np.nonzero(jac < float(t))[0]
+            if drop.size == 0:
+                break
+            for q in drop:
+                K._unlink(*self._kargs(), int(cu[q]), int(ck[q]))
+            touched.update(int(x) for x in np.unique(cu[drop]))
+            self.shortcuts_filtered += int(drop.size)
+        for r in touched:
+            a["density"][r] = K._row_density(a["nbr"], a["wgt"], M, r, self.density_p, self.density_eps)
+        if touched:
+            self._bump_edges()
+        return self.shortcuts_filtered
 
     def path_edge_weights(self, path) -> np.ndarray:
         """Weight of each edge ``path[k] -> path[k + 1]`` of a vertex path: the lightest enabled edge between the two

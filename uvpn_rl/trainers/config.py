@@ -93,6 +93,10 @@ class GraphConfig:
     #   ends (as a metric edge); a number = that cost of the one env step it records, in local-metric units (1.0:
     #   the regression metric is fit to step counts), so plans along walked steps add exact step counts
     fail_threshold: int = 1  # soft pruning: failures before an edge is disabled
+    shortcut_jaccard: float = 0.0  # > 0: every metric-edge rebuild unlinks the edges whose ends share less than this
+    #   Jaccard overlap of their neighbours (EpisodicMemoryGraph.filter_shortcuts: a short circuit between places the
+    #   metric confuses joins two neighbourhoods that do not overlap); 0: off
+    shortcut_passes: int = 2  # the shortcut filter recomputes the overlaps on the edges it kept this many times
     min_target_distance: float = 0.0  # value distillation: drop pairs closer than this (let the graph supervise)
     target_distance_power: float = 0.0  # value distillation: pairs of length d drawn in proportion to max(d, 1)^-a
     #   (0: uniform over pairs; 1: in a 2-D map every distance range about equally often, so the short pairs
@@ -107,6 +111,8 @@ class GraphConfig:
     def __post_init__(self) -> None:
         self.writer = WriterKind.parse(self.writer, "graph.writer")
         check(self.capacity >= 1, f"graph.capacity must be >= 1, got {self.capacity}")
+        check(0.0 <= self.shortcut_jaccard < 1.0, f"graph.shortcut_jaccard must be in [0, 1), got {self.shortcut_jaccard}")
+        check(self.shortcut_passes >= 1, f"graph.shortcut_passes must be >= 1, got {self.shortcut_passes}")
         check(not (self.skip_duplicates and self.writer is WriterKind.novelty),
               "graph.skip_duplicates=true is a density-writer option; graph.writer=novelty skips rows within graph.r_min "
               "instead (use graph.writer=density)")

@@ -152,7 +152,8 @@ class Memory:
                                     r_max=g.r_max, r_min=g.r_min, fail_threshold=g.fail_threshold,
                                     num_masks=num_masks, density_p=g.density_p,
                                     persistent_pruning=g.persistent_pruning,
-                                    reverse_trajectory=g.reverse_trajectory, trajectory_weight=g.trajectory_weight)
+                                    reverse_trajectory=g.reverse_trajectory, trajectory_weight=g.trajectory_weight,
+                                    shortcut_jaccard=g.shortcut_jaccard, shortcut_passes=g.shortcut_passes)
         writer = g.writer.make(p=g.density_p, r_min=g.r_min, skip_duplicates=g.skip_duplicates,
                                duplicate_key=observation_key)
         graph_rb = TensorDictReplayBuffer(storage=graph, writer=writer,

@@ -10,8 +10,8 @@ from torch import nn
 from torchrl.objectives import SoftUpdate
 
 from tests.gridworld import GridWorld
-from uvpn_rl.modules import (AdvantageHead, DistanceValue, GoalPolicy, InverseModel, LatentModel, LocalMetric,
-                             MLPEncoder)
+from uvpn_rl.modules import (AdvantageHead, DistanceValue, EnsembleEncoder, GoalPolicy, InverseModel, LatentModel,
+                             LocalMetric, MLPEncoder)
 from uvpn_rl.objectives import (
     GREDLoss,
     InverseModelLoss,
@@ -330,6 +330,44 @@ def test_local_metric_regression_and_contrastive_learn(gw):
                   f"{dist[near].median():.3f}")
             assert abs(float(dist[near].median()) - 1.0) < 0.15
             assert (dist[far] > dist[near].max()).float().mean() >= 0.95
+
+
+def test_local_metric_ensemble_trains_each_member_and_takes_their_power_mean(gw):
+    g = torch.Generator().manual_seed(3)
+    torch.manual_seed(0)
+    members = [MLPEncoder(gw.obs_dim, 16, hidden=(64,)) for _ in range(3)]
+    m = LocalMetric(EnsembleEncoder(members))
+    assert m.num_members == 3 and m.encoder.out_dim == 48
+    loss = LocalMetricLoss(m, objective="regression", margin=2.0)
+    td = transitions(gw, 64, g, drop_blocked=True)
+    torch.manual_seed(5)
+    out = loss(td)
+    singles = []
+    for enc in members:  # the same shuffled negatives: the same RNG state before each call
+        torch.manual_seed(5)
+        singles.append(LocalMetricLoss(LocalMetric(enc), objective="regression", margin=2.0)(td))
+    for key in ("loss_local", "loss_hinge"):  # each member trained on its own distance, the mean over members
+        assert torch.allclose(out[key], sum(s[key] for s in singles) / 3)
+    opt = torch.optim.Adam(loss.parameters(), 3e-3)
+    for _ in range(300):
+        out = loss(transitions(gw, 256, g, drop_blocked=True))
+        opt.zero_grad()
+        (out["loss_local"] + out["loss_hinge"]).backward()
+        opt.step()
+    S, G = all_pairs(gw, min_dist=0)
+    d = gw.dist_t[S, G]
+    near, far = d == 1, d >= 3
+    with torch.no_grad():
+        x, y = gw.obs(S), gw.obs(G)
+        dist = m.distance(x, y)
+        own = torch.stack([(enc(x) - enc(y)).norm(dim=-1) for enc in members], -1)
+    assert torch.allclose(dist, own.pow(2).mean(-1).sqrt(), atol=1e-5)  # the graph's metric: their power mean
+    assert torch.allclose(m.member_distances_from_embeddings(m.embed(x), m.embed(y)), own, atol=1e-5)
+    sep = (dist[far] > dist[near].max()).float().mean().item()
+    print(f"\n[local metric ensemble of 3] d(1-step) mean {dist[near].mean():.3f}; far beyond every 1-step: {sep:.3f}")
+    assert sep >= 0.95 and (dist[near] - 1.0).abs().mean() < 0.15
+    with pytest.raises(ValueError, match=r"one positive out_dim, got \[16, 8\]"):
+        EnsembleEncoder([MLPEncoder(gw.obs_dim, 16), MLPEncoder(gw.obs_dim, 8)])
 
 
 # ------------------------------------------------------------------------------------------------ target network

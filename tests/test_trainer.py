@@ -367,6 +367,28 @@ def _tiny_pixels(run_dir, **over):
     return cfg
 
 
+def test_metric_ensemble_and_shortcut_filter_run_end_to_end(tmp_path):
+    """algo.metric_ensemble (K metrics, the graph's embedding K times as wide, the collectors' mirror too) and
+    graph.shortcut_jaccard (the filter after every rebuild) train, evaluate and resume."""
+    from uvpn_rl.modules import EnsembleEncoder
+
+    ev = {"num_pairs": 2, "value_pairs": 50, "priorities": ["dijkstra"]}
+    algo = {"metric_ensemble": 2, "metric_dim": 8, "gred_steps": 0}
+    trainer = UVPNTrainer(tiny(tmp_path, iterations=1, algo=algo, graph={"shortcut_jaccard": 0.2}, eval=ev))
+    metric = trainer.parts.nets.metric
+    assert isinstance(metric.encoder, EnsembleEncoder) and metric.num_members == 2
+    summary = trainer.train()
+    graph = trainer.parts.graph
+    assert graph.vertex_data(graph.embedding_key).shape[-1] == 16 and graph.shortcut_jaccard == 0.2
+    assert graph.shortcuts_filtered > 0 and math.isfinite(summary["value_pearson_r"])
+    resumed = UVPNTrainer(tiny(tmp_path, iterations=2, resume=True, algo=algo, graph={"shortcut_jaccard": 0.2},
+                               eval=ev))
+    assert resumed.train()["env_frames"] == 800
+    with pytest.raises(ValueError, match="metric_ensemble: 2 -> 1"):
+        UVPNTrainer(tiny(tmp_path, iterations=3, resume=True, algo={**algo, "metric_ensemble": 1},
+                         graph={"shortcut_jaccard": 0.2}, eval=ev))
+
+
 def test_smoke_maze_pixels_defaults_memmap_replay_by_reference(tmp_path):
     from torchrl.data import LazyMemmapStorage
 

@@ -4,9 +4,9 @@ Sign convention: values are distances (``V(o, g) = ||phi(o) - phi(g)||_p >= 0``)
 """
 
 from uvpn_rl.modules.baselines import VAE, ConvDecoder, ReachabilityNetwork, make_decoder
-from uvpn_rl.modules.encoders import (ENCODER_KINDS, AddCoords, ConvEncoder, Encoder, KeypointEncoder, MLPEncoder,
-                                     PairEncoder, PairFusion, ResNet18Encoder, make_encoder, resolve_encoder,
-                                     resolve_pair_fusion)
+from uvpn_rl.modules.encoders import (ENCODER_KINDS, AddCoords, ConvEncoder, Encoder, EnsembleEncoder,
+                                     KeypointEncoder, MLPEncoder, PairEncoder, PairFusion, ResNet18Encoder,
+                                     make_encoder, resolve_encoder, resolve_pair_fusion)
 from uvpn_rl.modules.networks import (
     AdvantageHead,
     DistanceValue,
@@ -25,7 +25,7 @@ from uvpn_rl.modules.networks import (
 __all__ = [
     "ENCODER_KINDS", "Encoder", "EmbeddingDistance", "AddCoords", "ConvEncoder", "KeypointEncoder", "MLPEncoder",
     "ResNet18Encoder", "make_encoder", "resolve_encoder",
-    "PairEncoder", "PairFusion", "resolve_pair_fusion",
+    "PairEncoder", "PairFusion", "resolve_pair_fusion", "EnsembleEncoder",
     "AdvantageHead", "DistanceValue", "GoalPolicy", "InverseModel", "LatentModel", "LocalMetric", "PairHead",
     "UVPNPolicy",
     "at_rest", "check_same_shape", "make_categorical_policy", "VAE", "ConvDecoder", "ReachabilityNetwork", "make_decoder",

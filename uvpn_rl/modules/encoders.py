@@ -15,7 +15,8 @@ from torch import nn
 from .._config import Choice
 
 __all__ = ["Encoder", "MLPEncoder", "ConvEncoder", "KeypointEncoder", "ResNet18Encoder", "AddCoords", "PairFusion",
-           "PairEncoder", "make_encoder", "resolve_encoder", "resolve_pair_fusion", "ENCODER_KINDS"]
+           "PairEncoder", "EnsembleEncoder", "make_encoder", "resolve_encoder", "resolve_pair_fusion",
+           "ENCODER_KINDS"]
 
 
 def _check_trailing(x: torch.Tensor, shape: tuple[int, ...], name: str) -> None:
@@ -386,6 +387,47 @@ class PairEncoder(nn.Module):
         fy = _pooled_image(y.reshape(-1, *self.obs_shape), self.image_size, self.downsample, "PairEncoder")
         out = self.trunk._trunk(torch.cat([fx, fy, fy - fx], dim=1))
         return out.reshape(*lead, out.shape[-1])
+
+
+class EnsembleEncoder(nn.Module):
+    """Independent encoders side by side: ``[*B, *obs] -> [*B, K * member_dim]``, the members' outputs concatenated
+    and divided by ``K ** (1 / p)``.
+
+    The divisor makes the ``p``-norm distance between two such embeddings the power mean of order ``p`` of the
+    members' own distances, ``(mean_k ||z_k(x) - z_k(y)||_p ** p) ** (1 / p)``: one member's short distance does
+    not make the pair close while the others keep it far, the pessimistic aggregation SoRB uses against wormholes
+    (there the maximum over an ensemble of distance estimates; the power mean lies between the mean and it, and
+    keeps a single Minkowski distance, so whatever caches and scans embeddings works unchanged).
+    :meth:`split` gives each member's embedding back, for losses that train the members apart.
+
+    Args:
+        members: ``K >= 1`` encoders with the same ``out_dim`` (built from separate initialisations).
+        p: the norm order of the distance the embedding is used with (default 2).
+    """
+
+    def __init__(self, members: Sequence[nn.Module], p: float = 2.0):
+        super().__init__()
+        members = list(members)
+        if not members:
+            raise ValueError("EnsembleEncoder needs at least one member, got none")
+        dims = [int(getattr(m, "out_dim", -1)) for m in members]
+        if any(d <= 0 for d in dims) or len(set(dims)) != 1:
+            raise ValueError(f"EnsembleEncoder members need one positive out_dim, got {dims}")
+        if not p > 0:
+            raise ValueError(f"EnsembleEncoder needs p > 0, got p={p}")
+        self.members = nn.ModuleList(members)
+        self.num_members, self.member_dim, self.p = len(members), dims[0], float(p)
+        self.out_dim = self.num_members * self.member_dim
+        self._norm = float(self.num_members) ** (1.0 / self.p)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.cat([m(x) for m in self.members], dim=-1) / self._norm
+
+    def split(self, z: torch.Tensor) -> torch.Tensor:
+        """``[*B, K * member_dim] -> [*B, K, member_dim]``: each member's own embedding (the divisor undone)."""
+        if z.shape[-1] != self.out_dim:
+            raise ValueError(f"EnsembleEncoder.split expects embeddings of size {self.out_dim}, got {tuple(z.shape)}")
+        return z.unflatten(-1, (self.num_members, self.member_dim)) * self._norm
 
 
 class Encoder(Choice):

@@ -132,6 +132,10 @@ class LocalMetric(EmbeddingDistance):
     Out keys: ``[out_key]``, float ``[*B]`` (default ``"local_distance"``).
     ``embed(obs) -> psi`` ``[*B, D]`` is what the graph caches per vertex (``"embedding"``) to scan neighbours.
 
+    With an :class:`~uvpn_rl.modules.encoders.EnsembleEncoder` (``K`` metrics from separate initialisations), the
+    distance is the power mean of the members' distances, and :class:`~uvpn_rl.objectives.LocalMetricLoss` trains
+    each member on its own distance (:meth:`member_distances_from_embeddings`).
+
     ``psi = encoder(obs) / scale``: the buffer ``scale`` (1 by default, saved with the module) puts a metric whose
     objective fixes no unit (the contrastive one) in env steps, so that thresholds in local-metric units (the graph's
     ``r_max``, the planner's ``horizon``) mean the same whatever the objective and the seed.
@@ -158,6 +162,20 @@ class LocalMetric(EmbeddingDistance):
 
     def distance(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
         return super().distance(a, b) / self.scale
+
+    @property
+    def num_members(self) -> int:
+        """How many metrics the encoder holds (an :class:`~uvpn_rl.modules.encoders.EnsembleEncoder`'s members;
+        1 for any other encoder)."""
+        return int(getattr(self.encoder, "num_members", 1))
+
+    def member_distances_from_embeddings(self, za: torch.Tensor, zb: torch.Tensor) -> torch.Tensor:
+        """Each member's own distance, ``[*B, K]``, from encoder outputs (unscaled, as the loss trains them): with an
+        :class:`~uvpn_rl.modules.encoders.EnsembleEncoder` the members' embeddings compared apart, otherwise
+        ``distance_from_embeddings`` with a trailing dimension of 1."""
+        if self.num_members == 1:
+            return self.distance_from_embeddings(za, zb).unsqueeze(-1)
+        return _pdist(self.encoder.split(za), self.encoder.split(zb), self.p)
 
     @torch.no_grad()
     def calibrate_(self, obs: torch.Tensor, next_obs: torch.Tensor, step_length: float = 1.0) -> float:

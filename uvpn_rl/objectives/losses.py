@@ -114,6 +114,10 @@ class LocalMetricLoss(_UVPNLossBase):
     Diagnostics: ``distance_pos`` (mean d of true pairs), ``distance_neg`` (mean d of shuffled pairs) and, for the
     contrastive objective, ``accuracy`` (positive ranked first).
 
+    A metric over an :class:`~uvpn_rl.modules.EnsembleEncoder` trains every member on its own distance
+    (:meth:`LocalMetric.member_distances_from_embeddings`), on the same pairs and negatives, each loss the mean over
+    members; the diagnostics then average over the members too.
+
     ``reduction="none"``: ``loss_local`` and ``loss_hinge`` are ``[*B]`` (row i's hinge is on its shuffled pair,
     which depends on the batch), ``loss_contrastive`` is ``[*B]`` (row i's cross-entropy against the whole batch
     of successors as negatives: per row, but not independent of the other rows), and ``loss_failure`` is ``[F]``,
@@ -183,24 +187,29 @@ class LocalMetricLoss(_UVPNLossBase):
         if n < 2:
             raise ValueError(f"LocalMetricLoss needs a batch of at least 2 transitions for negatives, got {n}")
         with self.local_metric_params.to_module(self.local_metric):
-            z = self.local_metric.encoder(torch.stack([obs, nxt]))  # the objective's own unit (no calibration)
+            metric = self.local_metric
+            # [n, K]: each member's own distance (K = 1 for a single metric); the losses are averaged over members
+            dist = metric.member_distances_from_embeddings if metric.num_members > 1 else (
+                lambda a, b: metric.distance_from_embeddings(a, b).unsqueeze(-1))
+            z = metric.encoder(torch.stack([obs, nxt]))  # the objective's own unit (no calibration)
             za, zb = z[0], z[1]
-            d_pos = self.local_metric.distance_from_embeddings(za, zb)
+            d_pos = dist(za, zb)
             if self.objective == "regression":
                 perm = torch.randperm(n, device=obs.device)
                 neg = torch.empty_like(perm)
                 neg[perm] = perm.roll(-1)  # derangement: row i is paired with another row's successor
-                d_neg = self.local_metric.distance_from_embeddings(za, zb[neg])
+                d_neg = dist(za, zb[neg])
                 bs, r = tensordict.batch_size, self.reduction
                 out = TensorDict(
-                    loss_local=reduce(_rows((d_pos - self.step_length).abs(), bs, r), r),
-                    loss_hinge=self.hinge_coef * reduce(_rows(F.relu(self.margin - d_neg), bs, r), r),
+                    loss_local=reduce(_rows((d_pos - self.step_length).abs().mean(-1), bs, r), r),
+                    loss_hinge=self.hinge_coef * reduce(_rows(F.relu(self.margin - d_neg).mean(-1), bs, r), r),
                 )
             else:
-                d_all = self.local_metric.distance_from_embeddings(za.unsqueeze(1), zb.unsqueeze(0))  # [n, n]
-                logits = -d_all / self.temperature
+                d_all = dist(za.unsqueeze(1), zb.unsqueeze(0))  # [n, n, K]
+                logits = (-d_all / self.temperature).movedim(-1, 0)  # [K, n, n]
                 labels = torch.arange(n, device=obs.device)
-                ce = F.cross_entropy(logits, labels, reduction="none")
+                ce = F.cross_entropy(logits.flatten(0, 1), labels.repeat(logits.shape[0]), reduction="none")
+                ce = ce.view(logits.shape[0], n).mean(0)
                 off = ~torch.eye(n, dtype=torch.bool, device=obs.device)
                 d_neg = d_all[off]
                 out = TensorDict(loss_contrastive=reduce(_rows(ce, tensordict.batch_size, self.reduction),
@@ -211,9 +220,10 @@ class LocalMetricLoss(_UVPNLossBase):
                 fw = get_key(tensordict, k.failure_other, "LocalMetricLoss")
                 check_same_shape(fo, fw, str(k.failure_observation), str(k.failure_other))
                 fo, fw = fo.reshape(-1, *obs.shape[1:]), fw.reshape(-1, *obs.shape[1:])
-                zf = self.local_metric.encoder(torch.stack([fo, fw]))
-                d_fail = self.local_metric.distance_from_embeddings(zf[0], zf[1])
-                out.set("loss_failure", self.failure_coef * reduce(F.relu(self.margin - d_fail), self.reduction))
+                zf = metric.encoder(torch.stack([fo, fw]))
+                d_fail = dist(zf[0], zf[1])
+                out.set("loss_failure", self.failure_coef * reduce(F.relu(self.margin - d_fail).mean(-1),
+                                                                   self.reduction))
                 out.set("distance_failed", d_fail.detach().mean())
         out.set("distance_pos", d_pos.detach().mean())
         out.set("distance_neg", d_neg.detach().mean())

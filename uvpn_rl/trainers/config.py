@@ -173,7 +173,10 @@ class AlgoConfig:
     #   the conv / keypoint encoders on pixels, late otherwise) | late (Siamese) | early (one conv over [o, o', o' - o]
     #   + CoordConv)
     hidden: int = 256  # width of the MLP encoders
-    metric_dim: int = 32  # local-metric embedding size (cached per vertex)
+    metric_dim: int = 32  # local-metric embedding size (cached per vertex), per member of the ensemble below
+    metric_ensemble: int = 1  # local metrics from separate initialisations, each trained on its own distance; the
+    #   graph's metric is the power mean of theirs (modules.EnsembleEncoder), so an edge needs every member to put
+    #   the pair close: a shortcut one initialisation makes (two sides of a wall) is not an edge unless all make it
     latent_dim: int = 3  # value embedding size (2 or 3 for the paper's embedding plots)
     latent_p: float = 2.0  # norm order of the value V(o, g) = ||phi(o) - phi(g)||_p (1: L1, which fits the
     #   shortest paths of a street network better than L2 does)
@@ -238,7 +241,8 @@ class AlgoConfig:
         self.metric_objective = MetricObjective.parse(self.metric_objective, "algo.metric_objective")
         self.gred_relabel = GREDRelabel.parse(self.gred_relabel, "algo.gred_relabel")
         self.final_lr_decay = LrDecay.parse(self.final_lr_decay, "algo.final_lr_decay")
-        for k in ("hidden", "metric_dim", "latent_dim", "feature_dim", "batch_size", "gred_paths", "conv_downsample"):
+        for k in ("hidden", "metric_dim", "metric_ensemble", "latent_dim", "feature_dim", "batch_size", "gred_paths",
+                  "conv_downsample"):
             check(getattr(self, k) >= 1, f"algo.{k} must be >= 1, got {getattr(self, k)}")
         for k in ("metric_batch_size", "value_batch_size"):
             check(getattr(self, k) is None or getattr(self, k) >= 1, f"algo.{k} must be >= 1 or null, got {getattr(self, k)}")

@@ -25,8 +25,8 @@ from torch import nn
 from torchrl.objectives import LossModule
 
 from ..envs.factory import ObsMode, make_env
-from ..modules import (AdvantageHead, DistanceValue, GoalPolicy, InverseModel, LatentModel, LocalMetric,
-                       PairEncoder, PairFusion, make_encoder, resolve_encoder, resolve_pair_fusion)
+from ..modules import (AdvantageHead, DistanceValue, EnsembleEncoder, GoalPolicy, InverseModel, LatentModel,
+                       LocalMetric, PairEncoder, PairFusion, make_encoder, resolve_encoder, resolve_pair_fusion)
 from ..objectives import GREDLoss, InverseModelLoss, LatentModelLoss, LocalMetricLoss, UVPNLoss, ValueDistillationLoss
 from ..planners import (FollowerFactory, GoalReachingPolicy, GraphMirror, GraphPlanner, PlanCollectionPolicy,
                         PlanFollowingPolicy)
@@ -118,7 +118,9 @@ def make_networks(algo_cfg, spec: EnvSpec) -> Networks:
     o, g, nxt = spec.obs_key, spec.goal_key, spec.next_obs_key
     n = spec.num_actions
     heads = dict(feature_dim=a.feature_dim, fusion=fusion)
-    metric = LocalMetric(enc(a.metric_dim), observation_key=o, other_key=nxt)
+    metric_enc = enc(a.metric_dim) if a.metric_ensemble == 1 else EnsembleEncoder(
+        [enc(a.metric_dim) for _ in range(a.metric_ensemble)])
+    metric = LocalMetric(metric_enc, observation_key=o, other_key=nxt)
     value = DistanceValue(enc(a.latent_dim), p=a.latent_p, observation_key=o, goal_key=g)
     advantage = AdvantageHead(pair_enc(), n, observation_key=o, goal_key=g, **heads)
     inverse = InverseModel(pair_enc(), n, observation_key=o, next_observation_key=nxt, **heads)
@@ -208,7 +210,7 @@ def make_policies(algo_cfg, planner_cfg, nets: Networks, spec: EnvSpec, graph,
     policy = GoalReachingPolicy(head, spec.num_actions, beta=a.beta, sample=True, epsilon=1.0,
                                 observation_key=spec.obs_key, goal_key=spec.goal_key)
     mirror = GraphMirror(graph, {spec.obs_key: (spec.obs_shape, spec.obs_dtype),
-                                 graph.embedding_key: ((a.metric_dim,), torch.float32)})
+                                 graph.embedding_key: ((nets.metric.encoder.out_dim,), torch.float32)})
     low = nets.low_level(planner_cfg.low_level)
     follower = FollowerFactory(planner_cfg, nets.metric, nets.value, low, observation_key=spec.obs_key,
                                goal_key=spec.goal_key, chunk_size=chunk_size)

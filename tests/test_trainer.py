@@ -381,6 +381,8 @@ def test_metric_ensemble_and_shortcut_filter_run_end_to_end(tmp_path):
     graph = trainer.parts.graph
     assert graph.vertex_data(graph.embedding_key).shape[-1] == 16 and graph.shortcut_jaccard == 0.2
     assert graph.shortcuts_filtered > 0 and math.isfinite(summary["value_pearson_r"])
+    rows = (tmp_path / "uvpn" / "scalars" / "train" / "graph" / "shortcuts_filtered.csv").read_text().split()
+    assert rows == [f"1,{float(graph.shortcuts_filtered)}"]
     resumed = UVPNTrainer(tiny(tmp_path, iterations=2, resume=True, algo=algo, graph={"shortcut_jaccard": 0.2},
                                eval=ev))
     assert resumed.train()["env_frames"] == 800

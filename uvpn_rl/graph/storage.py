@@ -1080,7 +1080,8 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         aligned with :meth:`live_indices`, or ``[capacity, D]``. Trajectory edge weights are recomputed with the
         metric (kept at :attr:`trajectory_weight` where set); user edges are kept as they are. Metric-edge failure
         counts and visited flags are reset, but pairs blocked by recorded failures (``persistent_pruning``) stay out:
-        unlinked, or disabled in soft mode."""
+        unlinked, or disabled in soft mode. With :attr:`shortcut_jaccard` > 0, :meth:`filter_shortcuts` then unlinks
+        the metric edges whose ends share too few neighbours (:attr:`shortcuts_filtered` counts them)."""
         live = self.live_indices()
         if not self.initialized or live.numel() == 0:
             return

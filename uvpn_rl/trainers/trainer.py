@@ -233,7 +233,8 @@ class UVPNTrainer:
                         "train/graph/blocked_pairs": graph.num_blocked_pairs,
                         "train/graph/reports_failed": reports["reports_failed"],
                         "train/graph/reports_reached": reports["reports_reached"],
-                        "train/graph/walks_restored": reports["walks_restored"]})
+                        "train/graph/walks_restored": reports["walks_restored"],
+                        "train/graph/shortcuts_filtered": graph.shortcuts_filtered})
         if "plan_row" in batch.keys():
             metrics["train/collect/plan_share"] = float(batch["plan_row"].float().mean())
         return metrics

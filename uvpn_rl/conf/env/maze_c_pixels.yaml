@@ -6,6 +6,10 @@ env:
 graph:
   skip_duplicates: true  # frames repeat (an agent at a wall): stored, duplicates are never evicted and filled the
   #                        graph (253 distinct frames in 1500 vertices, no pair reachable; with this: all reachable)
+  shortcut_jaccard: 0.2  # the pixel metric links some frames several moves apart or across the wall (3.5 % of the
+  #                        metric edges of a run without it spanned over 2 moves, and carried the shortest paths:
+  #                        graph path vs geodesic r 0.555); unlinking edges whose ends share few neighbours (2 passes)
+  #                        gave value_pearson_r 0.963 against 0.626 (seed 0; README, pixels)
 algo:
   failure_coef: 0.0  # failed traversals are pruned but not pushed apart by the local metric: on pixels the reach test
   #                    rarely fires (nearest vertices 0.28 moves apart, a noisy metric), so most failures are real

@@ -5,6 +5,7 @@ env:
   obs_mode: pixels
 graph:
   skip_duplicates: true  # frames repeat: see maze_c_pixels
+  shortcut_jaccard: 0.2  # see maze_c_pixels (not measured on four rooms)
 algo:
   failure_coef: 0.0  # see maze_c_pixels
 planner:

@@ -185,6 +185,29 @@ def test_uvpn_loss_recovers_optimal_actions_from_data(gw):
     assert frac >= 0.95
 
 
+def fit_regression_metric(loss, gw, g, steps: int) -> None:
+    """``steps`` Adam steps of a regression :class:`LocalMetricLoss` on the grid world's unblocked transitions."""
+    opt = torch.optim.Adam(loss.parameters(), 3e-3)
+    for _ in range(steps):
+        out = loss(transitions(gw, 256, g, drop_blocked=True))
+        opt.zero_grad()
+        (out["loss_local"] + out["loss_hinge"]).backward()
+        opt.step()
+
+
+def fit_latent_model(distance, dim: int, gw, g, steps: int):
+    """A :class:`LatentModel` over ``distance``'s embedding fitted on the grid world's transitions: (model, loss)."""
+    model = LatentModel(distance, 4, dim, hidden=(64, 64))
+    loss = LatentModelLoss(model)
+    opt = torch.optim.Adam(model.delta.parameters(), 3e-3)
+    for _ in range(steps):
+        out = loss(transitions(gw, 256, g))
+        opt.zero_grad()
+        out["loss_model"].backward()
+        opt.step()
+    return model, loss
+
+
 def test_latent_model_in_v_embedding_steers_as_v_greedy_does_with_the_true_moves(gw):
     """Learning quality: a one-step model in a learned V's embedding (V frozen) predicts the moves, and its V-greedy
     scores reach as many goals as V-greedy with the grid's true next cells, where a random policy reaches few."""
@@ -202,14 +225,7 @@ def test_latent_model_in_v_embedding_steers_as_v_greedy_does_with_the_true_moves
         opt.step()
     value.zero_grad(set_to_none=True)
     frozen = {k: v.clone() for k, v in value.state_dict().items()}
-    model = LatentModel(value, 4, 8, hidden=(64, 64))
-    loss = LatentModelLoss(model)
-    opt = torch.optim.Adam(model.delta.parameters(), 3e-3)
-    for _ in range(500):
-        out = loss(transitions(gw, 256, g))
-        opt.zero_grad()
-        out["loss_model"].backward()
-        opt.step()
+    model, loss = fit_latent_model(value, 8, gw, g, 500)
     assert all(p.grad is None for p in value.parameters())  # no gradient reaches V ...
     assert all(torch.equal(frozen[k], v) for k, v in value.state_dict().items())  # ... nor does any update
     s, a = torch.arange(gw.N).repeat_interleave(4), torch.arange(4).repeat(gw.N)  # every cell and move
@@ -237,7 +253,7 @@ def test_latent_model_in_v_embedding_steers_as_v_greedy_does_with_the_true_moves
     assert res["error"] < 0.3 * res["error_no_move"], res
     assert success["model"] >= 0.9 and success["model"] >= success["true"] - 0.05, success
     assert success["random"] < 0.5, success
-    with pytest.raises(TypeError, match="needs the DistanceValue"):
+    with pytest.raises(TypeError, match="needs the DistanceValue or LocalMetric"):
         LatentModel(MLPEncoder(4, 4), 4, 8)
     with pytest.raises(ValueError, match="latent_dim=3"):
         LatentModel(value, 4, 3).scores(gw.obs(S[:2]), gw.obs(G[:2]))
@@ -260,6 +276,43 @@ def trained_inverse(gw):
         out["loss_inverse"].backward()
         opt.step()
     return inv
+
+
+def test_latent_model_in_the_local_metric_steers_to_near_targets(gw):
+    """Learning quality: a one-step model in a learned local metric's embedding (``LatentModel(metric, ...)``, the
+    metric frozen) steers greedily to targets one and two moves away as often as metric-greedy with the grid's true
+    next cells; its scores' argmax does not depend on the metric's calibration scale."""
+    g = torch.Generator().manual_seed(1)
+    torch.manual_seed(0)
+    metric = LocalMetric(MLPEncoder(gw.obs_dim, 16, hidden=(64,)))
+    fit_regression_metric(LocalMetricLoss(metric, objective="regression", margin=2.0), gw, g, 300)
+    metric.zero_grad(set_to_none=True)
+    model, _ = fit_latent_model(metric, 16, gw, g, 400)
+    assert all(p.grad is None for p in metric.parameters())  # no gradient reaches the metric
+    S, G = all_pairs(gw, min_dist=1)
+    near = gw.dist_t[S, G] <= 2
+    st, gl = S[near], G[near]
+    with torch.no_grad():
+        zs = metric.encoder(gw.features)
+
+        def true_greedy(obs, goal):
+            idx = (obs[:, None, :] == gw.features[None]).all(-1).float().argmax(-1)
+            return (zs[gw.next_t[idx]] - metric.encoder(goal)[:, None]).norm(dim=-1).argmin(-1)
+
+        def model_greedy(obs, goal):
+            return model.scores(obs, goal).argmax(-1)
+
+        success = {name: gw.rollout_success(f, st, gl, 4) for name, f in
+                   (("model", model_greedy), ("true", true_greedy),
+                    ("random", lambda o, _: torch.randint(4, (len(o),), generator=g)))}
+        x, y = gw.obs(st[:64]), gw.obs(gl[:64])
+        before = model.scores(x, y).argmax(-1)
+        metric.scale.fill_(3.0)  # a re-calibration
+        assert torch.equal(model.scores(x, y).argmax(-1), before)
+    print(f"\n[latent model, local metric] greedy success over {len(st)} pairs 1-2 moves apart, 4 steps: model "
+          f"{success['model']:.3f}, true moves {success['true']:.3f}, random {success['random']:.3f}")
+    assert success["model"] >= 0.9 and success["model"] >= success["true"] - 0.05, success
+    assert success["random"] < 0.5, success
 
 
 def test_inverse_model_accuracy(gw, trained_inverse):
@@ -348,12 +401,7 @@ def test_local_metric_ensemble_trains_each_member_and_takes_their_power_mean(gw)
         singles.append(LocalMetricLoss(LocalMetric(enc), objective="regression", margin=2.0)(td))
     for key in ("loss_local", "loss_hinge"):  # each member trained on its own distance, the mean over members
         assert torch.allclose(out[key], sum(s[key] for s in singles) / 3)
-    opt = torch.optim.Adam(loss.parameters(), 3e-3)
-    for _ in range(300):
-        out = loss(transitions(gw, 256, g, drop_blocked=True))
-        opt.zero_grad()
-        (out["loss_local"] + out["loss_hinge"]).backward()
-        opt.step()
+    fit_regression_metric(loss, gw, g, 300)
     S, G = all_pairs(gw, min_dist=0)
     d = gw.dist_t[S, G]
     near, far = d == 1, d >= 3

@@ -204,6 +204,24 @@ def test_latent_model_low_level_trains_resumes_and_is_evaluated(tmp_path):
                                                                                         "value_steps": 0}})
     with pytest.raises(ValueError, match="algo.model_steps must be >= 0, got -1"):
         load_config({"algo": {"model_steps": -1}})
+    with pytest.raises(ValueError, match="algo.model_space 'latent'; expected one of \\['value', 'metric'\\]"):
+        load_config({"algo": {"model_steps": 5, "model_space": "latent"}})
+
+
+def test_latent_model_in_the_local_metric_steers_plan_following(tmp_path):
+    """``algo.model_space=metric``: the latent model predicts in the local metric's embedding (its encoder's raw
+    output, whatever the calibration), trains in the loop and steers plan following; V is not needed by it."""
+    cfg = tiny(tmp_path / "metric_model", algo={"model_steps": 15, "model_space": "metric"},
+               planner={"low_level": "model"})
+    trainer = UVPNTrainer(cfg)
+    nets = trainer.parts.nets
+    assert trainer.parts.low_level() is nets.model and nets.model.value is nets.metric
+    assert nets.model.latent_dim == nets.metric.encoder.out_dim
+    summary = trainer.train()
+    assert math.isfinite(summary["success_planner"]) and math.isfinite(summary["success_model_policy"])
+    assert (tmp_path / "metric_model" / "uvpn" / "scalars" / "train" / "model" / "error.csv").exists()
+    load_config({"planner": {"low_level": "model", "priority": "dijkstra"},
+                 "algo": {"model_steps": 5, "value_steps": 0, "model_space": "metric"}})  # V not needed
 
 
 def test_bad_config_and_checkpoints(tmp_path):

@@ -334,36 +334,42 @@ class GoalPolicy(PairHead):
 
 
 class LatentModel(TensorDictModuleBase):
-    """A one-step model in the value's embedding: ``z(o') ~ z(o) + delta(z(o))[a]``, where ``z`` is the embedding
-    of ``V(o, g) = ||z(o) - z(g)||_p`` (:class:`DistanceValue`), and V-greedy action scores through it.
+    """A one-step model in an embedding: ``z(o') ~ z(o) + delta(z(o))[a]``, where ``z`` is the encoder of an
+    embedding distance ``d(o, g) = ||z(o) - z(g)||_p``: the value ``V`` (:class:`DistanceValue`, the default) or the
+    local metric (:class:`LocalMetric`, ``algo.model_space=metric``); greedy action scores through it.
 
-    ``scores(o, g)[a] = V(o, g) - ||z(o) + delta(z(o))[a] - z(g)||_p``: how much nearer to ``g`` (in V's steps) the
-    model predicts action ``a`` takes the agent. Its argmax is one-step V-greedy control without a simulator: the
-    low level of plan following (``planner.low_level=model``) or a policy of its own (``success_model_policy``).
-    Only ``delta`` (an MLP on the ``latent_dim`` embedding, ``num_actions x latent_dim`` outputs) is this module's
-    to train (:class:`uvpn_rl.objectives.LatentModelLoss`); the value network is read through ``z.detach()`` and
-    trained by its own loss. Unlike the advantage head, which has to learn ``A(o, a, g)`` for every goal, the model
-    is goal-free and V supplies the goal: on the pixel point mass (two stacked frames) a model of this form fitted
-    offline on a finished run's replay, that run's V kept as it was, steered all 50 evaluation pairs to the goal,
-    where the run's advantage head reached 0.04 of them; trained in the loop (``env=dmc_point_mass_pixels``), plan
-    following through it reached 1.00 (README, dm-control).
+    ``scores(o, g)[a] = d(o, g) - ||z(o) + delta(z(o))[a] - z(g)||_p``: how much nearer to ``g`` the model predicts
+    action ``a`` takes the agent. Its argmax is one-step greedy control without a simulator: the low level of plan
+    following (``planner.low_level=model``) or a policy of its own (``success_model_policy``). Only ``delta`` (an
+    MLP on the embedding, ``num_actions x latent_dim`` outputs) is this module's to train
+    (:class:`uvpn_rl.objectives.LatentModelLoss`); the distance's encoder is read through ``z.detach()`` and
+    trained by its own loss. ``z`` is the encoder's raw output (a local metric's calibration ``scale`` divides every
+    distance alike, so the scores' argmax does not depend on it, and a re-calibration leaves the model valid).
+    Unlike the advantage head, which has to learn ``A(o, a, g)`` for every goal, the model is goal-free and the
+    distance supplies the goal: on the pixel point mass (two stacked frames) a model of this form in V's embedding,
+    fitted offline on a finished run's replay, that run's V kept as it was, steered all 50 evaluation pairs to the
+    goal, where the run's advantage head reached 0.04 of them; trained in the loop (``env=dmc_point_mass_pixels``),
+    plan following through it reached 1.00 (README, dm-control). The local metric is the embedding to steer by
+    toward targets about a move away (plan-following waypoints), V toward far goals.
 
     In keys: ``[observation_key, goal_key]`` (same shape); out keys: ``[out_key]`` float ``[*B, num_actions]``
     (default ``"model_scores"``).
 
     Args:
-        value: the :class:`DistanceValue` whose embedding the model predicts (held as a submodule, not copied).
+        value: the embedding distance (:class:`DistanceValue` or :class:`LocalMetric`) whose encoder's embedding the
+            model predicts (held as a submodule, not copied; the attribute keeps its name ``value``).
         num_actions: size of the discrete action set.
-        latent_dim: the size of ``value``'s embedding.
+        latent_dim: the size of that embedding.
         hidden: widths of ``delta``'s MLP (default ``(256, 256)``).
     """
 
-    def __init__(self, value: DistanceValue, num_actions: int, latent_dim: int, *, hidden: Sequence[int] = (256, 256),
-                 observation_key: NestedKey = "observation", goal_key: NestedKey = "goal",
-                 out_key: NestedKey = "model_scores"):
+    def __init__(self, value: "EmbeddingDistance", num_actions: int, latent_dim: int, *,
+                 hidden: Sequence[int] = (256, 256), observation_key: NestedKey = "observation",
+                 goal_key: NestedKey = "goal", out_key: NestedKey = "model_scores"):
         super().__init__()
-        if not isinstance(value, DistanceValue):
-            raise TypeError(f"LatentModel needs the DistanceValue whose embedding it predicts, got {value!r}")
+        if not isinstance(value, EmbeddingDistance):
+            raise TypeError(f"LatentModel needs the DistanceValue or LocalMetric whose embedding it predicts, "
+                            f"got {value!r}")
         if int(num_actions) < 1:
             raise ValueError(f"num_actions must be >= 1, got {num_actions}")
         if int(latent_dim) < 1:
@@ -376,13 +382,14 @@ class LatentModel(TensorDictModuleBase):
 
     def _checked(self, z: torch.Tensor) -> torch.Tensor:
         if z.shape[-1] != self.latent_dim:
-            raise ValueError(f"LatentModel was built for latent_dim={self.latent_dim}, but its value embeds "
+            raise ValueError(f"LatentModel was built for latent_dim={self.latent_dim}, but its distance embeds "
                              f"observations to {z.shape[-1]} dims")
         return z.detach()
 
     def embed(self, obs: torch.Tensor) -> torch.Tensor:
-        """The value's embedding ``z(obs)`` ``[*B, latent_dim]``, detached."""
-        return self._checked(self.value.embed(obs))
+        """The encoder's embedding ``z(obs)`` ``[*B, latent_dim]``, detached (raw: a local metric's ``scale`` not
+        applied)."""
+        return self._checked(self.value.encoder(obs))
 
     def predict_from_embeddings(self, z: torch.Tensor) -> torch.Tensor:
         """``[*B, latent_dim]`` embeddings -> the predicted next embeddings ``[*B, num_actions, latent_dim]``."""
@@ -393,7 +400,8 @@ class LatentModel(TensorDictModuleBase):
         return self.predict_from_embeddings(self.embed(obs))
 
     def scores(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-        """``V(x, y) - V(x'_a, y)`` for each action ``[*B, num_actions]`` (``x'_a``: the model's next embedding)."""
+        """``d(x, y) - d(x'_a, y)`` for each action ``[*B, num_actions]`` (``x'_a``: the model's next embedding; a
+        local metric's distances unscaled)."""
         check_same_shape(x, y, f"{self.in_keys[0]}", f"{self.in_keys[1]}")
         zx, zy = (self._checked(z) for z in _embed_pair(self.value.encoder, x, y))  # one encoder call, as V's
         d_now = self.value.distance_from_embeddings(zx, zy)

@@ -20,7 +20,8 @@ class LowLevel(Choice):
 
     inverse = "inverse"  # the inverse model
     advantage = "advantage"  # the UVPN advantage head
-    model = "model"  # V-greedy through the latent model in V's embedding (algo.model_steps > 0)
+    model = "model"  # greedy through the latent model, in V's or the local metric's embedding (algo.model_space;
+    #                   algo.model_steps > 0)
 
 
 @dataclass
@@ -31,7 +32,8 @@ class PlannerConfig:
     heuristic_weight: float = 1.0  # w in D + w * H
     goal_test: GoalTest = GoalTest.pop  # stop the search when the goal is: pop (popped, exact) | generate (paper Fig. 5)
     low_level: LowLevel = LowLevel.inverse  # waypoint -> action: inverse (inverse model) | advantage (UVPN head) |
-    #   model (one-step V-greedy through the latent model, modules.LatentModel; needs algo.model_steps > 0)
+    #   model (one-step greedy through the latent model, modules.LatentModel, in V's embedding or the local metric's:
+    #   algo.model_space; needs algo.model_steps > 0)
     fail_steps: int = 4  # a waypoint not reached within this many steps: the edge is pruned
     reach_radius: float = 0.5  # local-metric distance that counts as reaching a waypoint
     prune_radius: float = 0.0  # a failure also prunes u's other out-edges ending this close to w (0: only u->w)

@@ -36,7 +36,7 @@ class Baseline(Choice):
     uvpn = "uvpn"  # softmax(beta A) of the UVPN advantage head
     gred = "gred"  # the GRED goal policy
     inverse = "inverse"  # the inverse model pointed at the goal (SPTM-style, no planner)
-    model = "model"  # one-step V-greedy through the latent model toward the goal (modules.LatentModel)
+    model = "model"  # one-step greedy through the latent model toward the goal (modules.LatentModel; algo.model_space)
     random = "random"  # uniform actions
 
     @property

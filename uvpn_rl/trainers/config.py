@@ -28,7 +28,7 @@ from ..modules import Encoder, PairFusion
 from ..objectives import GREDLoss, LocalMetricLoss
 from ..planners.factory import LowLevel, PlannerConfig
 
-__all__ = ["Algo", "ALGO_OPTIONS", "LowLevel", "LoggerBackend", "LrDecay", "EvalPairs", "GraphConfig", "ReplayConfig",
+__all__ = ["Algo", "ALGO_OPTIONS", "LowLevel", "LoggerBackend", "LrDecay", "ModelSpace", "EvalPairs", "GraphConfig", "ReplayConfig",
            "ReplayStorage", "PlannerConfig", "AlgoConfig", "LoggerConfig", "EvalConfig", "TrainConfig", "load_config",
            "register_configs", "SUMMARY_KEYS", "PER_PRIORITY_KEYS"]
 
@@ -60,6 +60,13 @@ class LrDecay(Choice):
 
     constant = "constant"  # algo.lr throughout
     cosine = "cosine"  # from algo.lr down to 0 along a half cosine over the last iteration's fit of that loss
+
+
+class ModelSpace(Choice):
+    """The embedding the latent model predicts in (``algo.model_space``)."""
+
+    value = "value"  # V's embedding: greedy scores V(o, g) - V(o'_a, g), for far goals
+    metric = "metric"  # the local metric's embedding: greedy in the metric, for targets about a move away
 
 
 class EvalPairs(Choice):
@@ -204,6 +211,10 @@ class AlgoConfig:
     model_steps: int = 0  # latent-model steps per iteration (0: off; no model is built): a one-step model in V's
     #   embedding, z(o') ~ z(o) + delta(z(o))[a] (modules.LatentModel), whose V-greedy scores are a low level
     #   (planner.low_level=model) and a policy of their own (success_model_policy)
+    model_space: ModelSpace = ModelSpace.value  # value | metric: the embedding the latent model predicts in. metric:
+    #   the local metric's (its greedy scores d(o, w) - d(o'_a, w) steer toward plan waypoints about a move away,
+    #   where the metric is sharp and V, fit to long paths, is not; pixel C-maze checkpoint: with the simulator as
+    #   model, metric-greedy pointed at a target a move away with a mean cosine of 0.94, V-greedy 0.71; README)
     final_model_steps: int = 0  # the last iteration fits the latent model this many steps more, on all the replay and
     #   the final V (a closing fit, as final_uvpn_steps: V moves every iteration, and the model predicts in its
     #   embedding)
@@ -241,6 +252,7 @@ class AlgoConfig:
         self.metric_objective = MetricObjective.parse(self.metric_objective, "algo.metric_objective")
         self.gred_relabel = GREDRelabel.parse(self.gred_relabel, "algo.gred_relabel")
         self.final_lr_decay = LrDecay.parse(self.final_lr_decay, "algo.final_lr_decay")
+        self.model_space = ModelSpace.parse(self.model_space, "algo.model_space")
         for k in ("hidden", "metric_dim", "metric_ensemble", "latent_dim", "feature_dim", "batch_size", "gred_paths",
                   "conv_downsample"):
             check(getattr(self, k) >= 1, f"algo.{k} must be >= 1, got {getattr(self, k)}")
@@ -345,8 +357,10 @@ class TrainConfig:
         check(not (self.planner.low_level == LowLevel.model and self.algo.model_steps == 0),
               "planner.low_level='model' follows plans with the latent model, but algo.model_steps=0 trains none "
               "(set algo.model_steps > 0)")
-        check(not (self.planner.low_level == LowLevel.model and self.algo.value_steps == 0),
-              "planner.low_level='model' predicts in V's embedding, but algo.value_steps=0 trains no value net")
+        check(not (self.planner.low_level == LowLevel.model and self.algo.value_steps == 0
+                   and self.algo.model_space == ModelSpace.value),
+              "planner.low_level='model' predicts in V's embedding, but algo.value_steps=0 trains no value net "
+              "(or set algo.model_space=metric)")
         check(not (self.algo.value_steps == 0 and self.planner.priority.heuristic == "value"),
               f"planner.priority {self.planner.priority!r} needs a value net, but algo.value_steps=0 trains none")
         keys = [*SUMMARY_KEYS, *(f"{k}_{p.value}" for k in PER_PRIORITY_KEYS for p in self.eval.priorities)]

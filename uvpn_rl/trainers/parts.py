@@ -32,7 +32,7 @@ from ..planners import (FollowerFactory, GoalReachingPolicy, GraphMirror, GraphP
                         PlanFollowingPolicy)
 from ..planners import make_plan_following as _make_plan_following
 from ..planners import make_planner as _make_planner
-from .config import Algo, LowLevel, TrainConfig
+from .config import Algo, LowLevel, ModelSpace, TrainConfig
 from .memory import Memory
 
 __all__ = ["EnvSpec", "Networks", "LossEntry", "Parts", "make_env_spec", "make_networks", "make_memory",
@@ -126,8 +126,9 @@ def make_networks(algo_cfg, spec: EnvSpec) -> Networks:
     inverse = InverseModel(pair_enc(), n, observation_key=o, next_observation_key=nxt, **heads)
     goal_policy = GoalPolicy(pair_enc(), n, observation_key=o, goal_key=g, **heads)
     model = None  # built last, so that the other networks' initialisations do not depend on it
-    if a.model_steps > 0:
-        model = LatentModel(value, n, a.latent_dim, hidden=(a.hidden, a.hidden), observation_key=o, goal_key=g)
+    if a.model_steps > 0:  # in V's embedding or the local metric's (algo.model_space)
+        space, dim = (metric, metric_enc.out_dim) if a.model_space == ModelSpace.metric else (value, a.latent_dim)
+        model = LatentModel(space, n, dim, hidden=(a.hidden, a.hidden), observation_key=o, goal_key=g)
     return Networks(metric, value, advantage, inverse, goal_policy, model)
 
 

@@ -10,14 +10,19 @@ graph:
   #                        metric edges of a run without it spanned over 2 moves, and carried the shortest paths:
   #                        graph path vs geodesic r 0.555); unlinking edges whose ends share few neighbours (2 passes)
   #                        gave value_pearson_r 0.963 against 0.626 (seed 0; README, pixels)
+  r_max: 1.2  # metric edges only within 1.2 (default 1.5): the pixel metric puts 10 % of pairs 2 moves apart below
+  #             1.21; with the model low level (below), seeds 0 / 1: value_pearson_r 0.903 / 0.956 against 0.874 /
+  #             0.950 at 1.5, success_planner 0.98 / 0.96 against 0.94 / 1.00 (README, pixels)
 algo:
   failure_coef: 0.0  # failed traversals are pruned but not pushed apart by the local metric: on pixels the reach test
   #                    rarely fires (nearest vertices 0.28 moves apart, a noisy metric), so most failures are real
   #                    neighbours (468 of 722 stored failures under 1.5 moves apart), and pushing them apart let the
   #                    one-move pairs drift to 1.23 and 1,283 metric edges span over 3 moves. Without: 0.88, 639 edges,
   #                    value r 0.70 against 0.66, success_planner still 0.00 (README, pixels)
+  model_steps: 300  # a one-step model in the local metric's embedding (below) ...
+  model_space: metric
 planner:
-  low_level: advantage  # the UVPN head steers to the waypoint: on pixels the inverse model, trained on exact one-move
-  #                       pairs, does not carry over to a vertex frame at another offset (on one checkpoint its moves
-  #                       pointed toward one-move targets with a mean cosine of 0.39, the UVPN head's 0.93); seed 0:
-  #                       success_planner 0.88 against 0.24 with the inverse model (at 450 steps an iteration; README)
+  low_level: model  # ... steers to the plan's targets, greedy in the local metric: on a checkpoint of the run before
+  #                   (planner 0.50) the UVPN head pointed toward targets a move away with a mean cosine of 0.69 (13 %
+  #                   away), metric-greedy with the simulator 0.94; in the loop success_planner 1.00 / 0.94 on seeds
+  #                   1 / 0 against 0.50 / 0.66 with the UVPN head (README, pixels)

@@ -6,7 +6,10 @@ env:
 graph:
   skip_duplicates: true  # frames repeat: see maze_c_pixels
   shortcut_jaccard: 0.2  # see maze_c_pixels (not measured on four rooms)
+  r_max: 1.2  # see maze_c_pixels (not measured on four rooms)
 algo:
   failure_coef: 0.0  # see maze_c_pixels
+  model_steps: 300  # see maze_c_pixels (not measured on four rooms)
+  model_space: metric
 planner:
-  low_level: advantage  # see maze_c_pixels
+  low_level: model  # see maze_c_pixels

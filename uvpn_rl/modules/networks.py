@@ -363,7 +363,7 @@ class LatentModel(TensorDictModuleBase):
         hidden: widths of ``delta``'s MLP (default ``(256, 256)``).
     """
 
-    def __init__(self, value: "EmbeddingDistance", num_actions: int, latent_dim: int, *,
+    def __init__(self, value: EmbeddingDistance, num_actions: int, latent_dim: int, *,
                  hidden: Sequence[int] = (256, 256), observation_key: NestedKey = "observation",
                  goal_key: NestedKey = "goal", out_key: NestedKey = "model_scores"):
         super().__init__()

@@ -28,9 +28,9 @@ from ..modules import Encoder, PairFusion
 from ..objectives import GREDLoss, LocalMetricLoss
 from ..planners.factory import LowLevel, PlannerConfig
 
-__all__ = ["Algo", "ALGO_OPTIONS", "LowLevel", "LoggerBackend", "LrDecay", "ModelSpace", "EvalPairs", "GraphConfig", "ReplayConfig",
-           "ReplayStorage", "PlannerConfig", "AlgoConfig", "LoggerConfig", "EvalConfig", "TrainConfig", "load_config",
-           "register_configs", "SUMMARY_KEYS", "PER_PRIORITY_KEYS"]
+__all__ = ["Algo", "ALGO_OPTIONS", "LowLevel", "LoggerBackend", "LrDecay", "ModelSpace", "EvalPairs", "GraphConfig",
+           "ReplayConfig", "ReplayStorage", "PlannerConfig", "AlgoConfig", "LoggerConfig", "EvalConfig", "TrainConfig",
+           "load_config", "register_configs", "SUMMARY_KEYS", "PER_PRIORITY_KEYS"]
 
 #: Keys ``summary.json`` always holds, with ``<prefix>_<p>`` for each prefix of :data:`PER_PRIORITY_KEYS` and
 #: each priority ``p`` of ``eval.priorities``.
@@ -209,15 +209,15 @@ class AlgoConfig:
     #   near a minimum of the loss instead of where the last noisy step left it (it is algo.lr again afterwards)
     inverse_steps: int = 150  # stand-alone inverse model steps per iteration
     model_steps: int = 0  # latent-model steps per iteration (0: off; no model is built): a one-step model in V's
-    #   embedding, z(o') ~ z(o) + delta(z(o))[a] (modules.LatentModel), whose V-greedy scores are a low level
-    #   (planner.low_level=model) and a policy of their own (success_model_policy)
+    #   or the local metric's embedding (model_space), z(o') ~ z(o) + delta(z(o))[a] (modules.LatentModel), whose
+    #   greedy scores are a low level (planner.low_level=model) and a policy of their own (success_model_policy)
     model_space: ModelSpace = ModelSpace.value  # value | metric: the embedding the latent model predicts in. metric:
     #   the local metric's (its greedy scores d(o, w) - d(o'_a, w) steer toward plan waypoints about a move away,
     #   where the metric is sharp and V, fit to long paths, is not; pixel C-maze checkpoint: with the simulator as
     #   model, metric-greedy pointed at a target a move away with a mean cosine of 0.94, V-greedy 0.71; README)
     final_model_steps: int = 0  # the last iteration fits the latent model this many steps more, on all the replay and
-    #   the final V (a closing fit, as final_uvpn_steps: V moves every iteration, and the model predicts in its
-    #   embedding)
+    #   the final V or metric (a closing fit, as final_uvpn_steps: they move every iteration, and the model predicts
+    #   in their embedding)
     gred_steps: int = 400  # GRED steps per iteration (0: off)
     gred_relabel: GREDRelabel = GREDRelabel.backward  # GRED relabelling: forward | backward
     gred_paths: int = 16  # planned paths per GRED step (each gives one student pair per vertex)

@@ -26,3 +26,8 @@ planner:
   #                   (planner 0.50) the UVPN head pointed toward targets a move away with a mean cosine of 0.69 (13 %
   #                   away), metric-greedy with the simulator 0.94; in the loop success_planner 1.00 / 0.94 on seeds
   #                   1 / 0 against 0.50 / 0.66 with the UVPN head (README, pixels)
+  horizon: 2.0  # the low level steers to the farthest plan vertex within 2 metric units (about two moves; default
+  #               1): vertices lie about 0.3 moves apart and a move is one long, so a target under a move away is
+  #               passed back and forth. Seed 0: C-maze value_pearson_r 0.974 against 0.903, success_planner 0.98
+  #               (0.98), within 25 steps 0.58 (0.32); S-maze (a layout no file holds) planner 0.90 against 0.60,
+  #               r 0.750 (0.746) (README, pixels)

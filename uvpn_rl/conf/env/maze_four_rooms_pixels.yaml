@@ -13,3 +13,4 @@ algo:
   model_space: metric
 planner:
   low_level: model  # see maze_c_pixels
+  horizon: 2.0  # see maze_c_pixels (not measured on four rooms)

@@ -385,6 +385,47 @@ def test_local_metric_regression_and_contrastive_learn(gw):
             assert (dist[far] > dist[near].max()).float().mean() >= 0.95
 
 
+def test_local_metric_failure_margin_pushes_failed_pairs_just_beyond_it(gw):
+    # failed traversals that were real one-step neighbours (the low level's misses, most failures on pixels):
+    # failure_margin 1.5 holds them just beyond it, where the default (the random pairs' margin, 3) drags them
+    # far; other one-step pairs stay at one step; the term is failure_coef * relu(failure_margin - d)
+    rows = torch.arange(7)
+    fs, fw = torch.as_tensor(gw.index)[rows, 0], torch.as_tensor(gw.index)[rows, 1]  # (row, 0) -> (row, 1)
+    d_fail = {}
+    for fm in (1.5, None):
+        g = torch.Generator().manual_seed(5)
+        torch.manual_seed(0)
+        m = LocalMetric(MLPEncoder(gw.obs_dim, 16, hidden=(64,)))
+        loss = LocalMetricLoss(m, objective="regression", margin=3.0, failure_coef=0.3, failure_margin=fm)
+        assert loss.failure_margin == (3.0 if fm is None else fm)
+        opt = torch.optim.Adam(loss.parameters(), 3e-3)
+        for _ in range(300):
+            td = transitions(gw, 256, g, drop_blocked=True)
+            q = torch.randint(len(fs), (td.batch_size[0],), generator=g)
+            td["failure_observation"], td["failure_other"] = gw.obs(fs[q]), gw.obs(fw[q])
+            out = loss(td)
+            opt.zero_grad()
+            sum(v for k, v in out.items() if k.startswith("loss_")).backward()
+            opt.step()
+        with torch.no_grad():
+            d_fail[fm] = m.distance(gw.obs(fs), gw.obs(fw))
+            S, G = all_pairs(gw, min_dist=1)
+            one = gw.dist_t[S, G] == 1
+            d_one = m.distance(gw.obs(S), gw.obs(G))[one]
+            z = m.encoder(torch.stack([td["failure_observation"], td["failure_other"]]))
+            expect = 0.3 * torch.relu(loss.failure_margin - m.distance_from_embeddings(z[0], z[1])).mean()
+            torch.testing.assert_close(loss(td)["loss_failure"], expect)
+        print(f"\n[failure margin {fm}] failed one-step pairs d {d_fail[fm].mean():.3f}; all one-step pairs "
+              f"{d_one.mean():.3f}")
+        if fm is not None:
+            assert (d_one - 1.0).abs().mean() < 0.15
+    assert 1.15 < d_fail[1.5].mean() < 1.7
+    assert d_fail[None].mean() > d_fail[1.5].mean() + 0.3
+    for bad in (0.0, -1.0):
+        with pytest.raises(ValueError, match="failure_margin"):
+            LocalMetricLoss(m, failure_margin=bad)
+
+
 def test_local_metric_ensemble_trains_each_member_and_takes_their_power_mean(gw):
     g = torch.Generator().manual_seed(3)
     torch.manual_seed(0)

@@ -103,8 +103,9 @@ class LocalMetricLoss(_UVPNLossBase):
       (L1) plus ``loss_hinge = hinge_coef * relu(margin - d(o_i, o'_j))`` on shuffled pairs (a random
       derangement of the batch's next observations), pushing random pairs beyond ``margin``.
       With ``failure_observation`` / ``failure_other`` in the input (pairs whose traversal failed, e.g. an edge
-      through a wall the agent could not follow), ``loss_failure = failure_coef * relu(margin - d(o_u, o_w))``
-      pushes them beyond ``margin`` too: a blocked move is not a one-step neighbour (paper 2.3).
+      through a wall the agent could not follow), ``loss_failure = failure_coef * relu(failure_margin - d(o_u, o_w))``
+      pushes them beyond ``failure_margin`` (default ``margin``): a blocked move is not a one-step neighbour
+      (paper 2.3). A ``failure_margin`` just above the graph's edge radius says "not an edge" and no more.
     * ``"contrastive"`` (noise-contrastive / InfoNCE): logits ``-d(psi(o_i), psi(o'_j)) / temperature`` over the
       batch, cross-entropy with the true successor as positive: ``loss_contrastive``.
 
@@ -151,7 +152,7 @@ class LocalMetricLoss(_UVPNLossBase):
 
     def __init__(self, local_metric: LocalMetric, *, objective: str = "regression", step_length: float = 1.0,
                  margin: float = 2.0, hinge_coef: float = 1.0, temperature: float = 1.0, failure_coef: float = 1.0,
-                 reduction: str = "mean"):
+                 failure_margin: float | None = None, reduction: str = "mean"):
         super().__init__()
         if objective not in self.OBJECTIVES:
             raise ValueError(f"unknown local-metric objective {objective!r}; expected one of {self.OBJECTIVES}")
@@ -163,6 +164,9 @@ class LocalMetricLoss(_UVPNLossBase):
         if not failure_coef >= 0:
             raise ValueError(f"failure_coef must be >= 0, got {failure_coef}")
         self.failure_coef = float(failure_coef)
+        if failure_margin is not None and not failure_margin > 0:
+            raise ValueError(f"failure_margin must be > 0 or None, got {failure_margin}")
+        self.failure_margin = self.margin if failure_margin is None else float(failure_margin)
         self.reduction = check_reduction(reduction)
         self.convert_to_functional(local_metric, "local_metric")
 
@@ -222,7 +226,7 @@ class LocalMetricLoss(_UVPNLossBase):
                 fo, fw = fo.reshape(-1, *obs.shape[1:]), fw.reshape(-1, *obs.shape[1:])
                 zf = metric.encoder(torch.stack([fo, fw]))
                 d_fail = dist(zf[0], zf[1])
-                out.set("loss_failure", self.failure_coef * reduce(F.relu(self.margin - d_fail).mean(-1),
+                out.set("loss_failure", self.failure_coef * reduce(F.relu(self.failure_margin - d_fail).mean(-1),
                                                                    self.reduction))
                 out.set("distance_failed", d_fail.detach().mean())
         out.set("distance_pos", d_pos.detach().mean())

@@ -172,6 +172,8 @@ class AlgoConfig:
     failure_coef: float = 1.0  # local metric: hinge pushing the ends of failed traversals beyond the margin
     metric_margin: float = 2.0  # local metric (regression): random pairs and failed traversals pushed beyond this
     #   distance; keep it above graph.r_max, or pairs many steps apart may sit within the edge radius unpushed
+    failure_margin: Optional[float] = None  # failed traversals pushed beyond this distance (null: metric_margin); just
+    #   above graph.r_max says "not an edge" without pushing the many failed pairs that were real neighbours far
     encoder: Encoder = Encoder.auto  # auto (mlp for state, conv for pixels) | mlp | conv | keypoints (spatial
     #   softmax, for frames of a few small objects) | resnet18 (paper 6.8)
     conv_downsample: int = 2  # conv / keypoints encoders: average-pool frames by this factor first (64x64 at 32x32)
@@ -243,6 +245,8 @@ class AlgoConfig:
               f"algo.planner_collect_fraction must be in [0, 1], got {self.planner_collect_fraction}")
         check(self.failure_coef >= 0, f"algo.failure_coef must be >= 0, got {self.failure_coef}")
         check(self.metric_margin > 0, f"algo.metric_margin must be > 0, got {self.metric_margin}")
+        check(self.failure_margin is None or self.failure_margin > 0,
+              f"algo.failure_margin must be > 0 or null, got {self.failure_margin}")
         check(0.0 <= self.plan_epsilon <= 1.0, f"algo.plan_epsilon must be in [0, 1], got {self.plan_epsilon}")
         self.encoder = Encoder.parse(self.encoder, "algo.encoder")
         self.pair_fusion = PairFusion.parse(self.pair_fusion, "algo.pair_fusion")

@@ -161,7 +161,7 @@ def make_losses(algo_cfg, nets: Networks, spec: EnvSpec, memory: Memory) -> dict
     o, g, nxt = spec.obs_key, spec.goal_key, spec.next_obs_key
     losses = {
         "metric": LocalMetricLoss(nets.metric, objective=a.metric_objective.value, failure_coef=a.failure_coef,
-                                  margin=a.metric_margin),
+                                  margin=a.metric_margin, failure_margin=a.failure_margin),
         "value": ValueDistillationLoss(nets.value),
         "uvpn": UVPNLoss(nets.advantage, nets.value, beta=a.beta, advantage_clip=a.advantage_clip,
                          min_step_cost=a.min_step_cost, target_value_network=a.target_value, relabel_goals=True,

@@ -14,11 +14,14 @@ graph:
   #             1.21; with the model low level (below), seeds 0 / 1: value_pearson_r 0.903 / 0.956 against 0.874 /
   #             0.950 at 1.5, success_planner 0.98 / 0.96 against 0.94 / 1.00 (README, pixels)
 algo:
-  failure_coef: 0.0  # failed traversals are pruned but not pushed apart by the local metric: on pixels the reach test
-  #                    rarely fires (nearest vertices 0.28 moves apart, a noisy metric), so most failures are real
-  #                    neighbours (468 of 722 stored failures under 1.5 moves apart), and pushing them apart let the
-  #                    one-move pairs drift to 1.23 and 1,283 metric edges span over 3 moves. Without: 0.88, 639 edges,
-  #                    value r 0.70 against 0.66, success_planner still 0.00 (README, pixels)
+  failure_coef: 0.3  # failed traversals pushed apart by the local metric, gently (state default 1.0) and ...
+  failure_margin: 1.3  # ... only just beyond graph.r_max (default: metric_margin, 2.0): on pixels most failures are
+  #                      real neighbours (65 % of one run's blocked pairs under 1.5 moves apart), which a push to 2.0
+  #                      dragged apart (one-move pairs at 1.15, 3,551 of 4,200 pairs unconnected; stop 36), but the
+  #                      crossings of a wall among them taught the metric the wall: on the S-maze (a layout no file
+  #                      holds, seed 0) value_pearson_r 0.846 against 0.750 with failure_coef 0, success_planner 1.00
+  #                      (0.90), wall-crossing metric edges 0.19 % (0.64 %); C-maze r 0.976 (0.974), planner 1.00
+  #                      (0.98) (README, pixels)
   model_steps: 300  # a one-step model in the local metric's embedding (below) ...
   model_space: metric
 planner:

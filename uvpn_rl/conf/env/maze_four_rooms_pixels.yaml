@@ -8,7 +8,8 @@ graph:
   shortcut_jaccard: 0.2  # see maze_c_pixels (not measured on four rooms)
   r_max: 1.2  # see maze_c_pixels (not measured on four rooms)
 algo:
-  failure_coef: 0.0  # see maze_c_pixels
+  failure_coef: 0.3  # see maze_c_pixels (not measured on four rooms)
+  failure_margin: 1.3  # see maze_c_pixels (not measured on four rooms)
   model_steps: 300  # see maze_c_pixels (not measured on four rooms)
   model_space: metric
 planner:

@@ -434,6 +434,24 @@ def test_smoke_maze_pixels_defaults_memmap_replay_by_reference(tmp_path):
     assert "value_pearson_r" in summary and "expanded_per_step_uvpn_star" in summary
 
 
+def test_memmap_replay_resumes_exactly_from_a_checkpoint_older_than_its_files(tmp_path):
+    """The newest checkpoint corrupt (skipped, with a warning): the run resumes from the one before, whose replay
+    length is shorter than the memory-mapped files' (their metadata is the newest save's). The replay counts only the
+    checkpoint's rows, so the run goes on as the uninterrupted one, not sampling rows that were never written."""
+    cfg = tiny(tmp_path / "killed", iterations=3, replay={"storage": "memmap"})
+    assert UVPNTrainer({**cfg, "stop_after": 2}).train() == {"stopped_at": 2}
+    newest = tmp_path / "killed" / "checkpoints" / "000002" / "state.pt"
+    newest.write_bytes(newest.read_bytes()[:1000])  # truncated
+    with pytest.warns(RuntimeWarning, match="000002"):
+        resumed = UVPNTrainer({**cfg, "resume": True})
+    replay = resumed.parts.memory.replay
+    assert resumed.counters.iteration == 1 and len(replay) == 400 and replay.writer.state_dict()["_cursor"] == 400
+    summary = resumed.train()
+    assert len(replay) == 1200
+    straight = UVPNTrainer({**cfg, "run_dir": str(tmp_path / "straight")}).train()
+    assert _same_summary(summary, straight) == {}
+
+
 def test_encoder_follows_the_observation_kind_and_bad_choices_name_the_key(tmp_path):
     from uvpn_rl.envs.factory import EnvConfig
     from uvpn_rl.modules import MLPEncoder

@@ -103,6 +103,14 @@ def _load_buffer(rb: TensorDictReplayBuffer, sd: dict) -> None:
             raise FileNotFoundError(f"the checkpoint's replay files are missing: no {path / 'storage_metadata.json'}"
                                     f" (the replay is stored by reference in {path}; keep that folder with the run)")
         rb.storage.loads(path)  # maps the files in place when they are this storage's own directory
+        # the files' own length is that of the newest save, which may be newer than this checkpoint (one skipped as
+        # corrupt, or a save killed after the replay's metadata was written): the rows past the checkpoint's length
+        # are overwritten as the run goes on, and the storage, which counts every write as new, must not count them
+        files = len(rb.storage)
+        if files < sd["length"]:
+            raise ValueError(f"the checkpoint's replay in {path} holds {files} rows, fewer than the checkpoint's "
+                             f"{sd['length']} (the folder was written by another run or an older copy of this one)")
+        rb.storage._len = int(sd["length"])
     rb.writer.load_state_dict(sd["writer"])
     rb.sampler.load_state_dict(sd["sampler"])
 

@@ -19,6 +19,7 @@ from uvpn_rl.trainers import UVPNTrainer, load_config
     ({"algo": {"latent_p": 0.0}}, r"algo.latent_p must be a finite number > 0, got 0.0"),
     ({"algo": {"final_uvpn_steps": -1}}, r"algo.final_uvpn_steps must be >= 0, got -1"),
     ({"algo": {"final_value_steps": -2}}, r"algo.final_value_steps must be >= 0, got -2"),
+    ({"algo": {"final_metric_steps": -3}}, r"algo.final_metric_steps must be >= 0, got -3"),
     ({"algo": {"final_lr_decay": "linear"}},
      r"unknown TrainConfig.algo.final_lr_decay 'linear'; expected one of \['constant', 'cosine'\]"),
     ({"algo": {"pair_fusion": "mid"}}, r"unknown TrainConfig.algo.pair_fusion 'mid'; expected one of \['auto', 'late', 'early'\]"),

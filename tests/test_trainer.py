@@ -69,8 +69,8 @@ def test_a_network_trained_zero_steps_gets_no_success_figure(tmp_path):
 def test_smoke_dmc_point_mass(tmp_path):
     cfg = tiny(tmp_path, env={"kind": "dmc", "domain": "point_mass", "task": "easy", "max_steps": 100},
                graph={"capacity": 200}, eval={"num_pairs": 2, "max_steps": 20, "value_pairs": 50},
-               algo={"final_uvpn_steps": 7, "final_value_steps": 5, "metric_objective": "contrastive",
-                     "final_lr_decay": "cosine"})
+               algo={"final_uvpn_steps": 7, "final_value_steps": 5, "final_metric_steps": 3,
+                     "metric_objective": "contrastive", "final_lr_decay": "cosine"})
     trainer = UVPNTrainer(cfg)
     lrs = {"value": [], "uvpn": [], "metric": []}  # the learning rate of every optimiser step
     for name, seen in lrs.items():
@@ -78,24 +78,24 @@ def test_smoke_dmc_point_mass(tmp_path):
         opt.register_step_pre_hook(lambda o, args, kw, seen=seen: seen.append(o.param_groups[0]["lr"]))
     summary = trainer.train()
     assert summary["env_frames"] == 800
-    a = cfg["algo"]  # every loss's steps in each of the 2 iterations, and the closing fits' 7 + 5 in the last only
+    a = cfg["algo"]  # every loss's steps in each of the 2 iterations, and the closing fits' 7 + 5 + 3 in the last only
     per_iteration = sum(a[k] for k in ("metric_steps", "value_steps", "uvpn_steps", "inverse_steps", "gred_steps"))
-    assert summary["optim_steps"] == 2 * per_iteration + 7 + 5
+    assert summary["optim_steps"] == 2 * per_iteration + 7 + 5 + 3
     # algo.final_lr_decay=cosine: the last iteration's fit of a loss with a closing fit runs from lr down to ~0
     lr = trainer.cfg.algo.lr
-    for name, extra in (("value", 5), ("uvpn", 7)):
+    for name, extra in (("value", 5), ("uvpn", 7), ("metric", 3)):
         n = a[f"{name}_steps"] + extra
         assert len(lrs[name]) == a[f"{name}_steps"] + n and set(lrs[name][:-n]) == {lr}
         assert lrs[name][-n:] == pytest.approx([lr * 0.5 * (1 + math.cos(math.pi * k / n)) for k in range(n)])
         assert trainer.parts.losses[name].optimizer.param_groups[0]["lr"] == lr  # set back afterwards
-    assert set(lrs["metric"]) == {lr}  # no closing fit: constant
     value_rows = (tmp_path / "uvpn" / "scalars" / "train" / "value" / "loss_value.csv").read_text().split()
     assert len(value_rows) == 2  # the closing value fit is part of the last iteration's value phase
     # the contrastive metric is calibrated after its steps (algo.metric_calibration null: on), logged and saved
     scale = float(trainer.parts.nets.metric.scale)
     rows = (tmp_path / "uvpn" / "scalars" / "train" / "metric" / "scale.csv").read_text().strip().splitlines()
     assert len(rows) == 2 and float(rows[-1].split(",")[1]) == pytest.approx(scale) and scale != 1.0
-    with pytest.warns(RuntimeWarning, match=r"closing fit \(algo.final_value_steps=5, algo.final_uvpn_steps=7\)"):
+    with pytest.warns(RuntimeWarning, match=r"closing fit \(algo.final_metric_steps=3, algo.final_value_steps=5, "
+                                                 r"algo.final_uvpn_steps=7\)"):
         resumed = UVPNTrainer({**cfg, "iterations": 3, "resume": True})
     assert float(resumed.parts.nets.metric.scale) == pytest.approx(scale)
     assert np.isfinite(summary["value_pearson_r"])  # against the task's reference (dmc_reference)

@@ -169,9 +169,10 @@ class AlgoConfig:
     planner_collect_fraction: float = 0.5  # share of collected episodes that follow plans on a snapshot of the
     #                                        graph (pruning it, reporting failures back); the rest: the algo's policy
     plan_epsilon: float = 0.3  # uniform-action probability on the plan-following rows while collecting
-    failure_coef: float = 1.0  # local metric: hinge pushing the ends of failed traversals beyond the margin
-    metric_margin: float = 2.0  # local metric (regression): random pairs and failed traversals pushed beyond this
-    #   distance; keep it above graph.r_max, or pairs many steps apart may sit within the edge radius unpushed
+    failure_coef: float = 1.0  # local metric: hinge pushing the ends of failed traversals beyond failure_margin
+    metric_margin: float = 2.0  # local metric (regression): random pairs (and failed traversals, unless
+    #   failure_margin is set) pushed beyond this distance; keep it above graph.r_max, or pairs many steps apart
+    #   may sit within the edge radius unpushed
     failure_margin: Optional[float] = None  # failed traversals pushed beyond this distance (null: metric_margin); just
     #   above graph.r_max says "not an edge" without pushing the many failed pairs that were real neighbours far
     encoder: Encoder = Encoder.auto  # auto (mlp for state, conv for pixels) | mlp | conv | keypoints (spatial
@@ -200,6 +201,9 @@ class AlgoConfig:
     #   whose unit is arbitrary (graph.r_max, planner.horizon are in local-metric units), off with the regression,
     #   whose targets are already steps
     metric_steps: int = 150  # local-metric steps per iteration
+    final_metric_steps: int = 0  # the last iteration fits the local metric this many steps more before the final
+    #   rebuild (a closing fit, as final_value_steps: the final graph's metric edges, which V then fits, come from
+    #   it; no collection follows, so edges it proposes are tested only by the evaluation's plan followers)
     value_steps: int = 400  # value distillation steps per iteration
     final_value_steps: int = 0  # the last iteration fits V this many steps more, on the final graph (a closing fit,
     #   as final_uvpn_steps: no collection follows it; the planner's heuristic in the evaluation is this V)
@@ -207,8 +211,8 @@ class AlgoConfig:
     final_uvpn_steps: int = 0  # the last iteration fits the UVPN head this many steps more, on all the replay (a
     #   closing fit: no collection follows it, so the extra fitting never changes what the agent collects)
     final_lr_decay: LrDecay = LrDecay.constant  # constant | cosine: the learning rate of the last iteration's fit of a
-    #   loss that has a closing fit (final_value_steps / final_uvpn_steps / final_model_steps > 0); cosine ends it
-    #   near a minimum of the loss instead of where the last noisy step left it (it is algo.lr again afterwards)
+    #   loss that has a closing fit (final_metric_steps / final_value_steps / final_uvpn_steps / ... > 0); cosine ends
+    #   it near a minimum of the loss instead of where the last noisy step left it (it is algo.lr again afterwards)
     inverse_steps: int = 150  # stand-alone inverse model steps per iteration
     model_steps: int = 0  # latent-model steps per iteration (0: off; no model is built): a one-step model in V's
     #   or the local metric's embedding (model_space), z(o') ~ z(o) + delta(z(o))[a] (modules.LatentModel), whose
@@ -269,8 +273,8 @@ class AlgoConfig:
               f"algo.near_goal_fraction must be in [0, 1], got {self.near_goal_fraction}")
         check(self.near_goal_k >= 1, f"algo.near_goal_k must be >= 1, got {self.near_goal_k}")
         check(self.goal_rest_frames >= 1, f"algo.goal_rest_frames must be >= 1, got {self.goal_rest_frames}")
-        for k in ("metric_steps", "value_steps", "final_value_steps", "uvpn_steps", "final_uvpn_steps", "inverse_steps",
-                  "model_steps", "final_model_steps", "gred_steps"):
+        for k in ("metric_steps", "final_metric_steps", "value_steps", "final_value_steps", "uvpn_steps",
+                  "final_uvpn_steps", "inverse_steps", "model_steps", "final_model_steps", "gred_steps"):
             check(getattr(self, k) >= 0, f"algo.{k} must be >= 0, got {getattr(self, k)}")
         check(self.lr > 0, f"algo.lr must be > 0, got {self.lr}")
         check(self.beta > 0, f"algo.beta must be > 0, got {self.beta}")

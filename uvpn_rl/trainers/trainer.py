@@ -214,11 +214,11 @@ class UVPNTrainer:
             n.max_episode = max(n.max_episode, max_episode)
         last = n.iteration + 1 == self.cfg.iterations
         a = self.cfg.algo
-        closing = ({"value": a.final_value_steps, "uvpn": a.final_uvpn_steps, "model": a.final_model_steps}
-                   if last else {})
+        closing = ({"metric": a.final_metric_steps, "value": a.final_value_steps, "uvpn": a.final_uvpn_steps,
+                    "model": a.final_model_steps} if last else {})
         for phase, names in _PHASES:
             with t(phase):
-                for name in names:  # 3-5. (the last iteration: closing fits of V, the UVPN head, the latent model)
+                for name in names:  # 3-5. (the last iteration: closing fits of the metric, V, the UVPN head, the model)
                     extra = closing.get(name, 0)
                     metrics.update(self.fit(name, extra, a.final_lr_decay if extra else LrDecay.constant))
                 if phase == "metric":
@@ -361,7 +361,8 @@ class UVPNTrainer:
         self.load_state_dict(sd)
         saved = sd.get("config", {})
         done, was = self.counters.iteration, saved.get("iterations")
-        final = {k: saved.get("algo", {}).get(k, 0) for k in ("final_value_steps", "final_uvpn_steps", "final_model_steps")}
+        final = {k: saved.get("algo", {}).get(k, 0)
+                 for k in ("final_metric_steps", "final_value_steps", "final_uvpn_steps", "final_model_steps")}
         if any(final.values()) and was is not None and done >= was and self.cfg.iterations > done:
             fits = ", ".join(f"algo.{k}={v}" for k, v in final.items() if v)
             warnings.warn(f"resume: the run finished its {was} iterations with a closing fit ({fits}); going on to "

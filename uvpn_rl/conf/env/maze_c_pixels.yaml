@@ -22,6 +22,11 @@ algo:
   #                      holds, seed 0) value_pearson_r 0.846 against 0.750 with failure_coef 0, success_planner 1.00
   #                      (0.90), wall-crossing metric edges 0.19 % (0.64 %); C-maze r 0.976 (0.974), planner 1.00
   #                      (0.98) (README, pixels)
+  final_metric_steps: 300  # a closing fit of the local metric before the final rebuild (no collection follows) ...
+  final_value_steps: 400  # ... and of V on that graph: the S-maze's (a layout no file holds) seed-0 graph had kept 2
+  #                         mid-wall metric edges (graph path r 0.896); redoing that run's last iteration from its
+  #                         iteration-9 checkpoint, none (path r 0.995), value_pearson_r 0.935 against 0.846,
+  #                         success_planner 0.96 (1.00); C-maze r 0.978 (0.976), planner 1.00 (1.00) (README, pixels)
   model_steps: 300  # a one-step model in the local metric's embedding (below) ...
   model_space: metric
 planner:

@@ -10,6 +10,8 @@ graph:
 algo:
   failure_coef: 0.3  # see maze_c_pixels (not measured on four rooms)
   failure_margin: 1.3  # see maze_c_pixels (not measured on four rooms)
+  final_metric_steps: 300  # see maze_c_pixels (not measured on four rooms)
+  final_value_steps: 400  # see maze_c_pixels (not measured on four rooms)
   model_steps: 300  # see maze_c_pixels (not measured on four rooms)
   model_space: metric
 planner:

@@ -26,7 +26,8 @@ algo:
   final_value_steps: 400  # ... and of V on that graph: the S-maze's (a layout no file holds) seed-0 graph had kept 2
   #                         mid-wall metric edges (graph path r 0.896); redoing that run's last iteration from its
   #                         iteration-9 checkpoint, none (path r 0.995), value_pearson_r 0.935 against 0.846,
-  #                         success_planner 0.96 (1.00); C-maze r 0.978 (0.976), planner 1.00 (1.00) (README, pixels)
+  #                         success_planner 0.96 (1.00); C-maze r 0.978 (0.976), planner 1.00 (1.00); S-maze seed 1
+  #                         r 0.975 (0.971), planner 0.90 (0.92): value gained, planner lost a little (README, pixels)
   model_steps: 300  # a one-step model in the local metric's embedding (below) ...
   model_space: metric
 planner:

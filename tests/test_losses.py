@@ -589,14 +589,14 @@ def test_uvpn_near_goals_come_from_the_nearest_rows_and_rest_dims_are_zeroed(gw)
     s = CellIndex(gw)(td["observation"])[:, 0].long()
     loss = UVPNLoss(AdvantageHead(gw.obs_dim, 4, feature_dim=8, hidden=(8,)), OracleValue(gw), relabel_goals=True,
                     near_goal_fraction=1.0, near_goal_k=3)
-    _, _, _, goal = loss._inputs(td)
+    _, _, _, goal, _ = loss._inputs(td)
     d = gw.dist_t[s][:, s].float()
     d.fill_diagonal_(float("inf"))
     third = d.sort(-1).values[:, 2]
     goal_cell = CellIndex(gw)(goal)[:, 0].long()
     assert (gw.dist_t[s, goal_cell].float() <= third).all()
     far = UVPNLoss(AdvantageHead(gw.obs_dim, 4, feature_dim=8, hidden=(8,)), OracleValue(gw), relabel_goals=True)
-    _, _, _, goal_uniform = far._inputs(td)
+    _, _, _, goal_uniform, _ = far._inputs(td)
     mean_near = gw.dist_t[s, goal_cell].float().mean()
     mean_uniform = gw.dist_t[s, CellIndex(gw)(goal_uniform)[:, 0].long()].float().mean()
     assert mean_near < 0.3 * mean_uniform
@@ -604,7 +604,7 @@ def test_uvpn_near_goals_come_from_the_nearest_rows_and_rest_dims_are_zeroed(gw)
                     relabel_goals=True, near_goal_fraction=0.5, goal_rest_dims=(2, 3))
     td4 = TensorDict({"observation": torch.randn(64, 4), "action": torch.randint(4, (64,)),
                       "next": {"observation": torch.randn(64, 4)}}, [64])
-    _, _, _, goal4 = rest._inputs(td4)
+    _, _, _, goal4, _ = rest._inputs(td4)
     assert (goal4[:, 2:] == 0).all() and (goal4[:, :2] != 0).all()
     assert set(map(tuple, goal4[:, :2].tolist())) <= set(map(tuple, td4["observation"][:, :2].tolist()))
     out = rest(td4)
@@ -629,7 +629,7 @@ def test_uvpn_goals_of_stacked_frames_are_taken_at_rest():
     enc = lambda: ConvEncoder(8, in_channels=6, image_size=16)  # noqa: E731
     loss = UVPNLoss(AdvantageHead(enc(), 4, feature_dim=8), DistanceValue(enc()), relabel_goals=True,
                     goal_rest_frames=2)
-    o, _, _, goal = loss._inputs(td)
+    o, _, _, goal, _ = loss._inputs(td)
     assert torch.equal(o, obs) and torch.equal(goal[:, :3], goal[:, 3:])
     latest = {bytes(x.numpy()) for x in obs[:, 3:]}
     assert all(bytes(x.numpy()) in latest for x in goal[:, :3])
@@ -639,6 +639,65 @@ def test_uvpn_goals_of_stacked_frames_are_taken_at_rest():
                  goal_rest_frames=4)._inputs(td)
     with pytest.raises(ValueError, match="goal_rest_frames must be >= 1"):
         UVPNLoss(AdvantageHead(enc(), 4, feature_dim=8), DistanceValue(enc()), goal_rest_frames=0)
+
+
+def _grads(module):
+    return {k: None if p.grad is None else p.grad.clone() for k, p in module.named_parameters()}
+
+
+@pytest.mark.parametrize("fusion", ["late", "early"])
+def test_shared_encodings_give_the_losses_and_gradients_of_encoding_every_pair(gw, fusion):
+    """UVPNLoss gathers relabelled goals' embeddings (V and the head) from the observations', and GREDLoss encodes
+    each path vertex once: the same losses and gradients as encoding every pair's frames apart."""
+    from uvpn_rl.objectives.losses import _other_rows
+
+    g = torch.Generator().manual_seed(9)
+    td = transitions(gw, 64, g)
+    head = AdvantageHead(gw.obs_dim, 4, feature_dim=8, hidden=(16,), fusion=fusion)
+    value = DistanceValue(MLPEncoder(gw.obs_dim, 4, hidden=(16,)))
+    shared = UVPNLoss(head, value, relabel_goals=True, awr_coef=1.0)
+    apart = UVPNLoss(head, value, relabel_goals=False, awr_coef=1.0)
+    torch.manual_seed(3)
+    out = shared(td)
+    sum(v for k, v in out.items() if k.startswith("loss_")).backward()
+    got = _grads(head)
+    head.zero_grad(set_to_none=True)
+    torch.manual_seed(3)
+    ref_td = td.clone().set("goal", td["observation"][_other_rows(64, None, "cpu")])  # the same draw
+    ref = apart(ref_td)
+    sum(v for k, v in ref.items() if k.startswith("loss_")).backward()
+    for k in ("loss_advantage", "loss_inverse", "loss_awr", "advantage_target_mean"):
+        torch.testing.assert_close(out[k], ref[k], msg=k)
+    for k, v in _grads(head).items():
+        torch.testing.assert_close(got[k], v, msg=k)
+    head.zero_grad(set_to_none=True)
+    for relabel in ("backward", "forward"):
+        pol = GoalPolicy(gw.obs_dim, 4, feature_dim=8, hidden=(16,), fusion=fusion)
+        inv = InverseModel(gw.obs_dim, 4, feature_dim=8, hidden=(16,), fusion=fusion)
+        loss = GREDLoss(pol, inv, relabel=relabel, goal_stride=2)
+        paths = path_batch(gw, 16, g)
+        out = loss(paths)
+        out["loss_gred"].backward()
+        path, mask = paths["path_observations"], paths["path_mask"]
+        lengths = mask.sum(1)
+        flat = path[mask]
+        s_o, s_g, t_o, t_n = (flat[i] for i in loss._pair_rows(mask, lengths))
+        with torch.no_grad():
+            log_t = torch.log_softmax(inv.scores(t_o, t_n), -1)
+        log_s = torch.log_softmax(pol.scores(s_o, s_g), -1)
+        ref_kl = (log_t.exp() * (log_t - log_s)).sum(-1).mean()
+        got = _grads(pol)
+        pol.zero_grad(set_to_none=True)
+        ref_kl.backward()
+        torch.testing.assert_close(out["loss_gred"], ref_kl)
+        for k, v in _grads(pol).items():
+            torch.testing.assert_close(got[k], v, msg=k)
+        b = torch.arange(len(lengths))
+        if relabel == "backward":  # the pairs themselves: every (o_t, o_g) of each path, in path-major order
+            want = torch.cat([path[i, : lengths[i] - 1] for i in b])
+            torch.testing.assert_close(s_o, want)
+            torch.testing.assert_close(s_g, torch.cat([path[i, lengths[i] - 1].expand(lengths[i] - 1, -1) for i in b]))
+            torch.testing.assert_close(t_n, torch.cat([path[i, 1: lengths[i]] for i in b]))
 
 
 # ------------------------------------------------------------------------------------------------ bad input

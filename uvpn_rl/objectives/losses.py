@@ -67,12 +67,7 @@ def relabel_goals(td: TensorDictBase, generator: torch.Generator | None = None, 
     if not 0.0 <= fraction <= 1.0:
         raise ValueError(f"fraction must be in [0, 1], got {fraction}")
     src = get_key(td, source_key, "relabel_goals")
-    n = td.batch_size[0]
-    if n < 2:
-        raise ValueError(f"relabel_goals needs at least 2 rows to draw goals from other states, got {n}")
-    offset = torch.randint(1, n, (n,), generator=generator, device=src.device)
-    j = (torch.arange(n, device=src.device) + offset) % n
-    goal = src[j]
+    goal = src[_other_rows(td.batch_size[0], generator, src.device)]
     out = td.copy()
     if fraction < 1.0:
         old = get_key(td, goal_key, "relabel_goals(fraction < 1)")
@@ -81,6 +76,14 @@ def relabel_goals(td: TensorDictBase, generator: torch.Generator | None = None, 
         goal = torch.where(keep.view(-1, *([1] * (goal.dim() - 1))), old, goal)
     out.set(goal_key, goal)
     return out
+
+
+def _other_rows(n: int, generator: torch.Generator | None, device) -> torch.Tensor:
+    """Row ``i``'s goal row: a uniformly drawn ``j != i`` of ``n`` (int64 ``[n]``; the draw of :func:`relabel_goals`)."""
+    if n < 2:
+        raise ValueError(f"relabel_goals needs at least 2 rows to draw goals from other states, got {n}")
+    offset = torch.randint(1, n, (n,), generator=generator, device=device)
+    return (torch.arange(n, device=device) + offset) % n
 
 
 def _rows(x: torch.Tensor, shape, reduction: str) -> torch.Tensor:
@@ -516,16 +519,24 @@ class UVPNLoss(_UVPNLossBase):
         return keys + ["advantage_target_mean", "advantage_mae", "inverse_accuracy", "geodesic_fraction"]
 
     def _inputs(self, tensordict: TensorDictBase):
+        """``(obs, action, next_obs, goal, goal_rows)``: with relabelling, ``goal == obs[goal_rows]`` (so the
+        goals' embeddings are gathered from the observations', not computed again), else ``goal_rows`` is None."""
         k = self.tensor_keys
+        rows = None
         if self.relabel:
-            tensordict = relabel_goals(tensordict.reshape(-1), goal_key=k.goal, source_key=k.observation)
-        obs = get_key(tensordict, k.observation, "UVPNLoss")
+            tensordict = tensordict.reshape(-1)
+            obs = get_key(tensordict, k.observation, "UVPNLoss")
+            rows = _other_rows(tensordict.batch_size[0], None, obs.device)  # relabel_goals' draw
+            goal = obs[rows]
+        else:
+            obs = get_key(tensordict, k.observation, "UVPNLoss")
+            goal = get_key(tensordict, k.goal, "UVPNLoss")
         nxt = get_key(tensordict, k.next_observation, "UVPNLoss")
-        goal = get_key(tensordict, k.goal, "UVPNLoss")
         check_same_shape(obs, nxt, str(k.observation), str(k.next_observation))
         check_same_shape(obs, goal, str(k.observation), str(k.goal))
         if self.near_goal_fraction > 0:  # only with relabel_goals (checked at construction)
-            goal = self._near_goals(obs, goal)
+            rows = self._near_goals(obs, rows)
+            goal = obs[rows]
         if self.goal_rest_frames > 1:
             if goal.dim() != 4 or goal.shape[1] % self.goal_rest_frames:
                 raise ValueError(f"goal_rest_frames={self.goal_rest_frames} needs image goals [N, "
@@ -534,15 +545,16 @@ class UVPNLoss(_UVPNLossBase):
             if goal.dim() != 2 or max(self.goal_rest_dims) >= goal.shape[-1]:
                 raise ValueError(f"goal_rest_dims {list(self.goal_rest_dims)} need flat goals with more dims, got "
                                  f"goals of shape {tuple(goal.shape)}")
-        goal = at_rest(goal, self.goal_rest_dims, self.goal_rest_frames)  # a copy when either is set
+        if self.goal_rest_dims or self.goal_rest_frames > 1:
+            goal, rows = at_rest(goal, self.goal_rest_dims, self.goal_rest_frames), None  # no longer rows of obs
         action = get_key(tensordict, k.action, "UVPNLoss")
         check_actions(action, self.num_actions, tensordict.batch_size, str(k.action))
-        return obs, action, nxt, goal
+        return obs, action, nxt, goal, rows
 
     @torch.no_grad()
-    def _near_goals(self, obs: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        """``goal`` with a ``near_goal_fraction`` share of rows replaced by one of the ``near_goal_k`` other rows
-        nearest to the row's observation in V (online parameters, no gradient)."""
+    def _near_goals(self, obs: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+        """The goal rows ``rows`` with a ``near_goal_fraction`` share replaced by one of the ``near_goal_k`` other
+        rows nearest to the row's observation in V (online parameters, no gradient)."""
         n = obs.shape[0]
         k = min(self.near_goal_k, n - 1)
         with self.value_network_params.to_module(self.value_network):
@@ -553,16 +565,23 @@ class UVPNLoss(_UVPNLossBase):
         nearest = dist.topk(k, dim=-1, largest=False).indices  # [n, k]
         pick = nearest.gather(-1, torch.randint(0, k, (n, 1), device=obs.device)).squeeze(-1)
         near = torch.rand(n, device=obs.device) < self.near_goal_fraction
-        return torch.where(near.view(-1, *([1] * (goal.dim() - 1))), obs[pick], goal)
+        return torch.where(near, pick, rows)
 
     @torch.no_grad()
-    def advantage_target(self, obs: torch.Tensor, next_obs: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        """``A*(a | o, g)`` ``[*B]`` for transitions ``o -> o'`` (V detached; target params if enabled)."""
+    def advantage_target(self, obs: torch.Tensor, next_obs: torch.Tensor, goal: torch.Tensor,
+                         goal_rows: torch.Tensor | None = None) -> torch.Tensor:
+        """``A*(a | o, g)`` ``[*B]`` for transitions ``o -> o'`` (V detached; target params if enabled).
+        ``goal_rows`` (int64 ``[N]``, 1-D batches): ``goal`` is ``obs[goal_rows]``, whose embeddings are then
+        gathered from the observations' instead of computed again (a third fewer frames through V)."""
         params = self.target_value_network_params if self.use_target_value_network else self.value_network_params
         with params.to_module(self.value_network):
-            phi = self.value_network.embed(torch.stack([obs, next_obs, goal]))
+            if goal_rows is None:
+                phi_o, phi_n, phi_g = self.value_network.embed(torch.stack([obs, next_obs, goal])).unbind(0)
+            else:
+                phi_o, phi_n = self.value_network.embed(torch.stack([obs, next_obs])).unbind(0)
+                phi_g = phi_o[goal_rows]
             d = self.value_network.distance_from_embeddings
-            v_og, v_on, v_ng = d(phi[0], phi[2]), d(phi[0], phi[1]), d(phi[1], phi[2])
+            v_og, v_on, v_ng = d(phi_o, phi_g), d(phi_o, phi_n), d(phi_n, phi_g)
         target = v_og - v_on.clamp_min(self.min_step_cost) - v_ng
         check_finite(target, "advantage target A*(a|o,g) (value network output)")
         if self.advantage_clip is not None:
@@ -572,13 +591,17 @@ class UVPNLoss(_UVPNLossBase):
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         bs, r = tensordict.batch_size, self.reduction
-        obs, action, nxt, goal = self._inputs(tensordict)
-        target = self.advantage_target(obs, nxt, goal)
+        obs, action, nxt, goal, rows = self._inputs(tensordict)
+        target = self.advantage_target(obs, nxt, goal, rows)
         with self.advantage_network_params.to_module(self.advantage_network):
             head = self.advantage_network
-            z = head.encode(torch.stack([obs, goal, nxt]))
-            adv_goal = head.scores_from_features(z[0], z[1])  # A(. | o, g)   [*B, A]
-            adv_next = head.scores_from_features(z[0], z[2])  # A(. | o, o')  [*B, A]
+            if rows is None:
+                z_o, z_g, z_n = head.encode(torch.stack([obs, goal, nxt])).unbind(0)
+            else:  # relabelled goals are rows of obs: their features are gathered (gradients add up the same)
+                z_o, z_n = head.encode(torch.stack([obs, nxt])).unbind(0)
+                z_g = z_o[rows]
+            adv_goal = head.scores_from_features(z_o, z_g)  # A(. | o, g)   [*B, A]
+            adv_next = head.scores_from_features(z_o, z_n)  # A(. | o, o')  [*B, A]
         a = action.unsqueeze(-1)
         adv_taken = adv_goal.gather(-1, a).squeeze(-1)
         check_batch(adv_taken, target.shape, "A(a|o,g)", "the advantage target")
@@ -811,29 +834,34 @@ class GREDLoss(_UVPNLossBase):
             raise ValueError(f"{k.path_mask} must be True on a prefix of each path (then False)")
         return path, mask, lengths
 
-    def _pairs(self, path, mask, lengths):
-        """(student_obs, student_goal, teacher_obs, teacher_next) for the chosen relabelling scheme."""
+    def _pair_rows(self, mask, lengths):
+        """``(student_obs, student_goal, teacher_obs, teacher_next)`` of the chosen relabelling scheme as rows of
+        the valid vertices ``path[mask]`` (so each vertex is encoded once however many pairs it is in)."""
         B, L = mask.shape
+        flat = (mask.flatten().cumsum(0) - 1).view(B, L)  # path[b, t]'s row in path[mask] (valid positions)
         rows = torch.arange(B, device=mask.device)
-        goal = path[rows, lengths - 1]  # [B, *obs]
+        goal = flat[rows, lengths - 1]  # [B]
         if self.relabel == "forward":
             j = torch.arange(1, L, device=mask.device)
             sel = mask[:, 1:] & ((j % self.goal_stride == 0).unsqueeze(0) | (j.unsqueeze(0) == (lengths - 1).unsqueeze(1)))
             b, jj = sel.nonzero(as_tuple=True)
             jj = jj + 1
-            return path[b, 0], path[b, jj], path[b, 0], path[b, 1]
+            return flat[b, 0], flat[b, jj], flat[b, 0], flat[b, 1]
         sel = mask[:, 1:]  # t = 0 .. n-2
         b, t = sel.nonzero(as_tuple=True)
-        return path[b, t], goal[b], path[b, t], path[b, t + 1]
+        return flat[b, t], goal[b], flat[b, t], flat[b, t + 1]
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         path, mask, lengths = self._paths(tensordict)
-        s_obs, s_goal, t_obs, t_next = self._pairs(path, mask, lengths)
+        s_obs, s_goal, t_obs, t_next = self._pair_rows(mask, lengths)
+        vertices = path[mask]  # [V, *obs]: each path vertex once, encoded once per network (Siamese heads)
         with torch.no_grad(), self.inverse_model_params.to_module(self.inverse_model):
-            t_logits = self.inverse_model.scores(t_obs, t_next) / self.teacher_temperature
+            z = self.inverse_model.encode(vertices)
+            t_logits = self.inverse_model.scores_from_features(z[t_obs], z[t_next]) / self.teacher_temperature
         with self.goal_policy_params.to_module(self.goal_policy):
-            s_logits = self.goal_policy.scores(s_obs, s_goal)
+            z = self.goal_policy.encode(vertices)
+            s_logits = self.goal_policy.scores_from_features(z[s_obs], z[s_goal])
         log_t, log_s = torch.log_softmax(t_logits, -1), torch.log_softmax(s_logits, -1)
         if self.kl_direction == "forward":
             kl = (log_t.exp() * (log_t - log_s)).sum(-1)

@@ -2,6 +2,8 @@ import atexit
 import os
 import sys
 
+import pytest
+
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 # Interpreter teardown, after the last test. At stop 32 CI printed "277 passed", then the interpreter died with
@@ -18,8 +20,38 @@ _EXIT_STATUS: list[int] = []
 
 
 def pytest_configure(config):
-    if not hasattr(config, "workerinput"):  # the controlling process only
-        atexit.register(_exit_with_pytest_status)
+    # every process that runs tests: the controlling one, and each pytest-xdist worker (`make test` runs two), whose
+    # interpreter holds the same native state once its tests are done
+    atexit.register(_exit_with_pytest_status)
+
+
+def pytest_collection_modifyitems(config, items):
+    # `make test` runs the suite on two pytest-xdist workers (`--dist loadgroup`), which take the tests in this order,
+    # one or two queued ahead. The `slow`-marked tests (over ~15 s each on 2 CPUs) go first, so the run does not end
+    # with one worker on a long test while the other has nothing left. The `ray`-marked tests each start a local
+    # Ray instance sized to the machine (2 CPUs here) and time out under load (stop 40: two hit the 300-s timeout
+    # beside a training run): as one xdist group they run one after the other on one worker, beside at most one
+    # other test.
+    for item in items:
+        if item.get_closest_marker("ray") is not None:
+            item.add_marker(pytest.mark.xdist_group("ray"))
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)  # stable: else in collection order
+
+
+@pytest.fixture(autouse=True)
+def _same_start():
+    # Each test starts on one torch thread with the global random generators (torch, numpy, random) seeded, whichever
+    # worker runs it and whatever ran there before (xdist's order changes from run to run; a test may set more
+    # threads, e.g. a trainer's `threads`): its numbers do not depend on the order, and two workers fill two cores.
+    import random
+
+    import numpy as np
+    import torch
+
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    np.random.seed(0)
+    random.seed(0)
 
 
 def pytest_sessionfinish(session, exitstatus):

@@ -208,6 +208,7 @@ def test_multi_sync_dmc_point_mass_with_weight_sync():
 
 
 @pytest.mark.ray
+@pytest.mark.slow
 def test_ray_collector_two_local_workers():
     ray = pytest.importorskip("ray", reason="ray is not installed (optional extra uvpn_rl[distributed])")
     if ray.is_initialized():

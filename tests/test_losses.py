@@ -166,6 +166,7 @@ def test_advantage_argmax_with_true_distance(gw):
     assert figures[1.0] >= 0.95
 
 
+@pytest.mark.slow
 def test_uvpn_loss_recovers_optimal_actions_from_data(gw):
     g = torch.Generator().manual_seed(0)
     head = AdvantageHead(gw.obs_dim, 4, feature_dim=64, hidden=(256, 256))

@@ -125,6 +125,7 @@ def test_keypoint_encoder_shapes_and_bad_values():
     assert resolve_pair_fusion("auto", (4,), encoder="auto") == "late"
 
 
+@pytest.mark.slow
 def test_keypoint_encoder_locates_the_point_mass_where_the_conv_net_cannot():
     """The point of the encoder: dm-control's point mass is a 2x2-pixel dot in a 64x64 frame (the 3 cm success
     radius is 3 pixels). Regressed from 600 rendered frames (400 steps at batch 64, 100 frames held out), its place
@@ -250,6 +251,7 @@ def _maze_pixel_moves(n: int, seed: int):
     return [torch.cat(z) for z in zip(*out)]
 
 
+@pytest.mark.slow
 def test_early_fusion_inverse_model_learns_pixel_moves_that_the_siamese_one_does_not():
     """Learning quality: on maze frames (a move shifts the robot by about 6 pixels of 64), an inverse model over
     the stacked pair generalises to held-out moves within 1,000 small steps; the Siamese conv model has not left

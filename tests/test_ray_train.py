@@ -8,6 +8,7 @@ from tests.cli import TINY, train
 
 
 @pytest.mark.ray
+@pytest.mark.slow
 def test_uvpn_train_with_the_ray_collector(tmp_path):
     pytest.importorskip("ray", reason="ray is not installed (optional extra uvpn_rl[distributed])")
     over = [o for o in TINY if not o.startswith("collector")]

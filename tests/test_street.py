@@ -185,6 +185,7 @@ def test_a_shortcut_between_far_views_is_pruned_once_abandoned(tmp_path):
     assert outcome[False][3] and not outcome[False][2]  # without it the shortcut is never charged
 
 
+@pytest.mark.slow
 def test_the_loop_learns_a_small_city(tmp_path):
     from uvpn_rl.trainers import UVPNTrainer
 

@@ -33,6 +33,7 @@ def stress():
 
 
 @pytest.mark.filterwarnings("ignore:last_cursor is None")
+@pytest.mark.slow
 def test_stress_10k_operations(stress):
     out = stress.run(10_000, seed=0, capacity=200, dim=8, r_max=0.7)
     assert out["ops"] == 10_000

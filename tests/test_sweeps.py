@@ -13,6 +13,7 @@ def _jobs(sweep_dir):
     return sorted(p for p in sweep_dir.iterdir() if (p / "summary.json").exists())
 
 
+@pytest.mark.slow
 def test_joblib_launcher_runs_a_seed_sweep(tmp_path):
     pytest.importorskip("hydra_plugins.hydra_joblib_launcher", reason="pip install 'uvpn_rl[launchers]'")
     out = train(["-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", f"hydra.sweep.dir={tmp_path}",
@@ -24,6 +25,7 @@ def test_joblib_launcher_runs_a_seed_sweep(tmp_path):
     assert all(json.loads((j / "summary.json").read_text())["env_frames"] == 200 for j in jobs)
 
 
+@pytest.mark.slow
 def test_optuna_sweeper_maximises_the_returned_objective(tmp_path):
     pytest.importorskip("hydra_plugins.hydra_optuna_sweeper", reason="pip install 'uvpn_rl[optuna]'")
     train(["-m", "hydra/sweeper=optuna", "hydra.sweeper.direction=maximize", "hydra.sweeper.n_trials=2",

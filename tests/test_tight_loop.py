@@ -20,6 +20,7 @@ def small(run_dir, loop: bool, seed: int):
             "eval": {"num_pairs": 20, "value_pairs": 300, "max_steps": 60, "priorities": ["dijkstra", "uvpn_star"]}}
 
 
+@pytest.mark.slow
 def test_loop_removes_edges_through_a_one_move_wall(tmp_path, seed=0):
     # Seed 1 passed at stop 25 and fails at stop 26, at the same commit, on a freshly installed venv. Measured at
     # stop 26 (with the loop / without: last wall-crossing share, value r):

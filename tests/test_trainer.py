@@ -137,6 +137,7 @@ def _same_summary(a: dict, b: dict) -> dict:
     return {k: (a.get(k), b.get(k)) for k in set(a) | set(b) if k != "wall_time_s" and not same(a.get(k), b.get(k))}
 
 
+@pytest.mark.slow
 def test_sigkill_at_a_random_point_resumes_exactly(tmp_path):
     """SIGKILL at a seeded random moment (mid-iteration or mid-save), resume: the same summary.json as the
     uninterrupted run on every figure but the timings."""
@@ -360,6 +361,7 @@ def test_hydra_composition_rejects_bad_keys_types_and_options():
             _compose(bad)
 
 
+@pytest.mark.slow
 def test_hydra_multirun_one_dir_per_job(tmp_path):
     over = ["-m", f"hydra.sweep.dir={tmp_path}", "algo.lr=1e-4,3e-4", "iterations=1", "collector=single",
             "collector.frames_per_batch=200", "env.num_envs=4", "graph.capacity=150", "algo.metric_steps=5",
@@ -434,6 +436,7 @@ def test_smoke_maze_pixels_defaults_memmap_replay_by_reference(tmp_path):
     assert "value_pearson_r" in summary and "expanded_per_step_uvpn_star" in summary
 
 
+@pytest.mark.slow
 def test_memmap_replay_resumes_exactly_from_a_checkpoint_older_than_its_files(tmp_path):
     """The newest checkpoint corrupt (skipped, with a warning): the run resumes from the one before, whose replay
     length is shorter than the memory-mapped files' (their metadata is the newest save's). The replay counts only the
@@ -492,7 +495,7 @@ def test_uvpn_paper_option_holds_the_paper_settings():
     assert all(getattr(a, k) == getattr(default, k) for k in ("metric_steps", "value_steps", "hidden"))
 
 
-@pytest.mark.parametrize("kind", ["single", "multi_sync"])
+@pytest.mark.parametrize("kind", ["single", pytest.param("multi_sync", marks=pytest.mark.slow)])
 def test_planner_driven_collection_reports_back(tmp_path, kind):
     # every episode follows plans on the workers' snapshot of the graph; their failures come back by vertex id
     trainer = UVPNTrainer(tiny(tmp_path, iterations=3, collector={"kind": kind}, threads=2,
@@ -516,6 +519,7 @@ def test_planner_driven_collection_reports_back(tmp_path, kind):
 
 
 @pytest.mark.parametrize("kind", ["multi_sync", pytest.param("ray", marks=pytest.mark.ray)])
+@pytest.mark.slow
 def test_dead_collector_worker_fails_loudly_and_keeps_the_checkpoint(tmp_path, kind):
     """A worker killed from outside mid-run: an error naming it within 60 s, no hang, the checkpoint intact."""
     from uvpn_rl.collectors import CollectorWorkerError

@@ -120,6 +120,7 @@ def test_score_calibration():
     assert crumpled["slope"] < 0.5 and crumpled["underestimated"] > 0.8 and crumpled["spearman"] == pytest.approx(1)
 
 
+@pytest.mark.slow
 def test_quick_state_comparison(tmp_path):
     """All six methods on state observations, small budgets: UVPN follows the geodesic, the keys are all there."""
     cfg = config_from_args(obs_kinds=("state",), eval_pairs=400, local_pairs=100, hidden=64, grid=10,

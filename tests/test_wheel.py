@@ -12,9 +12,12 @@ import site
 import subprocess
 import sys
 
+import pytest
+
 from tests.cli import ROOT, TINY, run
 
 
+@pytest.mark.slow
 def test_wheel_installs_and_uvpn_train_runs_from_any_directory(tmp_path):
     src = tmp_path / "src"  # build from a copy: the build leaves build/ and *.egg-info behind
     shutil.copytree(ROOT / "uvpn_rl", src / "uvpn_rl", ignore=shutil.ignore_patterns("__pycache__"))

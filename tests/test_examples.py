@@ -2,9 +2,6 @@
 
 import importlib.util
 
-import pytest
-import torch
-
 from tests.cli import ROOT
 
 
@@ -13,13 +10,6 @@ def _main(name):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module.main
-
-
-@pytest.fixture(autouse=True)
-def _keep_threads():
-    n = torch.get_num_threads()  # the examples set one thread
-    yield
-    torch.set_num_threads(n)
 
 
 def test_graph_as_replay_buffer_storage():

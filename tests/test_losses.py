@@ -23,12 +23,6 @@ from uvpn_rl.objectives import (
 )
 
 
-@pytest.fixture(autouse=True)
-def _seed():
-    torch.manual_seed(0)
-    torch.set_num_threads(1)
-
-
 @pytest.fixture(scope="module")
 def gw():
     return GridWorld()  # 9x9, wall in column 4 over rows 0-6: 74 free cells, path lengths up to 22

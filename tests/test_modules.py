@@ -25,12 +25,6 @@ from uvpn_rl.modules import (
 )
 
 
-@pytest.fixture(autouse=True)
-def _seed():
-    torch.manual_seed(0)
-    torch.set_num_threads(1)
-
-
 def test_mlp_encoder_leading_dims_and_bad_shape():
     enc = MLPEncoder(5, 3, hidden=(8,))
     assert enc(torch.randn(2, 7, 5)).shape == (2, 7, 3)

@@ -18,12 +18,6 @@ from uvpn_rl.modules import VAE, DistanceValue, LocalMetric, MLPEncoder, Reachab
 from uvpn_rl.objectives import NCELoss, Plan2VecLoss, SPTMReachabilityLoss, VAELoss, ValueDistillationLoss
 
 
-@pytest.fixture(autouse=True)
-def _seed():
-    torch.manual_seed(0)
-    torch.set_num_threads(1)
-
-
 @pytest.fixture(scope="module")
 def data():
     return collect_transitions(config_from_args(num_pairs=128), seed=0)

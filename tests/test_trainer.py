@@ -137,12 +137,21 @@ def _same_summary(a: dict, b: dict) -> dict:
     return {k: (a.get(k), b.get(k)) for k in set(a) | set(b) if k != "wall_time_s" and not same(a.get(k), b.get(k))}
 
 
+def _newest_checkpoint(manifest: Path) -> int:
+    """The newest iteration a checkpoint manifest lists (0: none yet; the manifest is replaced atomically)."""
+    try:
+        return max((e["iteration"] for e in json.loads(manifest.read_text())["checkpoints"]), default=0)
+    except (FileNotFoundError, ValueError, KeyError):
+        return 0
+
+
 @pytest.mark.slow
 def test_sigkill_at_a_random_point_resumes_exactly(tmp_path):
     """SIGKILL at a seeded random moment (mid-iteration or mid-save), resume: the same summary.json as the
     uninterrupted run on every figure but the timings."""
     cfg = tiny(tmp_path / "killed", iterations=4)
     cfg["algo"]["value_steps"] = 150  # slow enough to be killed mid-iteration
+    cfg["algo"]["final_value_steps"] = 600  # the last iteration far longer than the others (below)
     cfg["eval"]["priorities"] = ["uvpn_star", "dijkstra"]
     script = ("import json, sys\nfrom uvpn_rl.trainers import UVPNTrainer\n"
               "if __name__ == '__main__':\n    UVPNTrainer(json.loads(sys.argv[1])).train()\n")
@@ -150,14 +159,26 @@ def test_sigkill_at_a_random_point_resumes_exactly(tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", script, json.dumps(cfg)], env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     manifest = tmp_path / "killed" / "checkpoints" / "manifest.json"
+    # the kill point in units of this machine's iteration (a fixed 0-2 s sleep let a fast machine finish the whole
+    # run first): a seeded random share of the time between the checkpoints of iterations 1 and 2, after the second.
+    # Iterations 3 and 4 (with its closing fit) take longer than that together, even when iteration 2's time held a
+    # first compile (a fresh clone's cold numba cache), so the kill lands in iteration 3 or 4, or in a save
+    saved_at = {}
     deadline = time.time() + 240
-    while time.time() < deadline and not manifest.exists():
-        time.sleep(0.05)
-    time.sleep(np.random.default_rng(13).uniform(0.0, 2.0))  # a seeded random point of the next iterations
+    while time.time() < deadline and 2 not in saved_at and proc.poll() is None:
+        it = _newest_checkpoint(manifest)
+        if it >= 1:
+            saved_at.setdefault(1, time.perf_counter())
+        if it >= 2:
+            saved_at[2] = time.perf_counter()
+        time.sleep(0.01)
+    assert 2 in saved_at and 1 in saved_at, f"the run did not checkpoint iterations 1 and 2 in time: {saved_at}"
+    iteration_s = saved_at[2] - saved_at[1]
+    time.sleep(np.random.default_rng(13).uniform(0.0, 1.0) * iteration_s)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     done = load_checkpoint(tmp_path / "killed")["counters"]["iteration"]
-    assert 1 <= done < 4, done  # killed before the end
+    assert 2 <= done < 4, (done, iteration_s)  # killed before the end
     resumed = UVPNTrainer({**cfg, "resume": True})
     assert resumed.counters.iteration == done
     summary = resumed.train()

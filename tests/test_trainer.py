@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from uvpn_rl.trainers import UVPNTrainer, load_config
-from uvpn_rl.trainers.checkpoint import load as load_checkpoint
+from uvpn_rl.trainers.checkpoint import CHECKPOINT_DIR, _read_manifest, load as load_checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
 PRIOS = ["bfs", "dijkstra", "greedy", "astar", "uvpn", "uvpn_star"]
@@ -137,12 +137,9 @@ def _same_summary(a: dict, b: dict) -> dict:
     return {k: (a.get(k), b.get(k)) for k in set(a) | set(b) if k != "wall_time_s" and not same(a.get(k), b.get(k))}
 
 
-def _newest_checkpoint(manifest: Path) -> int:
-    """The newest iteration a checkpoint manifest lists (0: none yet; the manifest is replaced atomically)."""
-    try:
-        return max((e["iteration"] for e in json.loads(manifest.read_text())["checkpoints"]), default=0)
-    except (FileNotFoundError, ValueError, KeyError):
-        return 0
+def _newest_checkpoint(run_dir: Path) -> int:
+    """The newest iteration the run's checkpoint manifest lists (0: none yet)."""
+    return max((e["iteration"] for e in _read_manifest(run_dir / CHECKPOINT_DIR) or []), default=0)
 
 
 @pytest.mark.slow
@@ -158,7 +155,6 @@ def test_sigkill_at_a_random_point_resumes_exactly(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen([sys.executable, "-c", script, json.dumps(cfg)], env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
-    manifest = tmp_path / "killed" / "checkpoints" / "manifest.json"
     # the kill point in units of this machine's iteration (a fixed 0-2 s sleep let a fast machine finish the whole
     # run first): a seeded random share of the time between the checkpoints of iterations 1 and 2, after the second.
     # Iterations 3 and 4 (with its closing fit) take longer than that together, even when iteration 2's time held a
@@ -166,7 +162,7 @@ def test_sigkill_at_a_random_point_resumes_exactly(tmp_path):
     saved_at = {}
     deadline = time.time() + 240
     while time.time() < deadline and 2 not in saved_at and proc.poll() is None:
-        it = _newest_checkpoint(manifest)
+        it = _newest_checkpoint(tmp_path / "killed")
         if it >= 1:
             saved_at.setdefault(1, time.perf_counter())
         if it >= 2:

@@ -32,9 +32,11 @@ algo:
   metric_steps: 1000  # a local metric over rich views (no coordinates) needs more fitting than the maze's x, y
   metric_margin: 3.0  # random pairs pushed beyond 3 moves, not 2: far-apart views that look alike stayed at
                       # 1.1-1.5 moves with 2, under r_max, and became wormholes that the value learned
-  latent_dim: 8       # V = ||phi(o) - phi(g)||_1 in 8-D: shortest paths along a street grid are L1-like, and no
+  latent_dim: 32      # V = ||phi(o) - phi(g)||_1 in 32-D: shortest paths along a street grid are L1-like, and no
   latent_p: 1.0       # low-dimensional L2 embedding fits them (6,400 steps fit offline to one run's graph: mean error
-                      # 4.2 moves with 3-D L2, 4.2 with 16-D L2, 3.3 with 8-D L1)
+                      # 4.2 moves with 3-D L2, 4.2 with 16-D L2, 3.3 with 8-D L1); 32-D L1 fits closer than 8-D (a
+                      # fresh V fit to a final graph, 25,600 steps: mean error 0.58 / 0.68 moves) at ~5 % more value
+                      # time (Helsinki: r 0.76 -> 0.87; Manhattan corners, UVPN* on 3 seeds: 1.57 -> 1.49 per step)
   final_value_steps: 19200  # a closing fit of V on the final graph (no collection follows it): between opposite
                             # corners D + V is nearly flat and V's small errors decide what UVPN* expands (Manhattan
                             # seed 0: 1.83 -> 1.52 expanded per step, 2,400 -> 19,200 closing steps)

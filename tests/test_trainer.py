@@ -350,6 +350,23 @@ def test_every_group_option_composes_and_validates(group, option):
         assert cfg.graph.persistent_pruning != off and (cfg.algo.planner_collect_fraction == 0) == off
 
 
+def test_street_cities_share_every_street_option():
+    # env=street_helsinki copied Manhattan's options, so a change to one city's (algo.latent_dim) could miss the
+    # other: it now inherits them, and differs only in the map, the graph capacity its larger sub-area needs and the
+    # closing fit's learning-rate schedule (measured on its own)
+    def flat(d, prefix=""):
+        out = {}
+        for k, v in d.items():
+            out.update(flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v})
+        return out
+
+    for state, other in (("street_manhattan", "street_helsinki"),
+                         ("street_manhattan_pixels", "street_helsinki_pixels")):
+        a, b = flat(_compose([f"env={state}"])), flat(_compose([f"env={other}"]))
+        assert {k for k in a.keys() | b.keys() if a.get(k) != b.get(k)} == {"env.city", "env.max_views",
+                                                                          "graph.capacity", "algo.final_lr_decay"}
+
+
 def test_registries_define_the_groups():
     from uvpn_rl.collectors import CollectorKind
     from uvpn_rl.graph import Priority

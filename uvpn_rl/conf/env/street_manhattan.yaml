@@ -36,7 +36,8 @@ algo:
   latent_p: 1.0       # low-dimensional L2 embedding fits them (6,400 steps fit offline to one run's graph: mean error
                       # 4.2 moves with 3-D L2, 4.2 with 16-D L2, 3.3 with 8-D L1); 32-D L1 fits closer than 8-D (a
                       # fresh V fit to a final graph, 25,600 steps: mean error 0.58 / 0.68 moves) at ~5 % more value
-                      # time (Manhattan corners, UVPN* on 3 seeds: 1.57 -> 1.49 per step; Helsinki s0 r 0.76 -> 0.87)
+                      # time (Manhattan: r 0.996-0.997 on 4 seeds; the corners' UVPN* spread over seeds, 1.32-1.79,
+                      # hides any change in it: mean 1.57 with 8-D and with 32-D)
   final_value_steps: 19200  # a closing fit of V on the final graph (no collection follows it): between opposite
                             # corners D + V is nearly flat and V's small errors decide what UVPN* expands (Manhattan
                             # seed 0: 1.83 -> 1.52 expanded per step, 2,400 -> 19,200 closing steps)

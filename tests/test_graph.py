@@ -679,6 +679,25 @@ def test_edge_usable_matches_the_arrays():
         g.edge_usable([0, 1], [1])
 
 
+def test_edge_action_reads_the_walked_action():
+    g = small_graph(fail_threshold=1, trajectory_edges=False)  # metric edges along the path 0 - 1 - 2 - 3
+    g.add_edges([0, 1], [1, 2], [1.0, 1.0], action=[4, 6], kind="trajectory")  # walked 0 -> 1 (4), 1 -> 2 (6)
+    g.add_edges([2], [3], [1.0], kind="trajectory")  # proposed, never walked: no action
+    u, v = np.array([0, 1, 2, 1, 0]), np.array([1, 2, 3, 0, 2])
+    assert g.edge_action(u, v).tolist() == [4, 6, -1, -1, -1]  # 1 -> 0 and 2 -> 3: metric / unwalked
+    g.mark_visited([1], [2], mask_id=1)
+    assert g.edge_action(u, v, mask_id=1).tolist() == [4, -1, -1, -1, -1]
+    assert g.edge_action(torch.from_numpy(u), torch.from_numpy(v), mask_id=0).tolist() == [4, 6, -1, -1, -1]
+    g.prune([0], [1], soft=True)  # disabled: its action is no longer offered
+    assert g.edge_action(u, v).tolist() == [-1, 6, -1, -1, -1]
+    with pytest.raises(IndexError, match="6"):
+        g.edge_action([0], [6])
+    with pytest.raises(ValueError, match="mask_id 2"):
+        g.edge_action([0], [1], mask_id=2)
+    with pytest.raises(ValueError, match="same length"):
+        g.edge_action([0, 1], [1])
+
+
 def test_set_num_masks():
     g = small_graph()
     g.mark_visited([0], [1], mask_id=1)

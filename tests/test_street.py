@@ -185,6 +185,55 @@ def test_a_shortcut_between_far_views_is_pruned_once_abandoned(tmp_path):
     assert outcome[False][3] and not outcome[False][2]  # without it the shortcut is never charged
 
 
+def test_walked_moves_are_taken_with_their_recorded_action(tmp_path):
+    """Episodic control (``edge_actions``): a low level that errs on some moves (deterministically, as an argmax
+    does) makes the agent fail the same real street link at every attempt, and ``fail_threshold`` attempts later the
+    link is pruned for good; the graph's walked edges carry the action that walked them, and taking it costs no
+    failure."""
+    from uvpn_rl.planners import GraphPlanner, PlanFollowingPolicy
+
+    env = StreetEnv(_grid_graphml(tmp_path / "grid.graphml", n=2, block=50.0), max_steps=100)  # one block, a ring
+    smap, T = env.map, env.map.transitions(8)
+    pos = torch.as_tensor(smap.positions, dtype=torch.float32)
+    V = len(pos)
+
+    class Embed(torch.nn.Module):
+        def embed(self, obs):
+            return obs / 10.0
+
+    class Wrong(TensorDictModuleBase):  # the move toward the target, but a blocked one at every second view
+        in_keys, out_keys = ["observation", "waypoint"], ["scores"]
+
+        def forward(self, td):
+            v = torch.as_tensor(smap.nearest(td["observation"].numpy())[0])
+            sc = -(pos[torch.as_tensor(T)[v]] - td["waypoint"][:, None]).norm(dim=-1)
+            blocked = torch.as_tensor(T)[v] == v[:, None]
+            sc = torch.where(blocked & (v % 2 == 0)[:, None], torch.full_like(sc, 1e9), sc)
+            td.set("scores", sc)
+            return td
+
+    moves = [(v, a, int(T[v, a])) for v in range(V) for a in range(8) if T[v, a] != v]
+    start, goal = int(smap.nearest(np.array([[0.0, 0.0]]))[0][0]), int(smap.nearest(np.array([[50.0, 50.0]]))[0][0])
+    outcome = {}
+    for known in (False, True):
+        g = EpisodicMemoryGraph(V, max_degree=8, trajectory_degree=8, r_max=0.0, trajectory_edges=False,
+                                fail_threshold=3)
+        g.set(torch.arange(V), TensorDict(observation=pos, position=pos, embedding=pos / 10.0, batch_size=[V]))
+        g.add_edges([m[0] for m in moves], [m[2] for m in moves], [1.0], action=[m[1] for m in moves],
+                    kind="trajectory")
+        pol = PlanFollowingPolicy(GraphPlanner(g, Embed(), priority="dijkstra"), Wrong(), num_envs=1, fail_steps=2,
+                                  reach_radius=0.1, soft_prune=True, edge_actions=known)
+        td = env.reset(TensorDict(position=pos[[start]], goal_position=pos[[goal]], batch_size=[1]))
+        steps = 0
+        while not bool(td["success"]) and steps < 60:
+            step = pol(TensorDict(observation=td["position"], goal=td["goal_position"], batch_size=[1]))
+            td = env.step(td.set("action", step["action"]))["next"]
+            steps += 1
+        outcome[known] = (bool(td["success"]), steps, pol.total_pruned)
+    assert outcome[True] == (True, 10, 0)  # 100 m of streets, 10 moves, nothing charged
+    assert not outcome[False][0] and outcome[False][2] > 0  # the low level's mistakes cut the ring
+
+
 @pytest.mark.slow
 def test_the_loop_learns_a_small_city(tmp_path):
     from uvpn_rl.trainers import UVPNTrainer

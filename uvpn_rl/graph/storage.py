@@ -1233,6 +1233,10 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         indices are range-checked (``IndexError``), not checked for being live (a dead slot has no edge)."""
         u = _search._as_index(src, "src")
         v = _search._as_index(dst, "dst")
+        return self._usable_slots(u, v, mask_id).any(-1)
+
+    def _usable_slots(self, u: np.ndarray, v: np.ndarray, mask_id) -> np.ndarray:
+        """bool ``[E, slots]``: slot ``k`` of row ``u[e]`` holds a usable edge to ``v[e]`` (see :meth:`edge_usable`)."""
         if u.shape != v.shape:
             raise ValueError(f"src and dst must have the same length, got {u.shape[0]} and {v.shape[0]}")
         for name, x in (("src", u), ("dst", v)):
@@ -1248,7 +1252,18 @@ class EpisodicMemoryGraph(LazyTensorStorage):
             if not 0 <= mask_id < self.num_masks:
                 raise ValueError(f"mask_id {mask_id} out of range [0, {self.num_masks})")
             usable &= ~a["visited"][mask_id][u]
-        return usable.any(-1)
+        return usable
+
+    def edge_action(self, src, dst, mask_id: int | None = None) -> np.ndarray:
+        """int64 ``[E]`` per pair ``src[e] -> dst[e]``: the action recorded on a usable edge between them (the
+        action that walked it: a trajectory edge), or -1 where no usable edge carries one (metric edges, reverse
+        proposals not yet walked, pruned or, with ``mask_id``, visited edges). The graph's tabular transition
+        model, read per env step by plan following (episodic control); checked as :meth:`edge_usable`."""
+        u = _search._as_index(src, "src")
+        v = _search._as_index(dst, "dst")
+        usable = self._usable_slots(u, v, mask_id)
+        act = np.where(usable, self._arrays["act"][u], -1)
+        return act.max(-1) if act.shape[-1] else np.full(u.shape[0], -1, np.int64)
 
     # ----------------------------------------------------------------------------------------- visited masks
     def _mask_ids(self, mask_ids):

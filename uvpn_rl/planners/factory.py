@@ -48,6 +48,8 @@ class PlannerConfig:
     #   is otherwise never charged, since each move lands on a view and the waypoint clock restarts)
     cache_plans: bool = True  # reuse the cached plan while the agent follows it (repair instead of re-plan)
     mark_visited: bool = True  # mark traversed edges visited (mask reset with the goal)
+    edge_actions: bool = False  # a plan's first edge that was walked is taken with its recorded action, not the
+    #   low level's (episodic control; worlds of discrete moves, where one move lands on a vertex: streets)
     target_rest_dims: List[int] = field(default_factory=list)  # observation dims zeroed in the low-level target
     #   (dm-control state: the velocities; goals are given at rest, so the low level heads for the vertex's place)
     target_rest_frames: int = 1  # k > 1: a low-level target of k stacked frames (env.frame_stack) taken at rest,
@@ -86,6 +88,7 @@ def make_plan_following(cfg: Any, planner: GraphPlanner, low_level, *, num_envs:
     kwargs = dict(fail_steps=p.fail_steps, reach_radius=p.reach_radius, horizon=p.horizon, stall_steps=p.stall_steps,
                   prune=p.prune, prune_radius=p.prune_radius, evict_after=p.evict_after, soft_prune=p.soft_prune,
                   prune_abandoned=p.prune_abandoned, cache_plans=p.cache_plans, mark_visited=p.mark_visited,
+                  edge_actions=p.edge_actions,
                   target_rest_dims=tuple(p.target_rest_dims), target_rest_frames=p.target_rest_frames)
     unknown = sorted(set(overrides) - set(kwargs))
     if unknown:

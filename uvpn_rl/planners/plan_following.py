@@ -42,7 +42,12 @@ class PlanFollowingPolicy(TensorDictModuleBase):
     3. an edge reached in time is marked visited in the row's mask (so plans do not cycle) and, in soft mode,
        recorded as a success;
     4. the action comes from ``low_level(observation, target)`` (an inverse model or an advantage head: the
-       argmax of its scores); with no path, toward the goal itself. The target is the waypoint ``w`` (the next
+       argmax of its scores); with no path, toward the goal itself. With ``edge_actions`` (episodic control, for
+       worlds of discrete moves where one move lands on a vertex: street views), a plan whose first edge
+       ``u -> w`` was walked, i.e. carries the action that walked it (the graph's tabular transition model,
+       :meth:`~uvpn_rl.graph.EpisodicMemoryGraph.edge_action`), takes that action instead: the low level's
+       mistakes on known moves then cost no failure (a deterministic low level repeats its mistake at each
+       attempt, and ``fail_threshold`` attempts later a real street link is pruned for good). The target is the waypoint ``w`` (the next
        vertex) or, with ``horizon > 0``, the farthest vertex of the plan within that path length (local-metric
        units) from the agent's vertex: a target about one step away suits an inverse model trained on one-step
        transitions better than a vertex a fraction of a step away. Failure then means not reaching the target,
@@ -62,7 +67,7 @@ class PlanFollowingPolicy(TensorDictModuleBase):
                  fail_steps: int = 4, reach_radius: float = 0.5, horizon: float = 0.0, stall_steps: int = 0,
                  prune: bool = True, prune_radius: float = 0.0, evict_after: int = 0,
                  soft_prune: bool = False, prune_abandoned: bool = False, cache_plans: bool = True,
-                 mark_visited: bool = True,
+                 mark_visited: bool = True, edge_actions: bool = False,
                  target_rest_dims: tuple = (), target_rest_frames: int = 1, action_key: NestedKey = "action",
                  active_key: NestedKey | None = None) -> None:
         super().__init__()
@@ -78,6 +83,7 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         self.evict_after = int(evict_after)
         self.prune, self.soft_prune, self.prune_abandoned = bool(prune), bool(soft_prune), bool(prune_abandoned)
         self.cache_plans, self.mark_visited = bool(cache_plans), bool(mark_visited)
+        self.edge_actions = bool(edge_actions)
         self.target_rest_dims = tuple(int(d) for d in target_rest_dims)
         if int(target_rest_frames) < 1:
             raise ValueError(f"target_rest_frames must be >= 1, got {target_rest_frames!r}")
@@ -206,8 +212,26 @@ class PlanFollowingPolicy(TensorDictModuleBase):
                "plan_reused": torch.as_tensor(reused)}
         for k, v in out.items():
             tensordict.set(k, v)
-        tensordict.set(self.action_key, scores.argmax(-1))
+        action = scores.argmax(-1)
+        if self.edge_actions:
+            action = self._walked_actions(paths, action)
+        tensordict.set(self.action_key, action)
         return tensordict
+
+    def _walked_actions(self, paths, action: torch.Tensor) -> torch.Tensor:
+        """``action`` with each row whose plan's first edge carries its walked action set to that action."""
+        rows = [b for b, p in enumerate(paths) if p is not None and len(p) > 1 and self._active[b]]
+        if not rows:
+            return action
+        u = np.array([paths[b][0] for b in rows], np.int64)
+        w = np.array([paths[b][1] for b in rows], np.int64)
+        walked = self.planner.graph.edge_action(u, w)
+        known = walked >= 0
+        if known.any():
+            action = action.clone()
+            idx = torch.as_tensor(np.asarray(rows)[known])
+            action[idx] = torch.as_tensor(walked[known], dtype=action.dtype)
+        return action
 
     def _reset_rows_with_new_goal(self, goal: torch.Tensor) -> None:
         """Rows whose goal changed start over (visited mask, target edge, plan); vertex writes drop every plan."""

@@ -28,6 +28,9 @@ planner:
                     # real streets (37 of 38 stall prunes in an evaluation; planner 0.50 -> 0.92 without it)
   prune_abandoned: true  # one move lands on a view: an edge that the move missed and the next plan abandons has
                          # failed (a shortcut between look-alike views; otherwise never charged, the clock restarts)
+  edge_actions: true  # a walked move is taken with the action that walked it (episodic control): the inverse model
+                      # errs on 1.6 % of Helsinki's moves, always the same way, and its misses cut real links for
+                      # good (Helsinki seed 0's final checkpoint: planner 0.68 -> 0.92, 30 -> 11 edges pruned)
 algo:
   metric_steps: 1000  # a local metric over rich views (no coordinates) needs more fitting than the maze's x, y
   metric_margin: 3.0  # random pairs pushed beyond 3 moves, not 2: far-apart views that look alike stayed at

@@ -1261,9 +1261,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         model, read per env step by plan following (episodic control); checked as :meth:`edge_usable`."""
         u = _search._as_index(src, "src")
         v = _search._as_index(dst, "dst")
-        usable = self._usable_slots(u, v, mask_id)
-        act = np.where(usable, self._arrays["act"][u], -1)
-        return act.max(-1) if act.shape[-1] else np.full(u.shape[0], -1, np.int64)
+        return np.where(self._usable_slots(u, v, mask_id), self._arrays["act"][u], -1).max(-1)  # >= 1 slot a row
 
     # ----------------------------------------------------------------------------------------- visited masks
     def _mask_ids(self, mask_ids):

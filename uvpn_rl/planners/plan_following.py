@@ -47,12 +47,12 @@ class PlanFollowingPolicy(TensorDictModuleBase):
        ``u -> w`` was walked, i.e. carries the action that walked it (the graph's tabular transition model,
        :meth:`~uvpn_rl.graph.EpisodicMemoryGraph.edge_action`), takes that action instead: the low level's
        mistakes on known moves then cost no failure (a deterministic low level repeats its mistake at each
-       attempt, and ``fail_threshold`` attempts later a real street link is pruned for good). The target is the waypoint ``w`` (the next
-       vertex) or, with ``horizon > 0``, the farthest vertex of the plan within that path length (local-metric
-       units) from the agent's vertex: a target about one step away suits an inverse model trained on one-step
-       transitions better than a vertex a fraction of a step away. Failure then means not reaching the target,
-       and the edge pruned is still the plan's first edge ``u -> w``. With ``target_rest_dims`` those
-       observation dims of a vertex target are zeroed (dm-control state observations: the velocities, so that the
+       attempt, and ``fail_threshold`` attempts later a real street link is pruned for good). The target is the
+       waypoint ``w`` (the next vertex) or, with ``horizon > 0``, the farthest vertex of the plan within that path
+       length (local-metric units) from the agent's vertex: a target about one step away suits an inverse model
+       trained on one-step transitions better than a vertex a fraction of a step away. Failure then means not
+       reaching the target, and the edge pruned is still the plan's first edge ``u -> w``. With ``target_rest_dims``
+       those observation dims of a vertex target are zeroed (dm-control state observations: the velocities, so that the
        low level heads for the vertex's place at rest, as it does for a goal); with ``target_rest_frames`` k > 1
        a target of k stacked frames is taken at rest (every frame its latest, :func:`~uvpn_rl.modules.at_rest`).
 
@@ -220,7 +220,7 @@ class PlanFollowingPolicy(TensorDictModuleBase):
 
     def _walked_actions(self, paths, action: torch.Tensor) -> torch.Tensor:
         """``action`` with each row whose plan's first edge carries its walked action set to that action."""
-        rows = [b for b, p in enumerate(paths) if p is not None and len(p) > 1 and self._active[b]]
+        rows = [b for b, p in enumerate(paths) if p is not None and len(p) > 1]  # idle rows have no plan
         if not rows:
             return action
         u = np.array([paths[b][0] for b in rows], np.int64)

@@ -20,6 +20,7 @@ from uvpn_rl.trainers import UVPNTrainer, load_config
     ({"algo": {"final_uvpn_steps": -1}}, r"algo.final_uvpn_steps must be >= 0, got -1"),
     ({"algo": {"final_value_steps": -2}}, r"algo.final_value_steps must be >= 0, got -2"),
     ({"algo": {"final_metric_steps": -3}}, r"algo.final_metric_steps must be >= 0, got -3"),
+    ({"algo": {"final_lr": 0.0}}, r"algo.final_lr must be a finite number > 0 or null, got 0.0"),
     ({"algo": {"final_lr_decay": "linear"}},
      r"unknown TrainConfig.algo.final_lr_decay 'linear'; expected one of \['constant', 'cosine'\]"),
     ({"algo": {"pair_fusion": "mid"}}, r"unknown TrainConfig.algo.pair_fusion 'mid'; expected one of \['auto', 'late', 'early'\]"),

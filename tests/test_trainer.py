@@ -70,7 +70,7 @@ def test_smoke_dmc_point_mass(tmp_path):
     cfg = tiny(tmp_path, env={"kind": "dmc", "domain": "point_mass", "task": "easy", "max_steps": 100},
                graph={"capacity": 200}, eval={"num_pairs": 2, "max_steps": 20, "value_pairs": 50},
                algo={"final_uvpn_steps": 7, "final_value_steps": 5, "final_metric_steps": 3,
-                     "metric_objective": "contrastive", "final_lr_decay": "cosine"})
+                     "metric_objective": "contrastive", "final_lr_decay": "cosine", "final_lr": 1e-3})
     trainer = UVPNTrainer(cfg)
     lrs = {"value": [], "uvpn": [], "metric": []}  # the learning rate of every optimiser step
     for name, seen in lrs.items():
@@ -81,12 +81,13 @@ def test_smoke_dmc_point_mass(tmp_path):
     a = cfg["algo"]  # every loss's steps in each of the 2 iterations, and the closing fits' 7 + 5 + 3 in the last only
     per_iteration = sum(a[k] for k in ("metric_steps", "value_steps", "uvpn_steps", "inverse_steps", "gred_steps"))
     assert summary["optim_steps"] == 2 * per_iteration + 7 + 5 + 3
-    # algo.final_lr_decay=cosine: the last iteration's fit of a loss with a closing fit runs from lr down to ~0
-    lr = trainer.cfg.algo.lr
+    # algo.final_lr_decay=cosine: the last iteration's fit of a loss with a closing fit runs from algo.final_lr
+    # down to ~0
+    lr, peak = trainer.cfg.algo.lr, 1e-3
     for name, extra in (("value", 5), ("uvpn", 7), ("metric", 3)):
         n = a[f"{name}_steps"] + extra
         assert len(lrs[name]) == a[f"{name}_steps"] + n and set(lrs[name][:-n]) == {lr}
-        assert lrs[name][-n:] == pytest.approx([lr * 0.5 * (1 + math.cos(math.pi * k / n)) for k in range(n)])
+        assert lrs[name][-n:] == pytest.approx([peak * 0.5 * (1 + math.cos(math.pi * k / n)) for k in range(n)])
         assert trainer.parts.losses[name].optimizer.param_groups[0]["lr"] == lr  # set back afterwards
     value_rows = (tmp_path / "uvpn" / "scalars" / "train" / "value" / "loss_value.csv").read_text().split()
     assert len(value_rows) == 2  # the closing value fit is part of the last iteration's value phase
@@ -352,8 +353,7 @@ def test_every_group_option_composes_and_validates(group, option):
 
 def test_street_cities_share_every_street_option():
     # env=street_helsinki copied Manhattan's options, so a change to one city's (algo.latent_dim) could miss the
-    # other: it now inherits them, and differs only in the map, the graph capacity its larger sub-area needs and the
-    # closing fit's learning-rate schedule (measured on its own)
+    # other: it now inherits them, and differs only in the map and the graph capacity its larger sub-area needs
     def flat(d, prefix=""):
         out = {}
         for k, v in d.items():
@@ -364,7 +364,7 @@ def test_street_cities_share_every_street_option():
                          ("street_manhattan_pixels", "street_helsinki_pixels")):
         a, b = flat(_compose([f"env={state}"])), flat(_compose([f"env={other}"]))
         assert {k for k in a.keys() | b.keys() if a.get(k) != b.get(k)} == {"env.city", "env.max_views",
-                                                                          "graph.capacity", "algo.final_lr_decay"}
+                                                                          "graph.capacity"}
 
 
 def test_registries_define_the_groups():

@@ -213,6 +213,8 @@ class AlgoConfig:
     final_lr_decay: LrDecay = LrDecay.constant  # constant | cosine: the learning rate of the last iteration's fit of a
     #   loss that has a closing fit (final_metric_steps / final_value_steps / final_uvpn_steps / ... > 0); cosine ends
     #   it near a minimum of the loss instead of where the last noisy step left it (it is algo.lr again afterwards)
+    final_lr: Optional[float] = None  # the learning rate that fit starts from (null: algo.lr; cosine lowers it to 0):
+    #   a closing fit may run faster than the loop's fits, which have to follow a growing graph for many iterations
     inverse_steps: int = 150  # stand-alone inverse model steps per iteration
     model_steps: int = 0  # latent-model steps per iteration (0: off; no model is built): a one-step model in V's
     #   or the local metric's embedding (model_space), z(o') ~ z(o) + delta(z(o))[a] (modules.LatentModel), whose
@@ -277,6 +279,8 @@ class AlgoConfig:
                   "final_uvpn_steps", "inverse_steps", "model_steps", "final_model_steps", "gred_steps"):
             check(getattr(self, k) >= 0, f"algo.{k} must be >= 0, got {getattr(self, k)}")
         check(self.lr > 0, f"algo.lr must be > 0, got {self.lr}")
+        check(self.final_lr is None or (math.isfinite(self.final_lr) and self.final_lr > 0),
+              f"algo.final_lr must be a finite number > 0 or null, got {self.final_lr}")
         check(self.beta > 0, f"algo.beta must be > 0, got {self.beta}")
         check(0.0 <= self.explore_epsilon <= 1.0, f"algo.explore_epsilon must be in [0, 1], got {self.explore_epsilon}")
         check(0.0 < self.target_tau <= 1.0, f"algo.target_tau must be in (0, 1], got {self.target_tau}")

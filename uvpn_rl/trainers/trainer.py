@@ -220,7 +220,8 @@ class UVPNTrainer:
             with t(phase):
                 for name in names:  # 3-5. (the last iteration: closing fits of the metric, V, the UVPN head, the model)
                     extra = closing.get(name, 0)
-                    metrics.update(self.fit(name, extra, a.final_lr_decay if extra else LrDecay.constant))
+                    metrics.update(self.fit(name, extra, a.final_lr_decay if extra else LrDecay.constant,
+                                            a.final_lr if extra else None))
                 if phase == "metric":
                     if self._calibrate_metric and p.memory.ready:
                         metrics["train/metric/scale"] = self.calibrate_metric()
@@ -254,10 +255,14 @@ class UVPNTrainer:
         nxt = torch.cat([r.get(key_n) for r in rows])
         return p.nets.metric.calibrate_(obs, nxt)
 
-    def fit(self, name: str, extra_steps: int = 0, decay: LrDecay | str = LrDecay.constant) -> dict:
+    def fit(self, name: str, extra_steps: int = 0, decay: LrDecay | str = LrDecay.constant,
+            lr: float | None = None) -> dict:
         """``steps`` (+ ``extra_steps``) optimiser steps of one loss entry; returns the mean of its outputs as
-        ``train/<name>/<key>``. ``decay="cosine"`` lowers the learning rate from its value to 0 along a half cosine
-        over these steps (and sets it back after them)."""
+        ``train/<name>/<key>``. ``lr`` (None: the optimiser's own) is the learning rate of these steps;
+        ``decay="cosine"`` lowers it to 0 along a half cosine over them. The optimiser's learning rate is set back
+        after them."""
+        if lr is not None and not (math.isfinite(lr) and lr > 0):
+            raise ValueError(f"fit: lr must be a finite number > 0 or None, got {lr}")
         entry = self.parts.losses.get(name)
         if entry is None:  # a loss this run does not have (the latent model without algo.model_steps)
             return {}
@@ -267,11 +272,14 @@ class UVPNTrainer:
         cosine = LrDecay.parse(decay, "decay") is LrDecay.cosine
         groups = entry.optimizer.param_groups
         lr0 = [gr["lr"] for gr in groups]
+        base = lr0 if lr is None else [float(lr)] * len(groups)
+        for gr, b in zip(groups, base):
+            gr["lr"] = b
         sums: dict[str, float] = {}
         for k in range(steps):
             if cosine:
-                for gr, lr in zip(groups, lr0):
-                    gr["lr"] = lr * 0.5 * (1.0 + math.cos(math.pi * k / steps))
+                for gr, b in zip(groups, base):
+                    gr["lr"] = b * 0.5 * (1.0 + math.cos(math.pi * k / steps))
             out = entry.loss(entry.batch())
             total = sum(v for key, v in out.items() if key.startswith("loss_"))
             entry.optimizer.zero_grad(set_to_none=True)
@@ -282,8 +290,8 @@ class UVPNTrainer:
             for key, v in out.items():
                 if v.numel() == 1:
                     sums[key] = sums.get(key, 0.0) + float(v.detach())
-        for gr, lr in zip(groups, lr0):
-            gr["lr"] = lr
+        for gr, b in zip(groups, lr0):
+            gr["lr"] = b
         self.counters.optim_steps += steps
         return {f"train/{name}/{k}": v / steps for k, v in sums.items()}
 

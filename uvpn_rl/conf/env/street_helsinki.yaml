@@ -10,6 +10,3 @@ env:
 graph:
   capacity: 2000    # every view of the sub-area (1,664 at max_views 1500): with 1500 slots density eviction removed
                     # views from the middle of streets, and only 38% of the evaluation pairs stayed connected
-algo:
-  final_lr_decay: constant  # the closing fit of V at a constant rate (stop 28, on one graph: UVPN* 2.28 expanded per
-                            # step at the corners against 2.55 with Manhattan's cosine)

@@ -41,11 +41,13 @@ algo:
                       # fresh V fit to a final graph, 25,600 steps: mean error 0.58 / 0.68 moves) at ~5 % more value
                       # time (Manhattan: r 0.996-0.997 on 4 seeds; the corners' UVPN* spread over seeds, 1.32-1.79,
                       # hides any change in it: mean 1.57 with 8-D and with 32-D)
-  final_value_steps: 38400  # a closing fit of V on the final graph (no collection follows it): between opposite
+  final_value_steps: 19200  # a closing fit of V on the final graph (no collection follows it): between opposite
                             # corners D + V is nearly flat and V's small errors decide what UVPN* expands (Manhattan
-                            # seed 0: 1.83 -> 1.52 expanded per step, 2,400 -> 19,200 closing steps; seeds 0-3 at
-                            # stop 45, refit offline from iteration 15: 1.25 / 1.35 / 1.74 / 1.33 with 19,200 (the
-                            # runs' own 1.24 / 1.35 / 1.72 / 1.33), 1.19 / 1.27 / 1.51 / 1.30 with 38,400; ~100 s more)
+                            # seed 0: 1.83 -> 1.52 expanded per step, 2,400 -> 19,200 closing steps at lr 3e-4)
+  final_lr: 1.0e-3  # ... from a learning rate 3.3x the loop's: half stop 45's 38,400 steps at 3e-4, and as close
+                    # (V refit offline from iteration 15 of five stop-45 runs, UVPN* at the corners: Manhattan
+                    # seeds 0-3 1.19 / 1.21 / 1.28 / 1.35, against 1.18 / 1.27 / 1.30 / 1.47 with 38,400 steps at
+                    # 3e-4 (seed 1 refit offline, the others the runs' own); Helsinki seed 0 1.89 against 2.21)
   final_lr_decay: cosine  # the closing fit's learning rate falls to 0 along a half cosine: V ends near a minimum of
                           # its loss, not where the last noisy step left it (4,800 more steps on two final
                           # checkpoints: UVPN* 1.16 / 1.75 -> constant lr 1.46 / 1.70, cosine 1.27 / 1.43)

@@ -52,11 +52,12 @@ run: $(VENV)/.installed-run
 explore: $(VENV)/.installed-run
 	MUJOCO_GL=egl $(BIN)/uvpn-explore $(ARGS)
 
-# The whole test suite (PYTHONFAULTHANDLER: a native crash prints every thread's Python stack), on TEST_WORKERS
+# The lint gate (ruff: [tool.ruff] in pyproject.toml), then the whole test suite (PYTHONFAULTHANDLER: a native crash prints every thread's Python stack), on TEST_WORKERS
 # pytest-xdist processes: most tests run on one thread, so one process leaves a 2-core machine half idle.
 # `--dist loadgroup` keeps the Ray tests on one worker (tests/conftest.py). TEST_WORKERS=0: one process, no xdist.
 TEST_WORKERS ?= 2
 test: $(VENV)/.installed-test
+	$(BIN)/ruff check
 	MUJOCO_GL=egl PYTHONFAULTHANDLER=1 $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup tests $(ARGS)
 
 # Benchmarks (quick variants; drop --quick for the full runs). Figures go to results/*.json.

@@ -56,10 +56,10 @@ def main() -> None:
                 res[f"{f}_{name}_{tag}"] = s.get(f, float("nan"))
     res["wall_time_s"] = time.perf_counter() - t0
     (out / "tight_loop.json").write_text(json.dumps(res, indent=2, sort_keys=True))
-    print(f"\n{'figure':<30}" + "".join(f"{Path(l).stem + ' ' + t:>22}" for l in args.layouts
+    print(f"\n{'figure':<30}" + "".join(f"{Path(lay).stem + ' ' + t:>22}" for lay in args.layouts
                                        for t in ("loop", "no_loop")))
     for f in FIGURES:
-        row = "".join(f"{res[f'{f}_{Path(l).stem}_{t}']:>22.4f}" for l in args.layouts for t in ("loop", "no_loop"))
+        row = "".join(f"{res[f'{f}_{Path(lay).stem}_{t}']:>22.4f}" for lay in args.layouts for t in ("loop", "no_loop"))
         print(f"{f:<30}{row}")
     print(f"written: {out / 'tight_loop.json'}")
 

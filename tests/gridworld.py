@@ -67,7 +67,8 @@ class GridWorld:
         path = [s]
         while path[-1] != g:
             cur = path[-1]
-            cands = [int(self.next[cur, a]) for a in range(4) if self.dist[self.next[cur, a], g] == self.dist[cur, g] - 1]
+            cands = [int(self.next[cur, a]) for a in range(4)
+                     if self.dist[self.next[cur, a], g] == self.dist[cur, g] - 1]
             path.append(cands[0])
         return path
 

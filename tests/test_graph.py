@@ -636,7 +636,7 @@ def test_num_edges_edge_list_kinds():
 
     assert (KIND_METRIC, KIND_TRAJECTORY, KIND_USER) == (0, 1, 2)
     g = small_graph(fail_threshold=1)
-    nbr, dis, kind = g._arrays["nbr"], g._arrays["dis"], g._arrays["kind"]
+    nbr, kind = g._arrays["nbr"], g._arrays["kind"]
     assert g.num_edges() == int((nbr >= 0).sum()) == 9  # 6 metric (a path of 4) + 3 trajectory
     assert g.num_edges(kind="metric") == 6 and g.num_edges(kind="trajectory") == 3 and g.num_edges(kind="user") == 0
     g.prune([0], [1], soft=True)  # disabled (threshold 1): the metric and the trajectory edge 0 -> 1

@@ -100,7 +100,8 @@ def test_value_distillation_reaches_r099_on_held_out_pairs(gw):
     with torch.no_grad():
         res = loss(TensorDict(observation=gw.obs(S[te]), goal=gw.obs(G[te]), target_length=gw.dist_t[S[te], G[te]],
                               batch_size=[len(te)]))
-    print(f"\n[distillation] held-out pairs {len(te)}: pearson r = {res['pearson_r']:.4f}, MAE = {res['mae']:.3f} steps")
+    print(f"\n[distillation] held-out pairs {len(te)}: pearson r = {res['pearson_r']:.4f}, "
+          f"MAE = {res['mae']:.3f} steps")
     assert res["pearson_r"] >= 0.99
 
 
@@ -117,7 +118,8 @@ def test_l1_value_fits_grid_shortest_paths_that_l2_cannot():
         opt = torch.optim.Adam(loss.parameters(), 3e-3)
         for _ in range(600):
             i = torch.randint(len(S), (256,), generator=g)
-            out = loss(TensorDict(observation=grid.obs(S[i]), goal=grid.obs(G[i]), target_length=grid.dist_t[S[i], G[i]],
+            out = loss(TensorDict(observation=grid.obs(S[i]), goal=grid.obs(G[i]),
+                                  target_length=grid.dist_t[S[i], G[i]],
                                   batch_size=[256]))
             opt.zero_grad()
             out["loss_value"].backward()
@@ -576,6 +578,19 @@ def test_relabel_goals_draws_other_rows():
         relabel_goals(td.reshape(5, 10))
 
 
+def test_relabel_goals_fraction_keeps_the_other_rows_goals():
+    n = 4000
+    td = TensorDict(observation=torch.arange(float(n)).unsqueeze(-1), goal=torch.full((n, 1), -1.0), batch_size=[n])
+    out = relabel_goals(td, torch.Generator().manual_seed(0), fraction=0.5)
+    kept = out["goal"].squeeze(-1) == -1
+    assert 0.45 < float(kept.float().mean()) < 0.55  # about half the rows relabelled
+    assert (out["goal"][~kept] != td["observation"][~kept]).all() and (td["goal"] == -1).all()
+    with pytest.raises(ValueError, match="goal"):  # fraction < 1 needs goals to keep
+        relabel_goals(td.exclude("goal"), fraction=0.5)
+    with pytest.raises(ValueError, match="fraction must be in"):
+        relabel_goals(td, fraction=1.5)
+
+
 def test_uvpn_near_goals_come_from_the_nearest_rows_and_rest_dims_are_zeroed(gw):
     """near_goal_fraction=1: every relabelled goal is one of the k batch rows nearest to the row's state in V
     (here the true distance); goal_rest_dims zero those goal dims (dm-control: velocities)."""
@@ -741,7 +756,8 @@ def test_bad_input_raises_clear_errors(gw):
     with pytest.raises(ValueError, match=">= 2 valid vertices"):
         gred(paths)
     with pytest.raises(ValueError, match="unknown relabel 'sideways'"):
-        GREDLoss(GoalPolicy(gw.obs_dim, 4, feature_dim=8), InverseModel(gw.obs_dim, 4, feature_dim=8), relabel="sideways")
+        GREDLoss(GoalPolicy(gw.obs_dim, 4, feature_dim=8), InverseModel(gw.obs_dim, 4, feature_dim=8),
+                 relabel="sideways")
     with pytest.raises(ValueError, match="unknown local-metric objective 'triplet'"):
         LocalMetricLoss(LocalMetric(MLPEncoder(4, 4)), objective="triplet")
 

@@ -23,7 +23,8 @@ from uvpn_rl.trainers import UVPNTrainer, load_config
     ({"algo": {"final_lr": 0.0}}, r"algo.final_lr must be a finite number > 0 or null, got 0.0"),
     ({"algo": {"final_lr_decay": "linear"}},
      r"unknown TrainConfig.algo.final_lr_decay 'linear'; expected one of \['constant', 'cosine'\]"),
-    ({"algo": {"pair_fusion": "mid"}}, r"unknown TrainConfig.algo.pair_fusion 'mid'; expected one of \['auto', 'late', 'early'\]"),
+    ({"algo": {"pair_fusion": "mid"}}, r"unknown TrainConfig.algo.pair_fusion 'mid'; expected one of \['auto', 'late', "
+                                       r"'early'\]"),
     ({"algo": {"pair_fusion": "early", "encoder": "resnet18"}}, r"algo.pair_fusion='early' .* algo.encoder='resnet18'"),
     ({"env": {"kind": "dmc", "domain": "point_mass", "num_envs": 1}, "eval": {"max_steps": 3}},
      r"dm-control pairs need between 5 and 3 env steps"),
@@ -44,7 +45,8 @@ def test_non_finite_observations_are_rejected_and_nothing_is_lost(tmp_path):
     before = (len(memory.replay), memory.graph.num_vertices, memory.graph.state_dict()["graph"])
     bad = batch.clone()
     bad["next", "observation"][2, 3, 0] = float("nan")
-    with pytest.raises(ValueError, match=r"non-finite values .*\('next', 'observation'\): 1 of 40 rows, first at row 23"):
+    nonfinite = r"non-finite values .*\('next', 'observation'\): 1 of 40 rows, first at row 23"
+    with pytest.raises(ValueError, match=nonfinite):
         memory.store(bad, embed)
     bad["next", "observation"][2, 3, 0] = float("inf")
     with pytest.raises(ValueError, match="NaN or inf"):

@@ -225,7 +225,8 @@ def test_networkx_agrees_on_a_medium_graph():
             ref = math.inf
         if s[q] == t[q]:
             ref = 0.0
-        assert math.isclose(out["path_length"][q].item(), ref, rel_tol=1e-12) or (math.isinf(ref) and not out["reachable"][q])
+        assert (math.isclose(out["path_length"][q].item(), ref, rel_tol=1e-12)
+                or (math.isinf(ref) and not out["reachable"][q]))
 
 
 def test_grid_astar_counters_and_trivial_queries():

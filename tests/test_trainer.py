@@ -49,8 +49,8 @@ def test_smoke_maze_outputs(tmp_path):
         assert f"expanded_per_step_{p}" in summary and f"generated_per_step_{p}" in summary
     assert summary["env_frames"] == 800 and summary["graph_size"] == 300
     assert json.loads((tmp_path / "summary.json").read_text())["env_frames"] == 800
-    for f in ("checkpoints/manifest.json", "checkpoints/000002/state.pt", "config.json", "value_vs_geodesic.png", "embedding.png", "planning_cost.png",
-              "graph_plan.png"):
+    for f in ("checkpoints/manifest.json", "checkpoints/000002/state.pt", "config.json", "value_vs_geodesic.png",
+              "embedding.png", "planning_cost.png", "graph_plan.png"):
         assert (tmp_path / f).exists(), f
     rows = (tmp_path / "uvpn" / "scalars" / "train" / "value" / "loss_value.csv").read_text().strip().splitlines()
     assert len(rows) == 2  # one row per iteration

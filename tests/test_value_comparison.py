@@ -109,7 +109,8 @@ def test_score_calibration():
     g = np.linspace(0.5, 40, 400)
     local = np.linspace(0.2, 1.9, 50)
     exact = score(3 * g, g, 3 * local, local)  # arbitrary units: scaled back to steps
-    assert exact["slope"] == pytest.approx(1.0) and exact["underestimated"] == 0 and exact["scale"] == pytest.approx(1 / 3)
+    assert exact["slope"] == pytest.approx(1.0) and exact["underestimated"] == 0
+    assert exact["scale"] == pytest.approx(1 / 3)
     crumpled = score(np.sqrt(g), g, np.sqrt(local), local)  # right locally, too short far away
     assert crumpled["slope"] < 0.5 and crumpled["underestimated"] > 0.8 and crumpled["spearman"] == pytest.approx(1)
 

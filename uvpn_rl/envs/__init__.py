@@ -14,5 +14,6 @@ from .street import StreetEnv
 
 _register_gym()
 
-__all__ = ["MazeEnv", "StreetEnv", "PointMazeGymEnv", "StreetGymEnv", "GYM_ID", "STREET_GYM_ID", "GoalDMControlEnv", "make_dmc_env", "EnvConfig", "EnvFactory",
-           "make_env", "EnvKind", "ObsMode", "ActionMode", "Layout", "load_layout", "available_layouts", "GeodesicOracle"]
+__all__ = ["MazeEnv", "StreetEnv", "PointMazeGymEnv", "StreetGymEnv", "GYM_ID", "STREET_GYM_ID", "GoalDMControlEnv",
+           "make_dmc_env", "EnvConfig", "EnvFactory", "make_env", "EnvKind", "ObsMode", "ActionMode", "Layout",
+           "load_layout", "available_layouts", "GeodesicOracle"]

@@ -8,9 +8,9 @@ from typing import Any, Optional
 from torchrl.envs import EnvBase
 
 from .._config import Choice, check
-from .._config import as_config as _as_config
+from .._config import as_config
 
-__all__ = ["EnvConfig", "EnvKind", "ObsMode", "ActionMode", "make_env", "EnvFactory", "as_config"]
+__all__ = ["EnvConfig", "EnvKind", "ObsMode", "ActionMode", "make_env", "EnvFactory"]
 
 
 class EnvKind(Choice):
@@ -85,18 +85,14 @@ class EnvConfig:
               f"{self.kind} obs_mode must be 'state' or 'pixels', got {self.obs_mode!r}")
         check(self.kind != EnvKind.street or self.action_mode == ActionMode.discrete,
               f"street env.action_mode must be 'discrete' (moves between views), got {self.action_mode!r}")
-        check(self.max_views is None or self.max_views >= 2, f"env.max_views must be >= 2 or null, got {self.max_views}")
+        check(self.max_views is None or self.max_views >= 2,
+              f"env.max_views must be >= 2 or null, got {self.max_views}")
         check(self.view_radius > 0, f"env.view_radius must be > 0 metres, got {self.view_radius}")
-
-
-def as_config(cfg: Any, cls=EnvConfig):
-    """An :class:`EnvConfig` (or ``cls``) from a dataclass, mapping or OmegaConf node; see :func:`uvpn_rl._config.as_config`."""
-    return _as_config(cfg, cls)
 
 
 def make_env(cfg: Any = None, *, seed: int | None = None, device: Any = "cpu") -> EnvBase:
     """A TorchRL env from an :class:`EnvConfig` (or mapping). ``seed`` overrides ``cfg.seed``."""
-    cfg = as_config(cfg)
+    cfg = as_config(cfg, EnvConfig)
     seed = cfg.seed if seed is None else seed
     if cfg.kind == "maze":
         from .maze import MazeEnv
@@ -128,7 +124,7 @@ class EnvFactory:
     """A picklable ``create_env_fn`` for (spawned) collector workers: ``EnvFactory(cfg)()`` builds the env."""
 
     def __init__(self, cfg: Any = None, seed: int | None = None) -> None:
-        self.cfg = as_config(cfg)
+        self.cfg = as_config(cfg, EnvConfig)
         self.seed = seed
 
     def __call__(self, **kwargs) -> EnvBase:

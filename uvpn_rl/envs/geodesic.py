@@ -5,7 +5,8 @@ obstacle corners, so the distance is the shortest path on the visibility graph o
 two end points added (corners inside another wall or outside the arena are dropped). It is batched in
 numpy and cached per layout.
 
-:class:`GridGeodesic` is the classic approximation, used as an independent reference in the tests. The free space is discretised on a grid of square cells of side ``resolution``; a cell is free when it does
+:class:`GridGeodesic` is the classic approximation, used as an independent reference in the tests. The free
+space is discretised on a grid of square cells of side ``resolution``; a cell is free when it does
 not overlap any wall. Cells are linked 8-connected (a diagonal move needs both side cells free, so paths
 never cut a wall corner), with edge length the distance between cell centres, and distances are found with
 scipy's Dijkstra. Distance fields are cached per source cell, and oracles are cached per layout.

@@ -30,7 +30,6 @@ from torchrl.data import Binary, Bounded, Categorical, Composite
 from torchrl.envs import EnvBase
 
 from ._common import GoalTaskMixin, batch_size_1d
-
 from .geometry import inside_walls, render_background, render_positions, sweep
 from .layout import Layout, load_layout
 
@@ -198,7 +197,6 @@ class MazeEnv(GoalTaskMixin, EnvBase):
     def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
         # On partial resets `tensordict` holds only "_reset": values are returned for the whole batch and
         # EnvBase keeps the old ones where "_reset" is False.
-        n = self.batch_size[0]
         given = tensordict if tensordict is not None else {}
         reset = given.get("_reset", None) if tensordict is not None else None
         rows = None if reset is None or reset.all() else reset.reshape(self.batch_size).nonzero().squeeze(-1)

@@ -88,7 +88,7 @@ def adaptation_pairs(n: int, seed: int = 0, *, before: Any = "c_maze", after: An
             keep &= ~inside_walls(s, e.walls, margin=clearance) & ~inside_walls(g, e.walls, margin=clearance)
         s, g = s[keep], g[keep]
         if keep_away > 0 and len(new_walls):
-            s_, g_ = s[:, None, :], g[:, None, :]
+            s_ = s[:, None, :]
             d = torch.stack([(new_walls[:, 0] - s_[..., 0]).clamp_min(0) + (s_[..., 0] - new_walls[:, 2]).clamp_min(0),
                              (new_walls[:, 1] - s_[..., 1]).clamp_min(0) + (s_[..., 1] - new_walls[:, 3]).clamp_min(0)],
                             -1).norm(dim=-1).amin(-1)

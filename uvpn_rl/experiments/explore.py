@@ -19,7 +19,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import torch  # noqa: E402
 
 from ..collectors import CollectorConfig, make_collector, shutdown  # noqa: E402
-from ..envs.factory import EnvConfig, EnvFactory, as_config  # noqa: E402
+from .._config import as_config  # noqa: E402
+from ..envs.factory import EnvConfig, EnvFactory  # noqa: E402
 
 __all__ = ["ExploreConfig", "explore", "main"]
 
@@ -48,7 +49,7 @@ def explore(env_cfg: Any, collector_cfg: Any, out_dir: str | Path = ".", progres
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    env_cfg = as_config(env_cfg)
+    env_cfg = as_config(env_cfg, EnvConfig)
     make = EnvFactory(env_cfg)
     t_start = time.perf_counter()
     collector = make_collector(collector_cfg, make, policy=None)
@@ -119,7 +120,6 @@ def main() -> None:
 
     from hydra.core.config_store import ConfigStore
 
-    from .._config import as_config as _as_config
 
     ConfigStore.instance().store(name="explore_schema", node=ExploreConfig)
 
@@ -129,7 +129,7 @@ def main() -> None:
 
         from hydra.core.hydra_config import HydraConfig
 
-        c = _as_config(cfg, ExploreConfig)
+        c = as_config(cfg, ExploreConfig)
         collector = dataclasses.replace(c.collector, total_frames=c.frames, seed=c.seed)
         explore(c.env, collector, HydraConfig.get().runtime.output_dir, progress=c.progress)
 

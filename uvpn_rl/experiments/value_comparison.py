@@ -331,7 +331,8 @@ class Context:
 
     def transitions(self) -> TensorDict:
         i = torch.randint(self.data.shape[0], (min(self.budget.batch, self.data.shape[0]),))
-        return TensorDict({"observation": self.data[self.key][i], ("next", "observation"): self.data["next", self.key][i]},
+        return TensorDict({"observation": self.data[self.key][i],
+                           ("next", "observation"): self.data["next", self.key][i]},
                           batch_size=[i.numel()])
 
     def vertex_batch(self) -> torch.Tensor:

@@ -14,5 +14,6 @@ from .search import plan, shortest_lengths_from
 from .storage import KIND_METRIC, KIND_TRAJECTORY, KIND_USER, EpisodicMemoryGraph, LiveSamplerWithoutReplacement
 from .writers import DensityEvictionWriter, NoveltyWriter, WriterKind
 
-__all__ = ["EpisodicMemoryGraph", "DensityEvictionWriter", "NoveltyWriter", "WriterKind", "GoalPairSampler", "LiveSamplerWithoutReplacement", "PRIORITIES",
+__all__ = ["EpisodicMemoryGraph", "DensityEvictionWriter", "NoveltyWriter", "WriterKind", "GoalPairSampler",
+           "LiveSamplerWithoutReplacement", "PRIORITIES",
            "Priority", "plan", "shortest_lengths_from", "KIND_METRIC", "KIND_TRAJECTORY", "KIND_USER"]

@@ -108,12 +108,15 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         if not (metric == "l2" or callable(metric)):
             raise ValueError(f"metric must be 'l2' or a callable, got {metric!r}")
         if trajectory_weight is not None and (isinstance(trajectory_weight, bool) or not isinstance(
-                trajectory_weight, (int, float, np.integer, np.floating)) or not 0 < float(trajectory_weight) < math.inf):
+                trajectory_weight, (int, float, np.integer, np.floating))
+                or not 0 < float(trajectory_weight) < math.inf):
             raise ValueError(f"trajectory_weight must be None or a finite number > 0, got {trajectory_weight!r}")
-        if isinstance(shortcut_jaccard, bool) or not isinstance(shortcut_jaccard, (int, float, np.integer, np.floating)) \
+        if isinstance(shortcut_jaccard, bool) \
+                or not isinstance(shortcut_jaccard, (int, float, np.integer, np.floating)) \
                 or not 0.0 <= float(shortcut_jaccard) < 1.0:
             raise ValueError(f"shortcut_jaccard must be a number in [0, 1), got {shortcut_jaccard!r}")
-        if isinstance(shortcut_passes, bool) or not isinstance(shortcut_passes, (int, np.integer)) or shortcut_passes < 1:
+        if (isinstance(shortcut_passes, bool) or not isinstance(shortcut_passes, (int, np.integer))
+                or shortcut_passes < 1):
             raise ValueError(f"shortcut_passes must be an int >= 1, got {shortcut_passes!r}")
         if torch.device(device).type != "cpu":
             raise ValueError(f"EpisodicMemoryGraph keeps its edges on the CPU; device must be 'cpu', got {device!r}")
@@ -159,7 +162,8 @@ class EpisodicMemoryGraph(LazyTensorStorage):
     def _alloc(self):
         N, Kt = self.capacity, self.max_degree + self.trajectory_degree
         a = {
-            "nbr": np.full((N, Kt), -1, np.int64), "wgt": np.full((N, Kt), np.inf), "act": np.full((N, Kt), -1, np.int64),
+            "nbr": np.full((N, Kt), -1, np.int64), "wgt": np.full((N, Kt), np.inf),
+            "act": np.full((N, Kt), -1, np.int64),
             "kind": np.zeros((N, Kt), np.int8), "fail": np.zeros((N, Kt), np.int64), "dis": np.zeros((N, Kt), bool),
             "visited": np.zeros((self.num_masks, N, Kt), bool), "in_head": np.full(N, -1, np.int64),
             "in_next": np.full(N * Kt, -1, np.int64), "in_prev": np.full(N * Kt, -1, np.int64),

@@ -28,8 +28,8 @@ class DensityEvictionWriter(JsonStateMixin, Writer):
         duplicate_key: what "exactly" compares: the rows' entry under this key (e.g. the observation), byte for
             byte. ``None`` (default): embeddings within the storage's ``density_eps``, which holds only while the
             stored embeddings come from the same network call as the new ones (e.g. not for rows embedded before
-            the last refresh, or whose distance is computed by ``|x|^2 - 2 x.y + |y|^2`` in float32: up to 0.0135 between
-            identical street-view embeddings of norm ~13).
+            the last refresh, or whose distance is computed by ``|x|^2 - 2 x.y + |y|^2`` in float32: up to
+            0.0135 between identical street-view embeddings of norm ~13).
 
     ``extend(data)`` returns an int64 index aligned with ``data`` (-1 for rows not stored, including rows
     evicted again later in the same batch), per TorchRL's writer contract; ``add`` returns an int.

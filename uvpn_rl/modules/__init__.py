@@ -28,5 +28,6 @@ __all__ = [
     "PairEncoder", "PairFusion", "resolve_pair_fusion", "EnsembleEncoder",
     "AdvantageHead", "DistanceValue", "GoalPolicy", "InverseModel", "LatentModel", "LocalMetric", "PairHead",
     "UVPNPolicy",
-    "at_rest", "check_same_shape", "make_categorical_policy", "VAE", "ConvDecoder", "ReachabilityNetwork", "make_decoder",
+    "at_rest", "check_same_shape", "make_categorical_policy", "VAE", "ConvDecoder", "ReachabilityNetwork",
+    "make_decoder",
 ]

@@ -87,7 +87,8 @@ class VAE(nn.Module):
         """``(mu, log_var)``, each ``[*B, latent_dim]``."""
         h = self.encoder(obs)
         if h.shape[-1] != 2 * self.latent_dim:
-            raise ValueError(f"VAE encoder gives {h.shape[-1]} outputs; expected 2 * latent_dim = {2 * self.latent_dim}")
+            raise ValueError(f"VAE encoder gives {h.shape[-1]} outputs; expected 2 * latent_dim = "
+                             f"{2 * self.latent_dim}")
         mu, log_var = h.split(self.latent_dim, dim=-1)
         return mu, log_var.clamp(-10.0, 10.0)
 

@@ -79,7 +79,8 @@ class _ImageEncoder(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.dim() < 3 or x.shape[-3] != self.in_channels:
-            raise ValueError(f"{type(self).__name__} expects images [*B, {self.in_channels}, H, W], got {tuple(x.shape)}")
+            raise ValueError(f"{type(self).__name__} expects images [*B, {self.in_channels}, H, W], got "
+                             f"{tuple(x.shape)}")
         lead = x.shape[:-3]
         y = self._trunk(self._prepare(x.reshape(-1, *x.shape[-3:])))
         return y.reshape(*lead, y.shape[-1])

@@ -10,7 +10,8 @@ from tensordict.utils import NestedKey
 def get_key(td: TensorDictBase, key: NestedKey, what: str) -> torch.Tensor:
     value = td.get(key, None)
     if value is None:
-        raise ValueError(f"{what}: the input tensordict has no entry {key!r} (keys: {sorted(map(str, td.keys(True, True)))})")
+        raise ValueError(f"{what}: the input tensordict has no entry {key!r} (keys: "
+                         f"{sorted(map(str, td.keys(True, True)))})")
     return value
 
 

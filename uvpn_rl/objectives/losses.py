@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
-from tensordict.nn import TensorDictModuleBase, dispatch
+from tensordict.nn import dispatch
 from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
 
@@ -72,14 +72,15 @@ def relabel_goals(td: TensorDictBase, generator: torch.Generator | None = None, 
     if fraction < 1.0:
         old = get_key(td, goal_key, "relabel_goals(fraction < 1)")
         check_same_shape(old, goal, str(goal_key), str(source_key))
-        keep = torch.rand(n, generator=generator, device=src.device) >= fraction
+        keep = torch.rand(td.batch_size[0], generator=generator, device=src.device) >= fraction
         goal = torch.where(keep.view(-1, *([1] * (goal.dim() - 1))), old, goal)
     out.set(goal_key, goal)
     return out
 
 
 def _other_rows(n: int, generator: torch.Generator | None, device) -> torch.Tensor:
-    """Row ``i``'s goal row: a uniformly drawn ``j != i`` of ``n`` (int64 ``[n]``; the draw of :func:`relabel_goals`)."""
+    """Row ``i``'s goal row: a uniformly drawn ``j != i`` of ``n`` (int64 ``[n]``; the draw of
+    :func:`relabel_goals`)."""
     if n < 2:
         raise ValueError(f"relabel_goals needs at least 2 rows to draw goals from other states, got {n}")
     offset = torch.randint(1, n, (n,), generator=generator, device=device)
@@ -189,7 +190,8 @@ class LocalMetricLoss(_UVPNLossBase):
         obs = get_key(tensordict, k.observation, "LocalMetricLoss")
         nxt = get_key(tensordict, k.next_observation, "LocalMetricLoss")
         check_same_shape(obs, nxt, str(k.observation), str(k.next_observation))
-        obs, nxt = obs.reshape(-1, *obs.shape[tensordict.batch_dims:]), nxt.reshape(-1, *nxt.shape[tensordict.batch_dims:])
+        bd = tensordict.batch_dims
+        obs, nxt = obs.reshape(-1, *obs.shape[bd:]), nxt.reshape(-1, *nxt.shape[bd:])
         n = obs.shape[0]
         if n < 2:
             raise ValueError(f"LocalMetricLoss needs a batch of at least 2 transitions for negatives, got {n}")
@@ -242,10 +244,11 @@ class ValueDistillationLoss(_UVPNLossBase):
     """Value distillation (paper Eq. 1): regress ``V(o, g)`` to the shortest-path length found on the graph.
 
     ``target="length"`` (default) regresses ``V(o, g)`` to ``target_length`` (sum of edge lengths of the shortest
-    path). ``target="discounted"`` regresses to the discounted cost ``sum_{t < n} gamma^t = (1 - gamma^n) / (1 - gamma)``
-    of a path of ``n = target_hops`` unit-cost steps (``target_length`` is used as ``n`` when ``target_hops`` is
-    absent); this is the negated discounted return ``-sum gamma^t r_t`` with ``r_t = -1``, i.e. Eq. 1 in our
-    distance sign convention. ``loss_function``: ``"l1"`` (default, Eq. 1), ``"l2"`` or ``"smooth_l1"``.
+    path). ``target="discounted"`` regresses to the discounted cost
+    ``sum_{t < n} gamma^t = (1 - gamma^n) / (1 - gamma)`` of a path of ``n = target_hops`` unit-cost steps
+    (``target_length`` is used as ``n`` when ``target_hops`` is absent); this is the negated discounted return
+    ``-sum gamma^t r_t`` with ``r_t = -1``, i.e. Eq. 1 in our distance sign convention.
+    ``loss_function``: ``"l1"`` (default, Eq. 1), ``"l2"`` or ``"smooth_l1"``.
 
     Masking of local pairs (the reference masks pairs the local metric already covers, so that the graph
     supervises long range): rows with ``target_length <= min_target_length`` are dropped, and when the ``mask``
@@ -492,7 +495,8 @@ class UVPNLoss(_UVPNLossBase):
         if min_step_cost < 0:
             raise ValueError(f"min_step_cost must be >= 0, got {min_step_cost}")
         self.beta, self.awr_beta = float(beta), float(awr_beta)
-        self.advantage_coef, self.inverse_coef, self.awr_coef = float(advantage_coef), float(inverse_coef), float(awr_coef)
+        self.advantage_coef, self.inverse_coef = float(advantage_coef), float(inverse_coef)
+        self.awr_coef = float(awr_coef)
         self.min_step_cost = float(min_step_cost)
         self.advantage_clip = None if advantage_clip is None else float(advantage_clip)
         self.use_target_value_network = bool(target_value_network)
@@ -822,7 +826,8 @@ class GREDLoss(_UVPNLossBase):
         path = get_key(tensordict, k.path_observations, "GREDLoss")
         mask = get_key(tensordict, k.path_mask, "GREDLoss")
         if mask.dtype != torch.bool or mask.dim() != 2:
-            raise ValueError(f"{k.path_mask} must be a bool [B, L] tensor, got dtype {mask.dtype}, shape {tuple(mask.shape)}")
+            raise ValueError(f"{k.path_mask} must be a bool [B, L] tensor, got dtype {mask.dtype}, shape "
+                             f"{tuple(mask.shape)}")
         if path.dim() < 3 or path.shape[:2] != mask.shape:
             raise ValueError(f"{k.path_observations} has shape {tuple(path.shape)}; expected [B, L, *obs] with "
                              f"[B, L] = {tuple(mask.shape)} from {k.path_mask}")
@@ -843,7 +848,8 @@ class GREDLoss(_UVPNLossBase):
         goal = flat[rows, lengths - 1]  # [B]
         if self.relabel == "forward":
             j = torch.arange(1, L, device=mask.device)
-            sel = mask[:, 1:] & ((j % self.goal_stride == 0).unsqueeze(0) | (j.unsqueeze(0) == (lengths - 1).unsqueeze(1)))
+            sel = mask[:, 1:] & ((j % self.goal_stride == 0).unsqueeze(0)
+                                 | (j.unsqueeze(0) == (lengths - 1).unsqueeze(1)))
             b, jj = sel.nonzero(as_tuple=True)
             jj = jj + 1
             return flat[b, 0], flat[b, jj], flat[b, 0], flat[b, 1]

@@ -30,7 +30,8 @@ class PlannerConfig:
 
     priority: Priority = Priority.uvpn_star  # bfs | dijkstra | greedy | astar | uvpn | uvpn_star
     heuristic_weight: float = 1.0  # w in D + w * H
-    goal_test: GoalTest = GoalTest.pop  # stop the search when the goal is: pop (popped, exact) | generate (paper Fig. 5)
+    goal_test: GoalTest = GoalTest.pop  # stop the search when the goal is: pop (popped, exact) |
+    #   generate (paper Fig. 5)
     low_level: LowLevel = LowLevel.inverse  # waypoint -> action: inverse (inverse model) | advantage (UVPN head) |
     #   model (one-step greedy through the latent model, modules.LatentModel, in V's embedding or the local metric's:
     #   algo.model_space; needs algo.model_steps > 0)

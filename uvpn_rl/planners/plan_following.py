@@ -59,8 +59,9 @@ class PlanFollowingPolicy(TensorDictModuleBase):
     Cached plans are dropped when vertices are written; after ``rebuild_metric_edges`` call :meth:`reset_state`.
     The mask of a row is reset when its goal changes. In keys: the planner's. Out keys: the planner's plus
     ``action_key`` (int64 ``[B]``), ``"edges_pruned"`` (int64 ``[B]``: pruned at this step) and
-    ``"plan_reused"`` (bool ``[B]``); :attr:`last_pruned` lists the ``(u, w)`` pruned at the last step. Counters: :attr:`total_pruned`, :attr:`total_expanded`,
-    :attr:`total_generated`, :attr:`plans_reused`, :attr:`plans_made`.
+    ``"plan_reused"`` (bool ``[B]``); :attr:`last_pruned` lists the ``(u, w)`` pruned at the last step.
+    Counters: :attr:`total_pruned`, :attr:`total_expanded`, :attr:`total_generated`, :attr:`plans_reused`,
+    :attr:`plans_made`.
     """
 
     def __init__(self, planner: GraphPlanner, low_level: TensorDictModuleBase, *, num_envs: int,
@@ -170,7 +171,8 @@ class PlanFollowingPolicy(TensorDictModuleBase):
         obs, goal = tensordict.get(planner.in_keys[0]), tensordict.get(planner.in_keys[1])
         n = obs.shape[0]
         if n != self.num_envs or tensordict.batch_dims != 1:
-            raise ValueError(f"PlanFollowingPolicy expects a batch [{self.num_envs}], got {list(tensordict.batch_size)}")
+            raise ValueError(f"PlanFollowingPolicy expects a batch [{self.num_envs}], got "
+                             f"{list(tensordict.batch_size)}")
         self._reset_rows_with_new_goal(goal)  # 0. goal changed -> reset the row
         active = np.ones(n, bool)
         if self.active_key is not None and tensordict.get(self.active_key, None) is not None:

@@ -1,6 +1,7 @@
 """The think-act-learn trainer: its structured configs, parts and factories, evaluation and checkpoints."""
 
-from .config import AlgoConfig, EvalConfig, GraphConfig, LoggerConfig, PlannerConfig, ReplayConfig, TrainConfig, load_config
+from .config import (AlgoConfig, EvalConfig, GraphConfig, LoggerConfig, PlannerConfig, ReplayConfig, TrainConfig,
+                     load_config)
 from .evaluation import evaluate
 from .parts import (EnvSpec, LossEntry, Networks, Parts, make_env_spec, make_logger, make_losses, make_memory,
                     make_networks, make_parts, make_policies)

@@ -118,11 +118,12 @@ class GraphConfig:
     def __post_init__(self) -> None:
         self.writer = WriterKind.parse(self.writer, "graph.writer")
         check(self.capacity >= 1, f"graph.capacity must be >= 1, got {self.capacity}")
-        check(0.0 <= self.shortcut_jaccard < 1.0, f"graph.shortcut_jaccard must be in [0, 1), got {self.shortcut_jaccard}")
+        check(0.0 <= self.shortcut_jaccard < 1.0, "graph.shortcut_jaccard must be in [0, 1), got "
+                                                  f"{self.shortcut_jaccard}")
         check(self.shortcut_passes >= 1, f"graph.shortcut_passes must be >= 1, got {self.shortcut_passes}")
         check(not (self.skip_duplicates and self.writer is WriterKind.novelty),
-              "graph.skip_duplicates=true is a density-writer option; graph.writer=novelty skips rows within graph.r_min "
-              "instead (use graph.writer=density)")
+              "graph.skip_duplicates=true is a density-writer option; graph.writer=novelty skips rows within "
+              "graph.r_min instead (use graph.writer=density)")
         check(self.r_max >= 0, f"graph.r_max must be >= 0, got {self.r_max}")
         check(0 <= self.r_min <= self.r_max, f"graph.r_min must be in [0, r_max={self.r_max}], got {self.r_min}")
         check(self.max_degree >= 1, f"graph.max_degree must be >= 1, got {self.max_degree}")
@@ -267,8 +268,10 @@ class AlgoConfig:
                   "conv_downsample"):
             check(getattr(self, k) >= 1, f"algo.{k} must be >= 1, got {getattr(self, k)}")
         for k in ("metric_batch_size", "value_batch_size"):
-            check(getattr(self, k) is None or getattr(self, k) >= 1, f"algo.{k} must be >= 1 or null, got {getattr(self, k)}")
-        check(math.isfinite(self.latent_p) and self.latent_p > 0, f"algo.latent_p must be a finite number > 0, got {self.latent_p}")
+            check(getattr(self, k) is None or getattr(self, k) >= 1, f"algo.{k} must be >= 1 or null, got "
+                                                                     f"{getattr(self, k)}")
+        check(math.isfinite(self.latent_p) and self.latent_p > 0, "algo.latent_p must be a finite number > 0, got "
+                                                                  f"{self.latent_p}")
         check(self.awr_coef >= 0, f"algo.awr_coef must be >= 0, got {self.awr_coef}")
         check(self.awr_beta > 0, f"algo.awr_beta must be > 0, got {self.awr_beta}")
         check(0.0 <= self.near_goal_fraction <= 1.0,

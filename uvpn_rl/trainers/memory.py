@@ -24,10 +24,10 @@ from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayB
 
 from ..graph import EpisodicMemoryGraph, GoalPairSampler
 
-__all__ = ["Memory", "make_storage", "check_finite"]
+__all__ = ["Memory", "make_storage", "check_finite_batch"]
 
 
-def check_finite(td: TensorDictBase, keys) -> None:
+def check_finite_batch(td: TensorDictBase, keys) -> None:
     """Raise ``ValueError`` naming the key, the count and the first row if a float entry of ``td[key]`` is NaN or
     infinite (an env that emits them would poison the metric, the graph and every loss)."""
     for key in keys:
@@ -198,7 +198,7 @@ class Memory:
         flat = batch.reshape(-1)
         nxt = ("next", self.obs_key)
         keys = [self.obs_key, "action", nxt, "position", ("next", "position")]
-        check_finite(flat, (self.obs_key, nxt))  # before anything is stored: a bad batch changes nothing
+        check_finite_batch(flat, (self.obs_key, nxt))  # before anything is stored: a bad batch changes nothing
         self.replay.extend(flat.select(*keys, strict=False))
         n = min(flat.numel(), self.insert_per_iteration)
         rows = flat[-n:] if n < flat.numel() else flat

@@ -86,7 +86,8 @@ class Networks(nn.Module):
     def low_level(self, low_level) -> nn.Module:
         """The plan follower's waypoint -> action network for ``planner.low_level``."""
         low_level = LowLevel.parse(low_level, "planner.low_level")
-        net = {LowLevel.inverse: self.inverse, LowLevel.advantage: self.advantage, LowLevel.model: self.model}[low_level]
+        nets = {LowLevel.inverse: self.inverse, LowLevel.advantage: self.advantage, LowLevel.model: self.model}
+        net = nets[low_level]
         if net is None:
             raise ValueError(f"planner.low_level={low_level.value!r} needs the latent model, which is built only with "
                              f"algo.model_steps > 0")

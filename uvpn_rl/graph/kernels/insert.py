@@ -75,8 +75,9 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
     skips rows closer than it to a live vertex. ``prev_ref[b]`` is the previous step of the same episode:
     ``>= 0`` an existing slot, ``<= -2`` batch row ``-2-prev_ref``, ``-1`` none. Distances come from ``dmat``
     [B, N] / ``dbat`` [B, B] when ``use_pre`` (for slots overwritten in this batch ``dbat`` is used), else are
-    the exact L2 between ``new_emb`` and ``table`` (computed here). With ``use_top`` (no novelty test beyond ``eps``), the
-    candidates come from ``topi``/``topd`` [B, k] (the snapshot's k nearest, ascending, inf-padded) plus the rows inserted earlier in the batch; a row falls back to the full scan when too many of
+    the exact L2 between ``new_emb`` and ``table`` (computed here). With ``use_top`` (no novelty test beyond
+    ``eps``), the candidates come from ``topi``/``topd`` [B, k] (the snapshot's k nearest, ascending, inf-padded)
+    plus the rows inserted earlier in the batch; a row falls back to the full scan when too many of
     its snapshot candidates were evicted meanwhile. With ``exact_l2`` the chosen edges'
     weights are recomputed exactly. ``out[b]``: final slot of row b, ``-1`` if skipped or evicted later in
     the batch. ``evicted[b]``: slot whose vertex row b evicted (``-1`` none). ``dup_ref[b]``: row b is an exact

@@ -367,6 +367,25 @@ def test_street_cities_share_every_street_option():
                                                                           "graph.capacity"}
 
 
+def test_presets_compose_with_the_other_groups_and_the_command_line_wins():
+    street = _compose(["env=street_manhattan"])
+    assert street["collector"]["frames_per_batch"] == 3200 and street["iterations"] == 16
+    # another collector kind keeps the domain's tuned frames; an explicit key wins over the preset
+    other = _compose(["env=street_manhattan", "collector=multi_async"])
+    assert other["collector"]["kind"] == "multi_async" and other["collector"]["frames_per_batch"] == 3200
+    assert _compose(["env=street_manhattan", "collector=multi_async", "collector.frames_per_batch=1600"]
+                    )["collector"]["frames_per_batch"] == 1600
+    assert _compose(["env=street_manhattan", "graph.r_max=1.5"])["graph"]["r_max"] == 1.5
+    # the ablation still turns the loop off over a preset that tunes the failure push
+    off = _compose(["env=maze_c_pixels", "loop=off"])
+    assert off["algo"]["failure_coef"] == 0.0 and off["graph"]["persistent_pruning"] is False
+    # an env option holds env keys only: without its preset it differs from the defaults in env.* alone
+    defaults = _compose([])
+    for env in _group_options()["env"]:
+        bare = _compose([f"env={env}", "~preset"])
+        assert {k for k in bare if bare[k] != defaults[k]} <= {"env"}, env
+
+
 def test_registries_define_the_groups():
     from uvpn_rl.collectors import CollectorKind
     from uvpn_rl.graph import Priority

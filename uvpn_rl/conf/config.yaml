@@ -7,6 +7,8 @@ defaults:
   - planner: uvpn_star     # one option per search priority: bfs, dijkstra, greedy, astar, uvpn, uvpn_star
   - algo: uvpn             # uvpn, gred
   - logger: csv            # csv, tensorboard, wandb
+  - optional preset: ${env}  # preset/: the tuned settings that go with the env option (none for maze_c): after
+  #                           the other groups, so picking a collector or planner keeps them; the command line wins
   - loop: tight            # tight (plan-driven collection + persistent pruning) | off (the ablation)
   - _self_
 

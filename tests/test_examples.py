@@ -28,3 +28,13 @@ def test_losses_in_a_plain_optimiser_loop():
     out = _main("train_losses")(["--quick"])
     assert out["loss_advantage_last"] < out["loss_advantage_first"]
     assert out["value_pearson_r"] > 0.5 and out["inverse_accuracy"] > 0.2  # 8 actions: chance is 0.125
+
+
+def test_a_custom_method_in_one_module(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    out = _main("custom_method")(["--quick"])
+    assert out["losses"] == ["metric", "value", "uvpn"]  # the trainer ran the method's entries, no others
+    assert out["success_uvpn_policy"] == out["success_uvpn_policy"]  # evaluated (not NaN)
+    assert "success_gred_policy" not in out or out["success_gred_policy"] != out["success_gred_policy"]
+    rows = (tmp_path / "outputs/custom_method/uvpn/scalars/train/graph/mean_degree.csv").read_text().splitlines()
+    assert rows and float(rows[-1].split(",")[-1]) > 1  # the after_learn callback's metric was logged

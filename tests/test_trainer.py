@@ -367,6 +367,22 @@ def test_street_cities_share_every_street_option():
                                                                           "graph.capacity"}
 
 
+from uvpn_rl.trainers.methods import METHODS  # noqa: E402
+
+
+@pytest.mark.parametrize("method", sorted(METHODS))
+def test_every_registered_method_trains_one_iteration(tmp_path, method):
+    trainer = UVPNTrainer(tiny(tmp_path, iterations=1, algo={"name": method}, eval={"num_pairs": 2}))
+    summary = trainer.train()
+    head = trainer.parts.method.collect_head(trainer.parts.nets)
+    assert trainer.parts.collect_policy.learned.head is head  # the method's head collects
+    steps = sum(e.steps + e.final_steps for e in trainer.parts.losses.values())
+    assert summary["optim_steps"] == steps > 0  # every entry of the method ran its steps
+    for b, name in trainer.parts.method.evaluated().items():  # every policy whose network trained is reported
+        trained = name is None or (name in trainer.parts.losses and trainer.parts.losses[name].steps > 0)
+        assert (summary.get(f"success_{b.label}", float("nan")) >= 0) == trained, b
+
+
 def test_presets_compose_with_the_other_groups_and_the_command_line_wins():
     street = _compose(["env=street_manhattan"])
     assert street["collector"]["frames_per_batch"] == 3200 and street["iterations"] == 16

@@ -41,7 +41,8 @@ PER_PRIORITY_KEYS = ("expanded_per_step", "generated_per_step")
 
 
 class Algo(Choice):
-    """Which learned policy collects the data (``algo.name``; also the ``algo`` group's options)."""
+    """The shipped methods (``algo.name``; :mod:`uvpn_rl.trainers.methods` registers them, and any other method
+    registered there is a valid ``algo.name`` too)."""
 
     uvpn = "uvpn"  # softmax(beta A) of the UVPN advantage head (Eq. 2-4)
     gred = "gred"  # the GRED goal policy (goal-relabelled expert distillation, paper 2.5)
@@ -166,7 +167,8 @@ class ReplayConfig:
 class AlgoConfig:
     """Networks, losses and optimisation (``algo``; its options are the algorithms)."""
 
-    name: Algo = Algo.uvpn  # uvpn (collect with softmax(beta A)) | gred (collect with the GRED policy)
+    name: str = "uvpn"  # the method (trainers.methods registry): uvpn (collect with softmax(beta A)) | gred (collect
+    #   with the GRED policy) | a method registered with trainers.methods.register_method
     planner_collect_fraction: float = 0.5  # share of collected episodes that follow plans on a snapshot of the
     #                                        graph (pruning it, reporting failures back); the rest: the algo's policy
     plan_epsilon: float = 0.3  # uniform-action probability on the plan-following rows while collecting
@@ -247,7 +249,8 @@ class AlgoConfig:
     target_tau: float = 0.01  # soft-update rate of the target network
 
     def __post_init__(self) -> None:
-        self.name = Algo.parse(self.name, "algo.name")
+        self.name = str(self.name)
+        check(bool(self.name), "algo.name must name a registered method (trainers.methods.METHODS), got ''")
         check(0.0 <= self.planner_collect_fraction <= 1.0,
               f"algo.planner_collect_fraction must be in [0, 1], got {self.planner_collect_fraction}")
         check(self.failure_coef >= 0, f"algo.failure_coef must be >= 0, got {self.failure_coef}")
@@ -414,7 +417,9 @@ def register_configs() -> None:
     cs.store(name="train_schema", node=TrainConfig)
     for p in Priority:
         cs.store(group="planner", name=p.value, node={"priority": p.value})
-    for name, node in ALGO_OPTIONS.items():
+    from .methods import METHODS
+
+    for name, node in {**{m: {"name": m} for m in METHODS}, **ALGO_OPTIONS}.items():
         cs.store(group="algo", name=name, node=node)
     for b in LoggerBackend:
         cs.store(group="logger", name=b.value, node={"backend": b.value})

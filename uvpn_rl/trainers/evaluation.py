@@ -244,14 +244,14 @@ def evaluate(parts: "Parts", run_dir: str | Path | None = None, details: dict | 
         planner_policy = parts.plan_following(n)
         keys = dict(observation_key=spec.obs_key, goal_key=spec.goal_key)
         policies = {"planner": planner_policy}
-        trains = {Baseline.uvpn: "uvpn", Baseline.gred: "gred", Baseline.inverse: "inverse",
-                  Baseline.model: "model"}  # the loss of each head
+        trains = _method(parts).evaluated()  # each policy the method reports, with the loss entry training it
         for b in Baseline:
-            entry = parts.losses.get(trains.get(b))
-            if entry is not None and entry.steps == 0:  # e.g. algo.gred_steps=0: never trained (a closing fit adds
-                continue  # steps only to a loss that has some, UVPNTrainer.fit): no figure for that network
-            if b is Baseline.model and nets.model is None:  # not built (algo.model_steps=0)
+            if b not in trains:
                 continue
+            entry = parts.losses.get(trains[b]) if trains[b] is not None else None
+            if trains[b] is not None and (entry is None or entry.steps == 0):  # not built (the latent model without
+                continue  # algo.model_steps), or never trained (algo.gred_steps=0; a closing fit adds steps only to a
+                #           loss that has some, UVPNTrainer.fit): no figure for that network
             policies[b.label] = make_baseline_policy(b, advantage=nets.advantage, goal_policy=nets.goal_policy,
                                                      inverse=nets.inverse, model=nets.model,
                                                      num_actions=spec.num_actions, **keys)
@@ -304,6 +304,15 @@ def evaluate(parts: "Parts", run_dir: str | Path | None = None, details: dict | 
     finally:
         graph.load_state_dict(snapshot)
     return {k: v for k, v in out.items() if not k.startswith("_")}
+
+
+def _method(parts: "Parts"):
+    """The run's method (``parts.method``, or the one ``algo.name`` names for parts built without it)."""
+    if parts.method is not None:
+        return parts.method
+    from .methods import get_method
+
+    return get_method(parts.cfg.algo)
 
 
 def _dmc_reference_env(parts: "Parts"):

@@ -5,7 +5,7 @@
     nets = make_networks(cfg.algo, spec)
     memory = make_memory(cfg.graph, cfg.replay, spec, num_masks=..., batch_size=cfg.algo.batch_size,
                          run_dir=cfg.run_dir)
-    losses = make_losses(cfg.algo, nets, spec, memory)            # name -> LossEntry (loss, optimiser, batch, hook)
+    losses = make_losses(cfg.algo, nets, spec, memory)            # the method's name -> LossEntry (trainers.methods)
     policy, collect_policy = make_policies(cfg.algo, cfg.planner, nets, spec, memory.graph)
     planner = make_planner(cfg.planner, memory.graph, nets.metric, value=nets.value, ...)
 
@@ -17,23 +17,20 @@ are functions of them (:func:`~uvpn_rl.trainers.evaluation.evaluate`,
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Callable
 
 import torch
-from tensordict import TensorDictBase
 from torch import nn
-from torchrl.objectives import LossModule
 
 from ..envs.factory import ObsMode, make_env
 from ..modules import (AdvantageHead, DistanceValue, EnsembleEncoder, GoalPolicy, InverseModel, LatentModel,
                        LocalMetric, PairEncoder, PairFusion, make_encoder, resolve_encoder, resolve_pair_fusion)
-from ..objectives import GREDLoss, InverseModelLoss, LatentModelLoss, LocalMetricLoss, UVPNLoss, ValueDistillationLoss
 from ..planners import (FollowerFactory, GoalReachingPolicy, GraphMirror, GraphPlanner, PlanCollectionPolicy,
                         PlanFollowingPolicy)
 from ..planners import make_plan_following as _make_plan_following
 from ..planners import make_planner as _make_planner
-from .config import Algo, LowLevel, ModelSpace, TrainConfig
+from .config import LowLevel, ModelSpace, TrainConfig
 from .memory import Memory
+from .methods import LossEntry, Method, get_method
 
 __all__ = ["EnvSpec", "Networks", "LossEntry", "Parts", "make_env_spec", "make_networks", "make_memory",
            "make_losses", "make_policies", "make_logger", "make_parts"]
@@ -144,71 +141,21 @@ def make_memory(graph_cfg, replay_cfg, spec: EnvSpec, *, num_masks: int, batch_s
 
 
 # ---------------------------------------------------------------------------------------------------- losses
-@dataclass
-class LossEntry:
-    """One loss of the learn phase: its module, optimiser, steps per iteration, batch source and the hook run
-    after each optimiser step (e.g. a target-network update)."""
-
-    loss: LossModule
-    optimizer: torch.optim.Optimizer
-    steps: int
-    batch: Callable[[], TensorDictBase]
-    after_step: Callable[[], Any] | None = None
-
-
 def make_losses(algo_cfg, nets: Networks, spec: EnvSpec, memory: Memory) -> dict[str, LossEntry]:
-    """The losses in the order the learn phase runs them: ``metric``, ``value``, ``uvpn``, ``inverse``, ``gred``."""
-    a = algo_cfg
-    o, g, nxt = spec.obs_key, spec.goal_key, spec.next_obs_key
-    losses = {
-        "metric": LocalMetricLoss(nets.metric, objective=a.metric_objective.value, failure_coef=a.failure_coef,
-                                  margin=a.metric_margin, failure_margin=a.failure_margin),
-        "value": ValueDistillationLoss(nets.value),
-        "uvpn": UVPNLoss(nets.advantage, nets.value, beta=a.beta, advantage_clip=a.advantage_clip,
-                         min_step_cost=a.min_step_cost, target_value_network=a.target_value, relabel_goals=True,
-                         awr_coef=a.awr_coef, awr_beta=a.awr_beta, near_goal_fraction=a.near_goal_fraction,
-                         near_goal_k=a.near_goal_k, goal_rest_dims=tuple(a.goal_rest_dims),
-                         goal_rest_frames=a.goal_rest_frames),
-        "inverse": InverseModelLoss(nets.inverse),
-        "gred": GREDLoss(nets.goal_policy, nets.inverse, relabel=a.gred_relabel.value),
-    }
-    if nets.model is not None:
-        losses["model"] = LatentModelLoss(nets.model)
-        losses["model"].set_keys(observation=o, next_observation=nxt)
-    losses["metric"].set_keys(observation=o, next_observation=nxt)
-    losses["value"].set_keys(observation=o, goal=g)
-    losses["uvpn"].set_keys(goal=g, observation=o, next_observation=nxt)
-    losses["inverse"].set_keys(observation=o, next_observation=nxt)
-    losses["gred"].set_keys(observation=o, next_observation=nxt)
-    trained = {"metric": nets.metric, "value": nets.value, "uvpn": nets.advantage, "inverse": nets.inverse,
-               "gred": nets.goal_policy}
-    if nets.model is not None:
-        trained["model"] = nets.model.delta  # V inside the model is trained by the value loss only
-    optims = {k: torch.optim.Adam(m.parameters(), lr=a.lr) for k, m in trained.items()}
-    target_update = None
-    if a.target_value:
-        from torchrl.objectives import SoftUpdate
-
-        target_update = SoftUpdate(losses["uvpn"], tau=a.target_tau).step
-    steps = {"metric": a.metric_steps, "value": a.value_steps, "uvpn": a.uvpn_steps, "inverse": a.inverse_steps,
-             "gred": a.gred_steps, "model": a.model_steps}
-    metric_bs, value_bs = a.metric_batch_size or a.batch_size, a.value_batch_size or a.batch_size
-    batches = {"metric": lambda: memory.metric_batch(metric_bs), "value": lambda: memory.value_batch(value_bs),
-               "uvpn": memory.transitions,
-               "inverse": memory.transitions, "gred": lambda: memory.path_batch(a.gred_paths, a.gred_spacing),
-               "model": memory.transitions}
-    return {k: LossEntry(losses[k], optims[k], steps[k], batches[k], target_update if k == "uvpn" else None)
-            for k in losses}
+    """The loss entries of the method ``algo.name`` (:mod:`uvpn_rl.trainers.methods`), in the order the learn phase
+    runs them (UVPN: ``metric``, ``value``, ``uvpn``, ``inverse``, ``gred``, and ``model`` where configured)."""
+    return get_method(algo_cfg).losses(nets, spec, memory)
 
 
 # --------------------------------------------------------------------------------------------------- policies
-def make_policies(algo_cfg, planner_cfg, nets: Networks, spec: EnvSpec, graph,
-                  chunk_size: int = 4096) -> tuple[GoalReachingPolicy, PlanCollectionPolicy]:
-    """The learned policy (the algo's head: softmax(beta A) or GRED; uniform until the first learn phase) and the
+def make_policies(algo_cfg, planner_cfg, nets: Networks, spec: EnvSpec, graph, chunk_size: int = 4096,
+                  method: Method | None = None) -> tuple[GoalReachingPolicy, PlanCollectionPolicy]:
+    """The learned policy (the head of the method ``algo.name``, or of ``method``: softmax(beta A) for UVPN, the
+    GRED policy for GRED; uniform until the first learn phase) and the
     collection policy around it: a share ``algo.planner_collect_fraction`` of the episodes follows plans on a
     mirrored snapshot of ``graph`` (see :mod:`uvpn_rl.planners.collection`)."""
     a = algo_cfg
-    head = nets.advantage if a.name == Algo.uvpn else nets.goal_policy
+    head = (method or get_method(a)).collect_head(nets)
     policy = GoalReachingPolicy(head, spec.num_actions, beta=a.beta, sample=True, epsilon=1.0,
                                 observation_key=spec.obs_key, goal_key=spec.goal_key)
     mirror = GraphMirror(graph, {spec.obs_key: (spec.obs_shape, spec.obs_dtype),
@@ -248,6 +195,7 @@ class Parts:
     losses: dict = field(default_factory=dict)
     policy: GoalReachingPolicy | None = None
     collect_policy: PlanCollectionPolicy | None = None  # what the collector runs (wraps ``policy``)
+    method: Method | None = None  # the method whose losses, collecting head and evaluated policies these are
 
     @property
     def graph(self):
@@ -277,7 +225,8 @@ def make_parts(cfg: TrainConfig) -> Parts:
     nets = make_networks(cfg.algo, spec)
     memory = make_memory(cfg.graph, cfg.replay, spec, num_masks=max(cfg.eval.num_pairs, cfg.env.num_envs, 1),
                          batch_size=cfg.algo.batch_size, run_dir=cfg.run_dir)
-    losses = make_losses(cfg.algo, nets, spec, memory)
+    method = get_method(cfg.algo)
+    losses = method.losses(nets, spec, memory)
     policy, collect_policy = make_policies(cfg.algo, cfg.planner, nets, spec, memory.graph,
-                                           chunk_size=cfg.graph.embed_batch_size)
-    return Parts(cfg, spec, nets, memory, losses, policy, collect_policy)
+                                           chunk_size=cfg.graph.embed_batch_size, method=method)
+    return Parts(cfg, spec, nets, memory, losses, policy, collect_policy, method)

@@ -47,12 +47,11 @@ from ..envs.factory import EnvFactory
 from . import checkpoint as ckpt
 from .config import SUMMARY_KEYS, LrDecay, TrainConfig, load_config
 from .evaluation import check_evaluable, evaluate, progress_metrics
+from .methods import get_method
 from .parts import Parts, make_logger, make_parts
 
 __all__ = ["UVPNTrainer", "SUMMARY_KEYS", "print_summary", "config_changes", "RESUME_FREE"]
 
-#: Learn-phase order: (timing phase, losses trained in it). The metric phase also refreshes the graph.
-_PHASES = (("metric", ("metric",)), ("value", ("value",)), ("policy", ("uvpn", "inverse", "gred", "model")))
 
 
 @dataclasses.dataclass
@@ -89,6 +88,7 @@ class UVPNTrainer:
         torch.manual_seed(c.seed)
         check_evaluable(c)  # the final evaluation's pairs exist (raises naming the values before any training)
         self.parts = make_parts(c) if parts is None else parts
+        self.method = self.parts.method if self.parts.method is not None else get_method(c.algo)
         self.counters = Counters()
         self._episode_offset = 0  # added to the collector's trajectory ids (set at each start of train())
         self.history: list[dict] = []  # progress measurements per iteration (checkpointed)
@@ -115,6 +115,7 @@ class UVPNTrainer:
                 with self.timer("iteration"):
                     with self.timer("collect"):
                         try:
+                            self.method.on_iteration_start(self)
                             self._reset_point(collector)
                             batch = next(batches)  # 1. act
                         except Exception as e:  # a dead worker: say which, not torchrl's timeout
@@ -214,18 +215,15 @@ class UVPNTrainer:
             n.max_episode = max(n.max_episode, max_episode)
         last = n.iteration + 1 == self.cfg.iterations
         a = self.cfg.algo
-        closing = ({"metric": a.final_metric_steps, "value": a.final_value_steps, "uvpn": a.final_uvpn_steps,
-                    "model": a.final_model_steps} if last else {})
-        for phase, names in _PHASES:
+        for phase, names in self.phases():
             with t(phase):
-                for name in names:  # 3-5. (the last iteration: closing fits of the metric, V, the UVPN head, the model)
-                    extra = closing.get(name, 0)
+                for name in names:  # 3-5. the method's entries (the last iteration adds their closing fits)
+                    entry = p.losses[name]
+                    extra = entry.final_steps if last else 0
                     metrics.update(self.fit(name, extra, a.final_lr_decay if extra else LrDecay.constant,
                                             a.final_lr if extra else None))
-                if phase == "metric":
-                    if self._calibrate_metric and p.memory.ready:
-                        metrics["train/metric/scale"] = self.calibrate_metric()
-                    p.memory.refresh(p.nets.metric.embed)  # 3. embeddings + metric edges
+                    if entry.after_fit is not None:  # e.g. the metric's: embeddings + metric edges
+                        metrics.update(entry.after_fit())
         p.policy.epsilon = self.cfg.algo.explore_epsilon
         p.collect_policy.mirror.capture(graph)  # think: the next batch follows plans on this graph
         metrics.update({"train/graph_edges": graph.num_edges(),
@@ -238,22 +236,19 @@ class UVPNTrainer:
                         "train/graph/shortcuts_filtered": graph.shortcuts_filtered})
         if "plan_row" in batch.keys():
             metrics["train/collect/plan_share"] = float(batch["plan_row"].float().mean())
+        self.method.after_learn(self, metrics)
         return metrics
 
-    @property
-    def _calibrate_metric(self) -> bool:
-        a = self.cfg.algo
-        return a.metric_objective.value == "contrastive" if a.metric_calibration is None else bool(a.metric_calibration)
-
-    def calibrate_metric(self, batches: int = 4) -> float:
-        """Put the local metric in env steps (:meth:`~uvpn_rl.modules.LocalMetric.calibrate_` on ``batches``
-        replay batches of transitions); returns the scale."""
-        p = self.parts
-        key_o, key_n = p.spec.obs_key, p.spec.next_obs_key
-        rows = [p.memory.transitions() for _ in range(batches)]
-        obs = torch.cat([r.get(key_o) for r in rows])
-        nxt = torch.cat([r.get(key_n) for r in rows])
-        return p.nets.metric.calibrate_(obs, nxt)
+    def phases(self) -> list[tuple[str, list[str]]]:
+        """The learn phase's order: ``(timing phase, entry names)`` in the order of the method's loss entries
+        (consecutive entries of one phase together)."""
+        out: list[tuple[str, list[str]]] = []
+        for name, entry in self.parts.losses.items():
+            if out and out[-1][0] == entry.phase:
+                out[-1][1].append(name)
+            else:
+                out.append((entry.phase, [name]))
+        return out
 
     def fit(self, name: str, extra_steps: int = 0, decay: LrDecay | str = LrDecay.constant,
             lr: float | None = None) -> dict:
@@ -297,7 +292,9 @@ class UVPNTrainer:
 
     def evaluate(self, plots: bool = False) -> dict:
         """Success rates, value accuracy and planning cost (see :func:`uvpn_rl.trainers.evaluation.evaluate`)."""
-        return evaluate(self.parts, run_dir=self.run_dir if plots else None)
+        summary = evaluate(self.parts, run_dir=self.run_dir if plots else None)
+        self.method.after_evaluation(self, summary)
+        return summary
 
     def _log(self, metrics: dict, step: int) -> None:
         for k, v in metrics.items():
@@ -369,10 +366,9 @@ class UVPNTrainer:
         self.load_state_dict(sd)
         saved = sd.get("config", {})
         done, was = self.counters.iteration, saved.get("iterations")
-        final = {k: saved.get("algo", {}).get(k, 0)
-                 for k in ("final_metric_steps", "final_value_steps", "final_uvpn_steps", "final_model_steps")}
-        if any(final.values()) and was is not None and done >= was and self.cfg.iterations > done:
-            fits = ", ".join(f"algo.{k}={v}" for k, v in final.items() if v)
+        final = [e for e in self.parts.losses.values() if e.final_steps]  # the checkpoint's (its config is this one)
+        if final and was is not None and done >= was and self.cfg.iterations > done:
+            fits = ", ".join(f"{e.final_key or 'final steps'}={e.final_steps}" for e in final)
             warnings.warn(f"resume: the run finished its {was} iterations with a closing fit ({fits}); going on to "
                           f"{self.cfg.iterations} iterations keeps that fit and does another in the new last "
                           f"iteration, so it will not reproduce a run started with iterations={self.cfg.iterations}",

@@ -27,7 +27,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--corner-share", type=float, default=0.05, help="share of the views nearest each corner")
     args = ap.parse_args(argv)
     from uvpn_rl.envs import make_env
-    from uvpn_rl.experiments.street_planning import ASTAR_GEODESIC, ASTAR_L1, street_study
+    from uvpn_rl.trainers.street_study import ASTAR_GEODESIC, ASTAR_L1, street_study
     from uvpn_rl.trainers import UVPNTrainer
 
     run_dir = Path(args.run_dir)

@@ -402,6 +402,13 @@ def test_presets_compose_with_the_other_groups_and_the_command_line_wins():
         assert {k for k in bare if bare[k] != defaults[k]} <= {"env"}, env
 
 
+def test_config_choices_name_what_the_losses_accept():
+    from uvpn_rl.objectives import GREDLoss, LocalMetricLoss
+    from uvpn_rl.trainers.config import GREDRelabel, MetricObjective
+
+    assert MetricObjective.names() == LocalMetricLoss.OBJECTIVES and GREDRelabel.names() == GREDLoss.RELABEL
+
+
 def test_registries_define_the_groups():
     from uvpn_rl.collectors import CollectorKind
     from uvpn_rl.graph import Priority

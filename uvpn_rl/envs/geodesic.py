@@ -29,7 +29,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from .layout import Layout, load_layout
 
-__all__ = ["GeodesicOracle", "GridGeodesic", "occupancy_grid", "segment_blocked"]
+__all__ = ["GeodesicOracle", "GridGeodesic", "occupancy_grid", "segment_blocked", "wall_crossing_share"]
 
 
 def occupancy_grid(layout: Layout, resolution: float) -> np.ndarray:
@@ -236,3 +236,26 @@ class GeodesicOracle:
 @lru_cache(maxsize=16)
 def _cached_oracle(walls, size, name) -> GeodesicOracle:
     return GeodesicOracle(Layout(walls=walls, size=size, name=name))
+
+
+def wall_crossing_share(graph, walls, chunk: int = 65536) -> tuple[float, int]:
+    """``(share, count)`` of an episodic memory graph in a maze: ``count`` enabled (not soft-disabled) directed
+    metric edges of ``graph``, and the share
+    of them whose straight segment between the two vertices' stored ``"position"`` crosses the open interior of
+    a wall of ``walls`` (``[W, 4]`` ``x0, y0, x1, y1``; numpy or torch), by
+    :func:`segment_blocked` (touching a wall's boundary does not count). ``share`` is NaN
+    when there is no such edge or the graph stores no ``"position"``. Trajectory / user edges are ignored."""
+    if graph.num_vertices == 0:
+        return float("nan"), 0
+    src, dst, _, _ = graph.edge_list(include_disabled=False, kind="metric")
+    count = int(src.numel())
+    if count == 0 or not graph.has_vertex_key("position"):
+        return float("nan"), count
+    pos = graph.vertex_data("position").detach().cpu().to(torch.float64).numpy().reshape(-1, 2)
+    w = walls.detach().cpu().double().numpy() if isinstance(walls, torch.Tensor) else np.asarray(walls, np.float64)
+    w = w.reshape(-1, 4)
+    s, d = src.numpy(), dst.numpy()
+    crossing = 0
+    for i in range(0, count, chunk):  # bounded [chunk, W] temporaries
+        crossing += int(segment_blocked(pos[s[i:i + chunk]], pos[d[i:i + chunk]], w).sum())
+    return crossing / count, count

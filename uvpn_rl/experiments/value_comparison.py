@@ -368,7 +368,7 @@ def _build_graph(ctx: Context) -> dict:
 
 
 def _build_graph_once(ctx: Context) -> dict:
-    from ..trainers.evaluation import wall_crossing_share
+    from ..envs.geodesic import wall_crossing_share
 
     cfg, b = ctx.cfg, ctx.budget
     metric = LocalMetric(ctx.encoder(cfg.metric_dim))

@@ -25,7 +25,6 @@ from ..collectors import CollectorConfig
 from ..envs.factory import ActionMode, EnvConfig
 from ..graph import Priority, WriterKind
 from ..modules import Encoder, PairFusion
-from ..objectives import GREDLoss, LocalMetricLoss
 from ..planners.factory import LowLevel, PlannerConfig
 
 __all__ = ["Algo", "ALGO_OPTIONS", "LowLevel", "LoggerBackend", "LrDecay", "ModelSpace", "EvalPairs", "GraphConfig",
@@ -77,8 +76,18 @@ class EvalPairs(Choice):
     random = "random"
 
 
-MetricObjective = Choice("MetricObjective", {o: o for o in LocalMetricLoss.OBJECTIVES})
-GREDRelabel = Choice("GREDRelabel", {r: r for r in GREDLoss.RELABEL})
+class MetricObjective(Choice):
+    """The local metric's objective (``algo.metric_objective``; ``objectives.LocalMetricLoss.OBJECTIVES``)."""
+
+    regression = "regression"  # L1 to the step count + hinge on random pairs
+    contrastive = "contrastive"  # InfoNCE over the batch
+
+
+class GREDRelabel(Choice):
+    """GRED's goal relabelling (``algo.gred_relabel``; ``objectives.GREDLoss.RELABEL``)."""
+
+    forward = "forward"
+    backward = "backward"
 
 
 @dataclass

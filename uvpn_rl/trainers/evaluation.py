@@ -32,6 +32,7 @@ from tensordict import TensorDict
 
 from .._stats import pearson, steps_array, success_curve
 from ..envs.factory import EnvKind, make_env
+from ..envs.geodesic import wall_crossing_share
 from ..planners import Baseline, make_baseline_policy
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -43,30 +44,6 @@ __all__ = ["evaluate", "progress_metrics", "maze_eval_pairs", "dmc_eval_pairs", 
 
 #: Step budgets of the flat ``success_at_<k>_<policy>`` figures (each capped to ``eval.max_steps``).
 SUCCESS_AT = (25, 50, 100)
-
-
-def wall_crossing_share(graph, walls, chunk: int = 65536) -> tuple[float, int]:
-    """``(share, count)``: ``count`` enabled (not soft-disabled) directed metric edges of ``graph``, and the share
-    of them whose straight segment between the two vertices' stored ``"position"`` crosses the open interior of
-    a wall of ``walls`` (``[W, 4]`` ``x0, y0, x1, y1``; numpy or torch), by
-    :func:`uvpn_rl.envs.geodesic.segment_blocked` (touching a wall's boundary does not count). ``share`` is NaN
-    when there is no such edge or the graph stores no ``"position"``. Trajectory / user edges are ignored."""
-    from ..envs.geodesic import segment_blocked
-
-    if graph.num_vertices == 0:
-        return float("nan"), 0
-    src, dst, _, _ = graph.edge_list(include_disabled=False, kind="metric")
-    count = int(src.numel())
-    if count == 0 or not graph.has_vertex_key("position"):
-        return float("nan"), count
-    pos = graph.vertex_data("position").detach().cpu().to(torch.float64).numpy().reshape(-1, 2)
-    w = walls.detach().cpu().double().numpy() if isinstance(walls, torch.Tensor) else np.asarray(walls, np.float64)
-    w = w.reshape(-1, 4)
-    s, d = src.numpy(), dst.numpy()
-    crossing = 0
-    for i in range(0, count, chunk):  # bounded [chunk, W] temporaries
-        crossing += int(segment_blocked(pos[s[i:i + chunk]], pos[d[i:i + chunk]], w).sum())
-    return crossing / count, count
 
 
 def graph_wall_stats(parts: "Parts", walls=None) -> dict:
@@ -285,7 +262,7 @@ def evaluate(parts: "Parts", run_dir: str | Path | None = None, details: dict | 
         cost = planning_cost(parts, s_obs, g_obs, c.eval.priorities)
         out.update(cost)
         if c.env.kind == EnvKind.street:  # the paper's Fig. 2: opposite corners, the map, the embedding
-            from ..experiments.street_planning import street_study
+            from .street_study import street_study
 
             out.update(street_study(parts, env, run_dir))
         if run_dir is not None:

@@ -40,7 +40,7 @@ from ..graph.search import GoalTest
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..envs.street import StreetEnv
-    from ..trainers.parts import Parts
+    from .parts import Parts
 
 __all__ = ["street_study", "corner_pairs", "corner_planning_cost", "embedding_procrustes", "ASTAR_L1",
            "ASTAR_GEODESIC"]

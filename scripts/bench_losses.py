@@ -33,6 +33,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
 from tensordict import TensorDict
 
+from uvpn_rl._timing import matmul_gflops
 from uvpn_rl.modules import AdvantageHead, DistanceValue, GoalPolicy, InverseModel, LocalMetric, make_encoder
 from uvpn_rl.objectives import GREDLoss, InverseModelLoss, LocalMetricLoss, UVPNLoss, ValueDistillationLoss
 
@@ -113,18 +114,6 @@ def steps_per_s(loss_name: str, encoder: str, steps: int, warmup: int) -> tuple[
     return 1.0 / statistics.median(times), warm
 
 
-def matmul_gflops(n: int = 1024, reps: int = 20) -> float:
-    """float32 GEMM rate (GFLOP/s, best of ``reps``) on the current torch threads."""
-    a, b = torch.randn(n, n), torch.randn(n, n)
-    a @ b
-    best = float("inf")
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        a @ b
-        best = min(best, time.perf_counter() - t0)
-    return 2 * n ** 3 / best / 1e9
-
-
 def value_step_flops(encoder: str = "conv") -> float:
     """FLOPs of one value-distillation step at batch ``BATCH``: 2 x BATCH images, forward + backward ~ 3 x
     forward (the Adam update and the loss are negligible)."""
@@ -158,7 +147,7 @@ def main() -> None:
             if encoder == "conv_compiled":
                 results[f"{name}_{encoder}_warmup_s"] = round(warm, 1)
             print(f"{name:<20}{encoder:<14}{sps:>10.2f}{warm:>11.1f}", flush=True)
-    gflops, flops = matmul_gflops(), value_step_flops("conv")
+    gflops, flops = matmul_gflops(1024, 20), value_step_flops("conv")
     results.update(matmul_gflops=round(gflops, 1), value_distillation_conv_gflop_per_step=round(flops / 1e9, 3),
                    value_distillation_conv_floor_steps_per_s=round(gflops * 1e9 / flops, 1))
     print(f"FLOP floor (default conv, value distillation): {flops / 1e9:.3f} GFLOP/step at {gflops:.0f} GFLOP/s "

@@ -6,7 +6,7 @@ import time
 from contextlib import contextmanager
 from typing import Iterator
 
-__all__ = ["Timer"]
+__all__ = ["Timer", "matmul_gflops"]
 
 
 class Timer:
@@ -28,3 +28,18 @@ class Timer:
         out = {f"{self.prefix}/{k}_s": v for k, v in self._totals.items()}
         self._totals.clear()
         return out
+
+
+def matmul_gflops(n: int = 2048, reps: int = 10) -> float:
+    """float32 GEMM rate of this machine (GFLOP/s, best of ``reps`` ``n x n`` products on torch's current
+    threads): the figure printed beside every wall time, since machines of one kind differ several-fold."""
+    import torch
+
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    a @ b
+    best = float("inf")
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        a @ b
+        best = min(best, time.perf_counter() - t0)
+    return 2 * n ** 3 / best / 1e9

@@ -633,3 +633,33 @@ def test_dead_collector_worker_fails_loudly_and_keeps_the_checkpoint(tmp_path, k
     assert load_checkpoint(tmp_path)["counters"]["iteration"] == 2  # the last good checkpoint is intact
     if kind != "ray":
         assert not any(p.is_alive() for p in made[0].procs if not p._closed)  # the other worker is shut down
+
+
+def test_command_line_errors_are_one_line_naming_the_key_and_the_choices():
+    from uvpn_rl.trainers.app import check_command_line
+
+    cases = {"iteratons=1": "unknown key 'iteratons'; did you mean 'iterations'?",
+             "algo.lrr=3": "unknown key 'algo.lrr'; did you mean 'algo.lr'? Keys of algo",
+             "env=maze_x": "unknown env option 'maze_x'; env options, closest first: ['maze_c'",
+             "graph.capacity=0": "graph.capacity must be >= 1, got 0",
+             "algo.lr=fast": "algo.lr: Value 'fast'",
+             "graph.writer=dense": "graph.writer: Invalid value 'dense'",
+             "algo.name=foo": "unknown algo.name 'foo'; registered methods"}
+    for arg, msg in cases.items():
+        got = check_command_line([arg])
+        assert got is not None and got.startswith(msg) and "\n" not in got, (arg, got)
+    assert check_command_line(["env=street_manhattan", "collector=single", "hydra.run.dir=x"]) is None
+
+
+def test_command_line_error_exits_2_without_a_traceback_or_files(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "uvpn_rl.trainers.app", "graph.capacity=0"], cwd=tmp_path,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and proc.stderr.strip() == "uvpn-train: graph.capacity must be >= 1, got 0"
+    assert not (tmp_path / "outputs").exists()
+
+
+def test_run_dir_on_the_command_line_holds_every_file(tmp_path):
+    from tests.cli import TINY, train
+
+    train([*TINY, f"run_dir={tmp_path / 'run'}"], cwd=tmp_path)
+    assert (tmp_path / "run" / "summary.json").exists() and not (tmp_path / "outputs").exists()

@@ -1,7 +1,8 @@
 """Structural invariants of an :class:`~uvpn_rl.graph.EpisodicMemoryGraph` (for tests and the stress script).
 
-:func:`check_invariants` reads the graph's internals (``graph._arrays``, ``graph._storage``, ``graph.records``,
-``graph._traj_index``) without changing anything and returns one message per violated invariant (an empty
+:func:`check_invariants` reads the graph's bookkeeping through its package-internal views
+(:meth:`~uvpn_rl.graph.EpisodicMemoryGraph.edge_arrays`, ``vertex_data``, ``records``, ``trajectory_index``)
+without changing anything and returns one message per violated invariant (an empty
 list when all hold). What it checks, for a graph of ``N`` slots, ``M = max_degree`` metric slots and
 ``Kt = M + trajectory_degree`` edge slots per vertex (see :mod:`uvpn_rl.graph.kernels` for the layout):
 
@@ -283,7 +284,7 @@ def blocked_pairs_readonly(graph) -> tuple[np.ndarray, np.ndarray]:
         e = np.zeros(0, np.int64)
         return e, e.copy()
     ids = np.fromiter(itertools.chain.from_iterable((u, v) for u, v, _ in rec), np.int64, 2 * len(rec))
-    a = graph._arrays
+    a = graph.edge_arrays()
     live = np.flatnonzero(a["live"])  # persistent id -> slot, as slots_of (read-only, without torch)
     if live.size == 0:
         e = np.zeros(0, np.int64)
@@ -314,7 +315,7 @@ def check_invariants(graph, *, after_rebuild: bool = False, weights_match_embedd
     """
     msgs: list[str] = []
     bad = msgs.append
-    a = graph._arrays
+    a = graph.edge_arrays()
     N, M = graph.capacity, graph.max_degree
     Kt = M + graph.trajectory_degree
     shapes = {"nbr": (N, Kt), "wgt": (N, Kt), "act": (N, Kt), "kind": (N, Kt), "fail": (N, Kt), "dis": (N, Kt),
@@ -344,13 +345,13 @@ def check_invariants(graph, *, after_rebuild: bool = False, weights_match_embedd
     # ---- every per-slot invariant in one compiled pass (edges, slot ranges and kinds, weights, empty slots,
     # soft pruning, reverse links, free stack, dead-slot bookkeeping, trajectory edges, weights vs embeddings)
     check_w = bool(weights_match_embeddings and graph.metric == "l2" and graph.initialized)
-    emb = (np.ascontiguousarray(graph._storage.get(graph.embedding_key).numpy()) if check_w
+    emb = (np.ascontiguousarray(graph.vertex_data(graph.embedding_key).numpy()) if check_w
            else np.zeros((1, 1), np.float32))
     out = np.zeros((_NCODES, 4), np.int64)
     outx = np.zeros(_NCODES, np.float64)
     _scan(nbr, wgt, a["act"], a["kind"], a["fail"], dis, a["visited"], a["in_head"], a["in_next"], a["in_prev"],
           live, a["free_stack"], a["free_top"], a["in_stack"], a["vert_action"], a["episode"], a["step"], a["vid"],
-          int(graph._next_vid), M, float(graph.r_min), float(graph.r_max), int(graph.fail_threshold), emb, check_w,
+          int(graph.next_vertex_id), M, float(graph.r_min), float(graph.r_max), int(graph.fail_threshold), emb, check_w,
           float(weight_rtol), -1.0 if graph.trajectory_weight is None else graph.trajectory_weight, out, outx)
     for code, msg in _MESSAGES.items():
         if out[code, 0]:
@@ -375,19 +376,18 @@ def check_invariants(graph, *, after_rebuild: bool = False, weights_match_embedd
         bad(f"num_vertices={graph.num_vertices} != live count {nlive}")
     if len(graph) != nlive:  # TorchRL's len: the live vertices
         bad(f"len(graph)={len(graph)} != live count {nlive}")
-    if nlive and graph._len <= int(np.nonzero(live)[0].max()):  # the high-water mark TorchRL slices by
-        bad(f"graph._len={graph._len} <= the highest live slot {int(np.nonzero(live)[0].max())}")
+    if nlive and graph.high_water_mark <= int(np.nonzero(live)[0].max()):  # the mark TorchRL slices by
+        bad(f"graph._len={graph.high_water_mark} <= the highest live slot {int(np.nonzero(live)[0].max())}")
     if nlive and not graph.initialized:
         bad("graph has live vertices but is not initialized")
     if not np.array_equal(graph.vertex_ids().numpy(), a["vid"]):
         bad("vertex_ids() differs from the vid array")
     if nlive and graph.initialized:
-        keys = graph._storage.keys(include_nested=True)
         for arr_key, data_key in (("episode", graph.episode_key), ("step", graph.step_key),
                                   ("vert_action", graph.action_key)):
-            if data_key is None or data_key not in keys:
+            if data_key is None or not graph.has_vertex_key(data_key):
                 continue
-            stored = graph._storage.get(data_key)
+            stored = graph.vertex_data(data_key)
             col = stored.reshape(stored.shape[0], -1)[:, 0]
             col = (col.round() if col.dtype.is_floating_point else col).numpy().astype(np.int64)
             diff = live & (col != a[arr_key])
@@ -397,7 +397,7 @@ def check_invariants(graph, *, after_rebuild: bool = False, weights_match_embedd
                     f"{at[0]}: {int(a[arr_key][at])} vs {int(col[at])}")
 
     # ---- (episode, step) index
-    ti = graph._traj_index
+    ti = graph.trajectory_index()
     covered = np.zeros(N, bool)
     if ti:
         kv = np.fromiter(itertools.chain.from_iterable(ti.keys()), np.int64, 2 * len(ti)).reshape(-1, 2)
@@ -417,12 +417,12 @@ def check_invariants(graph, *, after_rebuild: bool = False, weights_match_embedd
             bad(f"{miss.size} live vertex(es) missing from the (episode, step) index, first slot {int(miss[0])}")
 
     # ---- edge records and blocked pairs
-    rec = graph.records._r
-    if rec:
+    rec = graph.records
+    if len(rec):
         rt = np.fromiter(itertools.chain.from_iterable((u, v, r[0], r[1]) for (u, v), r in rec.items()), np.int64,
                          4 * len(rec)).reshape(-1, 4)
-        if (rt[:, :2] < 0).any() or (rt[:, :2] >= graph._next_vid).any():
-            bad(f"edge record(s) with ids outside [0, next_vid={graph._next_vid})")
+        if (rt[:, :2] < 0).any() or (rt[:, :2] >= graph.next_vertex_id).any():
+            bad(f"edge record(s) with ids outside [0, next_vid={graph.next_vertex_id})")
         if (rt[:, 2:] < 0).any():
             bad("edge record(s) with negative counts")
     if graph.persistent_pruning:

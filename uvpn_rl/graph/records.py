@@ -28,6 +28,10 @@ class EdgeRecords:
         rec = self._r.get((int(u), int(v)))
         return (rec[0], rec[1]) if rec is not None else (0, 0)
 
+    def items(self):
+        """``((src_id, dst_id), [failures, successes])`` of every record (a view: do not change it)."""
+        return self._r.items()
+
     def fail(self, u: int, v: int) -> int:
         """One more failure of ``u -> v``; returns the failure count."""
         rec = self._r.setdefault((int(u), int(v)), [0, 0])

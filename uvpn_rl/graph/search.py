@@ -29,6 +29,7 @@ from tensordict import TensorDict
 
 from .._config import Choice
 from . import kernels as K
+from .indices import as_index
 from .priorities import PRIORITIES, Priority
 
 __all__ = ["PRIORITIES", "Priority", "GoalTest", "plan", "shortest_lengths_from"]
@@ -43,18 +44,6 @@ class GoalTest(Choice):
     @property
     def code(self) -> int:
         return K.G_POP if self is GoalTest.pop else K.G_GENERATE
-
-
-def _as_index(x, name):
-    if isinstance(x, torch.Tensor):
-        if x.dtype.is_floating_point or x.dtype == torch.bool:
-            raise TypeError(f"{name} must be integer vertex indices, got dtype {x.dtype}")
-        a = x.detach().cpu().numpy()
-    else:
-        a = np.asarray(x)
-        if a.dtype.kind not in "iu":
-            raise TypeError(f"{name} must be integer vertex indices, got {x!r}")
-    return np.ascontiguousarray(a.reshape(-1).astype(np.int64))
 
 
 def plan(graph, start, goal, priority: Priority | str = "dijkstra", heuristic=None, heuristic_weight: float = 1.0,
@@ -81,12 +70,12 @@ def plan(graph, start, goal, priority: Priority | str = "dijkstra", heuristic=No
     prio = Priority.parse(priority, "priority")
     gt = GoalTest.parse(goal_test, "goal_test").code
     N = graph.capacity
-    s = _as_index(start, "start")
-    g = _as_index(goal, "goal")
+    s = as_index(start, "start")
+    g = as_index(goal, "goal")
     if s.shape != g.shape:
         raise ValueError(f"start and goal must have the same number of queries, got {s.shape[0]} and {g.shape[0]}")
-    graph._check_live(s, "start")
-    graph._check_live(g, "goal")
+    graph.check_live(s, "start")
+    graph.check_live(g, "goal")
     Q = s.shape[0]
     hw = float(heuristic_weight)
     if not np.isfinite(hw) or hw < 0:
@@ -109,7 +98,7 @@ def plan(graph, start, goal, priority: Priority | str = "dijkstra", heuristic=No
     if mask_id is None:
         m = np.full(Q, -1, np.int64)
     else:
-        m = _as_index(mask_id, "mask_id")
+        m = as_index(mask_id, "mask_id")
         if m.shape[0] == 1:
             m = np.repeat(m, Q)
         if m.shape[0] != Q:
@@ -153,7 +142,7 @@ def _run(graph, s, g, code, h, hw, me, m, lcap, goal_test, rec):
     paths = np.full((Q, lcap), -1, np.int64)
     lengths = np.empty(Q, np.float64)
     res = np.zeros((Q, 5), np.int64)
-    a = graph._arrays
+    a = graph.edge_arrays()
     fn = K.search_serial if Q <= 2 else K.search_batch  # no thread launch for single queries
     fn(a["nbr"], a["wgt"], a["dis"], a["visited"], m, a["live"], s, g, code, h, hw, me, goal_test, rec,
        paths, lengths, res)
@@ -165,12 +154,12 @@ def shortest_lengths_from(graph, sources):
 
     Returns ``(dist, hops, parent)`` numpy arrays ``[S, N]`` (float64 inf / -1 where unreachable); ties in
     length are broken toward fewer hops."""
-    src = _as_index(sources, "sources")
-    graph._check_live(src, "sources")
+    src = as_index(sources, "sources")
+    graph.check_live(src, "sources")
     N = graph.capacity
     dist = np.empty((src.shape[0], N), np.float64)
     hops = np.empty((src.shape[0], N), np.int64)
     par = np.empty((src.shape[0], N), np.int64)
-    a = graph._arrays
+    a = graph.edge_arrays()
     K.sssp_batch(a["nbr"], a["wgt"], a["dis"], a["live"], src, dist, hops, par)
     return dist, hops, par

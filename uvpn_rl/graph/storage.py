@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from types import MappingProxyType
 from typing import Callable
 
 import numpy as np
@@ -19,6 +20,7 @@ from torchrl.data.replay_buffers.samplers import (
 
 from . import kernels as K
 from . import search as _search
+from .indices import as_index
 from .knn import knn_table
 from .priorities import Priority
 from .records import EdgeRecords
@@ -159,6 +161,37 @@ class EpisodicMemoryGraph(LazyTensorStorage):
             raise ValueError(f"density exponent p must be finite and > 0, got {p!r}")
         self.density_p = p
 
+    def set_density_exponent(self, p: float) -> None:
+        """Set the density exponent ``density_p`` (finite, > 0, else ``ValueError``) and recompute every live
+        vertex's density with it. Package-internal: the writers set their ``p`` at registration."""
+        self._set_p(p)
+        a = self._arrays
+        K.recompute_all_densities(a["nbr"], a["wgt"], self.max_degree, a["live"], a["density"], self.density_p,
+                                  self.density_eps)
+
+    def edge_arrays(self):
+        """The graph's own edge and vertex bookkeeping arrays, by name (see :mod:`uvpn_rl.graph.kernels` for the
+        layout), as a read-only mapping of the live numpy arrays (not copies): for the search kernels and the
+        invariant checks of this package, which must not write into them. A load or emptying replaces them: do not
+        keep the mapping across those. :meth:`snapshot_arrays` gives copies."""
+        return MappingProxyType(self._arrays)
+
+    def trajectory_index(self):
+        """Read-only mapping ``(episode, step) -> slot`` through which insertion finds the previous step of an
+        episode (entries may be stale: insertion checks them). Package-internal (invariant checks)."""
+        return MappingProxyType(self._traj_index)
+
+    @property
+    def next_vertex_id(self) -> int:
+        """The persistent id the next inserted vertex gets (ids ``[0, next_vertex_id)`` were given out)."""
+        return self._next_vid
+
+    def notify_written(self, index) -> None:
+        """Tell the entities attached to this storage (TorchRL's ``attach``: samplers that keep per-slot state)
+        that the slots ``index`` were written. Package-internal: the writers call it after an insert."""
+        for ent in self._attached_entities_iter():
+            ent.mark_update(index)
+
     def _alloc(self):
         N, Kt = self.capacity, self.max_degree + self.trajectory_degree
         a = {
@@ -208,7 +241,9 @@ class EpisodicMemoryGraph(LazyTensorStorage):
     def _emb_table(self):
         return self._storage.get(self.embedding_key).numpy()
 
-    def _check_live(self, idx: np.ndarray, name="index"):
+    def check_live(self, idx: np.ndarray, name="index") -> None:
+        """Raise ``IndexError`` naming ``name`` and the first offending entry unless every slot of ``idx`` (a flat
+        int64 array) is in ``[0, capacity)`` and holds a live vertex. Package-internal (search, writers)."""
         bad = (idx < 0) | (idx >= self.capacity)
         if bad.any():
             raise IndexError(f"{name} {int(idx[bad][0])} out of range [0, {self.capacity})")
@@ -313,18 +348,21 @@ class EpisodicMemoryGraph(LazyTensorStorage):
                 first[k] = b
         return out
 
-    def _insert(self, data, *, slots=None, evict: bool = True, novelty_r: float = 0.0,
-                duplicate_key=None) -> torch.Tensor:
+    def insert_rows(self, data, *, slots=None, evict: bool = True, novelty_r: float = 0.0,
+                    duplicate_key=None) -> torch.Tensor:
         """Insert the rows of ``data`` (sequential semantics); returns the slot of each row (-1 = not stored).
-        ``duplicate_key``: a row whose entry there equals a live vertex's (or an earlier row's) exactly is not
-        stored; it links through that vertex."""
+        Package-internal: what the writers (and :meth:`set`) call.
+
+        ``slots``: the slot of each row (``set``), else free slots or, with ``evict``, the densest vertex's.
+        ``novelty_r``: a row closer than this to a live vertex is not stored. ``duplicate_key``: a row whose entry
+        there equals a live vertex's (or an earlier row's) exactly is not stored; it links through that vertex."""
         single = data if isinstance(data, TensorDictBase) and data.batch_dims == 0 else None
         data = self._prep_data(data)
         B = data.shape[0]
         if B == 0:
             return torch.empty(0, dtype=torch.long)
         if slots is not None:
-            forced = _search._as_index(slots, "cursor")
+            forced = as_index(slots, "cursor")
             if forced.shape[0] != B:
                 raise ValueError(f"cursor has {forced.shape[0]} entries for {B} rows")
             if ((forced < 0) | (forced >= self.capacity)).any():
@@ -361,8 +399,9 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         if use_pre:
             chunk = max(16, (1 << 25) // self.capacity)
             if B > chunk:  # bound the [B, N] distance block: insert in chunks of rows (same sequential result)
-                out = torch.cat([self._insert(data[i:i + chunk], slots=None if slots is None else slots[i:i + chunk],
-                                              evict=evict, novelty_r=novelty_r, duplicate_key=duplicate_key)
+                out = torch.cat([self.insert_rows(data[i:i + chunk],
+                                                  slots=None if slots is None else slots[i:i + chunk],
+                                                  evict=evict, novelty_r=novelty_r, duplicate_key=duplicate_key)
                                  for i in range(0, B, chunk)])
                 # a row whose slot is reused by a later row was evicted within the batch: -1, as unchunked
                 o = out.numpy()
@@ -481,7 +520,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         cursor = torch.as_tensor(cursor).reshape(-1)
         if set_cursor:
             self._set_last_cursor(cursor)
-        self._insert(data, slots=cursor, evict=False)
+        self.insert_rows(data, slots=cursor, evict=False)
 
     def _empty(self):
         self._alloc()
@@ -630,6 +669,12 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         return 0 if a is None else int(a["live"].sum())
 
     @property
+    def high_water_mark(self) -> int:
+        """TorchRL's internal length ``_len``: one past the highest slot ever written (never below the highest
+        live slot + 1), by which TorchRL slices its reads; ``len(storage)`` is the live count."""
+        return self._len
+
+    @property
     def _len_along_dim0(self):
         # TensorStorage derives this from len(self); TorchRL slices reads by it (get, contains, flatten, shape):
         # keep it the high-water mark
@@ -710,7 +755,7 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         slot holds a live vertex. Dead (empty or evicted) slots give ``False``; an index outside
         ``[0, capacity)`` raises ``IndexError`` naming it."""
         shape = tuple(index.shape) if isinstance(index, (torch.Tensor, np.ndarray)) else np.shape(index)
-        idx = _search._as_index(index, "index")
+        idx = as_index(index, "index")
         bad = (idx < 0) | (idx >= self.capacity)
         if bad.any():
             raise IndexError(f"index {int(idx[bad][0])} out of range [0, {self.capacity})")
@@ -790,8 +835,8 @@ class EpisodicMemoryGraph(LazyTensorStorage):
 
     def remove_vertex(self, index) -> None:
         """Remove vertices (and every edge into / out of them) in O(degree); their slots become free."""
-        idx = _search._as_index(index, "index")
-        self._check_live(idx, "index")
+        idx = as_index(index, "index")
+        self.check_live(idx, "index")
         a = self._arrays
         for s in idx:
             self._traj_index.pop((int(a["episode"][s]), int(a["step"][s])), None)
@@ -805,8 +850,8 @@ class EpisodicMemoryGraph(LazyTensorStorage):
 
     def update_embeddings(self, index, emb) -> None:
         """Overwrite the cached embeddings of live vertices (edges are refreshed by ``rebuild_metric_edges``)."""
-        idx = _search._as_index(index, "index")
-        self._check_live(idx, "index")
+        idx = as_index(index, "index")
+        self.check_live(idx, "index")
         emb = torch.as_tensor(emb)
         ref = self._storage.get(self.embedding_key)
         if emb.dtype != ref.dtype:
@@ -847,8 +892,8 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         """Add directed edges (``kind="user"`` / ``"trajectory"`` go to the reserved slots, ``"metric"`` to the
         metric slots). An existing edge ``src->dst`` in the same slot range is updated. A full row keeps its
         heaviest edge unless the new one is lighter. Returns bool ``[E]``: stored."""
-        s = _search._as_index(src, "src")
-        d = _search._as_index(dst, "dst")
+        s = as_index(src, "src")
+        d = as_index(dst, "dst")
         w = np.asarray(weight.detach().cpu() if isinstance(weight, torch.Tensor) else weight, np.float64).reshape(-1)
         if w.shape[0] == 1 and s.shape[0] > 1:
             w = np.repeat(w, s.shape[0])
@@ -858,11 +903,11 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         if not np.isfinite(w).all() or (w < 0).any():
             bad = w[~np.isfinite(w) | (w < 0)][0]
             raise ValueError(f"edge weights must be finite and >= 0, got {bad!r}")
-        self._check_live(s, "src")
-        self._check_live(d, "dst")
+        self.check_live(s, "src")
+        self.check_live(d, "dst")
         if (s == d).any():
             raise ValueError(f"self-loop {int(s[s == d][0])} -> {int(s[s == d][0])} not allowed")
-        a_ = np.full(s.shape[0], -1, np.int64) if action is None else _search._as_index(action, "action")
+        a_ = np.full(s.shape[0], -1, np.int64) if action is None else as_index(action, "action")
         if a_.shape[0] == 1 and s.shape[0] > 1:
             a_ = np.repeat(a_, s.shape[0])
         if a_.shape != s.shape:
@@ -883,12 +928,12 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         return torch.from_numpy(stored)
 
     def _slots(self, i, j):
-        i = _search._as_index(i, "i")
-        j = _search._as_index(j, "j")
+        i = as_index(i, "i")
+        j = as_index(j, "j")
         if i.shape != j.shape:
             raise ValueError(f"i and j must have the same length, got {i.shape[0]} and {j.shape[0]}")
-        self._check_live(i, "i")
-        self._check_live(j, "j")
+        self.check_live(i, "i")
+        self.check_live(j, "j")
         return i, j
 
     def prune(self, i, j, soft: bool | None = None) -> torch.Tensor:
@@ -914,12 +959,12 @@ class EpisodicMemoryGraph(LazyTensorStorage):
                     if a["fail"][i[e], k] >= self.fail_threshold:
                         a["dis"][i[e], k] = True
                 else:
-                    K._unlink(*self._kargs(), i[e], k)
+                    K.unlink_slot(*self._kargs(), i[e], k)
                     touched.add(int(i[e]))
             if was_usable and not bool((~a["dis"][i[e]][a["nbr"][i[e]] == j[e]]).any()):
                 self.pruned_events += 1
         for u in touched:
-            a["density"][u] = K._row_density(a["nbr"], a["wgt"], self.max_degree, u, self.density_p,
+            a["density"][u] = K.row_density(a["nbr"], a["wgt"], self.max_degree, u, self.density_p,
                                              self.density_eps)
         self._bump_edges()
         return torch.from_numpy(found)
@@ -1073,10 +1118,10 @@ class EpisodicMemoryGraph(LazyTensorStorage):
                 if self.fail_threshold > 1:
                     a["dis"][u, k], a["fail"][u, k] = True, fails
                 else:
-                    K._unlink(*self._kargs(), u, k)
+                    K.unlink_slot(*self._kargs(), u, k)
                     touched.add(int(u))
         for u in touched:
-            a["density"][u] = K._row_density(a["nbr"], a["wgt"], M, u, self.density_p, self.density_eps)
+            a["density"][u] = K.row_density(a["nbr"], a["wgt"], M, u, self.density_p, self.density_eps)
 
     def rebuild_metric_edges(self, embeddings=None, batch_size: int = 1024) -> None:
         """Recompute every metric edge from the (optionally new) embeddings: each live vertex gets its
@@ -1171,11 +1216,11 @@ class EpisodicMemoryGraph(LazyTensorStorage):
             if drop.size == 0:
                 break
             for q in drop:
-                K._unlink(*self._kargs(), int(cu[q]), int(ck[q]))
+                K.unlink_slot(*self._kargs(), int(cu[q]), int(ck[q]))
             touched.update(int(x) for x in np.unique(cu[drop]))
             self.shortcuts_filtered += int(drop.size)
         for r in touched:
-            a["density"][r] = K._row_density(a["nbr"], a["wgt"], M, r, self.density_p, self.density_eps)
+            a["density"][r] = K.row_density(a["nbr"], a["wgt"], M, r, self.density_p, self.density_eps)
         if touched:
             self._bump_edges()
         return self.shortcuts_filtered
@@ -1192,10 +1237,10 @@ class EpisodicMemoryGraph(LazyTensorStorage):
 
     def neighbors(self, i, include_disabled: bool = False):
         """Out-edges of vertex ``i``: ``(dst, weight, action, kind)`` tensors."""
-        i = _search._as_index(i, "i")
+        i = as_index(i, "i")
         if i.shape[0] != 1:
             raise ValueError("neighbors() takes a single vertex")
-        self._check_live(i, "i")
+        self.check_live(i, "i")
         a = self._arrays
         u = int(i[0])
         m = a["nbr"][u] >= 0
@@ -1235,8 +1280,8 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         """bool ``[E]`` per pair ``src[e] -> dst[e]``: such an edge is present, enabled (not soft-disabled), has a
         finite weight and, with ``mask_id`` (an int), is not visited in that mask. Cheap (meant per env step): the
         indices are range-checked (``IndexError``), not checked for being live (a dead slot has no edge)."""
-        u = _search._as_index(src, "src")
-        v = _search._as_index(dst, "dst")
+        u = as_index(src, "src")
+        v = as_index(dst, "dst")
         return self._usable_slots(u, v, mask_id).any(-1)
 
     def _usable_slots(self, u: np.ndarray, v: np.ndarray, mask_id) -> np.ndarray:
@@ -1263,15 +1308,15 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         action that walked it: a trajectory edge), or -1 where no usable edge carries one (metric edges, reverse
         proposals not yet walked, pruned or, with ``mask_id``, visited edges). The graph's tabular transition
         model, read per env step by plan following (episodic control); checked as :meth:`edge_usable`."""
-        u = _search._as_index(src, "src")
-        v = _search._as_index(dst, "dst")
+        u = as_index(src, "src")
+        v = as_index(dst, "dst")
         return np.where(self._usable_slots(u, v, mask_id), self._arrays["act"][u], -1).max(-1)  # >= 1 slot a row
 
     # ----------------------------------------------------------------------------------------- visited masks
     def _mask_ids(self, mask_ids):
         if mask_ids is None:
             return np.arange(self.num_masks)
-        m = _search._as_index(mask_ids, "mask_id")
+        m = as_index(mask_ids, "mask_id")
         if ((m < 0) | (m >= self.num_masks)).any():
             raise ValueError(f"mask_id {int(m[(m < 0) | (m >= self.num_masks)][0])} out of range "
                              f"[0, {self.num_masks})")

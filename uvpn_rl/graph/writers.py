@@ -8,7 +8,6 @@ import torch
 from torchrl.data.replay_buffers.writers import Writer
 
 from .._config import Choice
-from . import kernels as K
 from ._jsonstate import JsonStateMixin
 from .storage import EpisodicMemoryGraph
 
@@ -60,22 +59,18 @@ class DensityEvictionWriter(JsonStateMixin, Writer):
             raise TypeError(f"{type(self).__name__} needs an EpisodicMemoryGraph storage, got {type(storage).__name__}")
         super().register_storage(storage)
         if storage.density_p != self.p:
-            storage._set_p(self.p)
-            a = storage._arrays
-            K.recompute_all_densities(a["nbr"], a["wgt"], storage.max_degree, a["live"], a["density"],
-                                      storage.density_p, storage.density_eps)
+            storage.set_density_exponent(self.p)
 
     def extend(self, data) -> torch.Tensor:
         exact = self.skip_duplicates and self.duplicate_key is not None
         novelty_r = self.r_min or (self._storage.density_eps if self.skip_duplicates and not exact else 0.0)
-        idx = self._storage._insert(data, evict=self._evict, novelty_r=novelty_r,
-                                    duplicate_key=self.duplicate_key if exact else None)
+        idx = self._storage.insert_rows(data, evict=self._evict, novelty_r=novelty_r,
+                                        duplicate_key=self.duplicate_key if exact else None)
         n = int((idx >= 0).sum())
         self._write_count += n
         if n:
             self._cursor = int(idx[idx >= 0][-1]) + 1
-            for ent in self._storage._attached_entities_iter():
-                ent.mark_update(idx[idx >= 0])
+            self._storage.notify_written(idx[idx >= 0])
         return idx
 
     def add(self, data) -> int:

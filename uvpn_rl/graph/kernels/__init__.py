@@ -38,4 +38,10 @@ from .search import (G_GENERATE, G_POP, P_ASTAR, P_BFS, P_DIJKSTRA, P_GREEDY, pa
 __all__ = ["G_GENERATE", "G_POP", "P_ASTAR", "P_BFS", "P_DIJKSTRA", "P_GREEDY", "add_edges_kernel", "clear_region",
            "insert_batch", "link_knn", "paths_from_parents", "recompute_all_densities", "remove_vertices",
            "reweigh_trajectory",
-           "search_batch", "search_serial", "sssp_batch", "_link", "_remove_vertex", "_row_density", "_unlink"]
+           "search_batch", "search_serial", "sssp_batch", "_link", "_remove_vertex", "_row_density", "_unlink",
+           "row_density", "unlink_slot"]
+
+#: public names of the two per-slot kernels the graph's Python code calls directly (the leading underscore marks
+#: them as helpers of the other kernels)
+row_density = _row_density
+unlink_slot = _unlink

@@ -1,4 +1,5 @@
-"""Goal-pair sampler: (start, goal) vertex pairs with their shortest-path length on the graph."""
+"""Samplers of the episodic memory graph: goal pairs with their shortest-path length, and live vertices without
+replacement; and the check that refuses TorchRL samplers which cannot skip evicted slots."""
 
 from __future__ import annotations
 
@@ -6,7 +7,13 @@ import math
 
 import numpy as np
 import torch
-from torchrl.data.replay_buffers.samplers import Sampler
+from torchrl.data.replay_buffers.samplers import (
+    ConsumingSampler,
+    PrioritizedSampler,
+    Sampler,
+    SamplerWithoutReplacement,
+    SliceSampler,
+)
 
 from . import kernels as K
 from ._jsonstate import JsonStateMixin
@@ -150,3 +157,79 @@ class GoalPairSampler(JsonStateMixin, Sampler):
         return (f"{type(self).__name__}(min_distance={self.min_distance}, sources_per_batch="
                 f"{self.sources_per_batch}, all_pairs_max_vertices={self.all_pairs_max_vertices}, "
                 f"distance_power={self.distance_power})")
+
+
+#: TorchRL samplers that cannot skip evicted slots: they draw positions in ``range(len(storage))`` or keep their
+#: own per-slot state that removals (``remove_vertex``, density eviction) never update.
+_UNSUPPORTED_SAMPLERS = (SamplerWithoutReplacement, ConsumingSampler, SliceSampler, PrioritizedSampler)
+
+
+def check_graph_sampler(sampler) -> None:
+    """Raise ``TypeError`` naming ``sampler`` if it is a TorchRL sampler that cannot skip evicted slots (the graph
+    calls this when a buffer attaches it and before reads)."""
+    if sampler is None or isinstance(sampler, LiveSamplerWithoutReplacement):
+        return
+    if isinstance(sampler, _UNSUPPORTED_SAMPLERS):
+        name = type(sampler).__name__
+        raise TypeError(
+            f"{name} is not supported on an EpisodicMemoryGraph: it draws storage positions "
+            f"range(len(storage)) or tracks slots itself, so it would return empty or evicted vertex slots. "
+            f"Use RandomSampler (uniform over live vertices), "
+            f"uvpn_rl.graph.LiveSamplerWithoutReplacement (without replacement over live vertices) "
+            f"or uvpn_rl.graph.GoalPairSampler (start, goal) pairs.")
+
+
+class LiveSamplerWithoutReplacement(SamplerWithoutReplacement):
+    """:class:`~torchrl.data.SamplerWithoutReplacement` over the live vertex slots of an
+    :class:`EpisodicMemoryGraph` (the stock one draws ``range(len(storage))`` positions and is refused there).
+
+    Each epoch is a permutation (or, with ``shuffle=False``, the ascending order) of the live slots at the time it
+    starts; any change of the vertices (``storage.vertex_version``: inserts, evictions, removals) starts a new
+    epoch, as the stock sampler does when the storage length changes. ``drop_last`` as in the stock sampler.
+    """
+
+    def __init__(self, drop_last: bool = False, shuffle: bool = True):
+        super().__init__(drop_last=drop_last, shuffle=shuffle)
+        self._live = None
+        self._live_key = None
+
+    def _get_sample_list(self, storage, len_storage: int, batch_size: int):
+        live = self._live
+        if self.shuffle:
+            live = live[torch.randperm(live.numel(), generator=self._rng)]
+        self._sample_list = live.clone()
+        if self.drop_last:
+            self._remaining_batches = self._sample_list.numel() // batch_size
+        else:
+            self._remaining_batches = -(self._sample_list.numel() // -batch_size)
+
+    def _storage_len(self, storage):
+        return len(storage)
+
+    def sample(self, storage, batch_size: int):
+        if not isinstance(storage, EpisodicMemoryGraph):
+            raise TypeError(f"LiveSamplerWithoutReplacement needs an EpisodicMemoryGraph storage, got "
+                            f"{type(storage).__name__} (use torchrl's SamplerWithoutReplacement there)")
+        key = (id(storage), storage.vertex_version)
+        if self._live is None or self._live_key != key or self._sample_list is None:
+            self._live = storage.live_indices()
+            self._live_key = key
+            if self._live.numel() == 0:
+                raise RuntimeError("Cannot sample from an empty storage.")
+            self._get_sample_list(storage, self._live.numel(), batch_size)
+        n = self._live.numel()
+        if n < batch_size and self.drop_last:
+            raise ValueError(f"The batch size ({batch_size}) is greater than the number of live vertices ({n}); "
+                             "set drop_last=False to sample without repeating indices within an epoch")
+        self.len_storage = n
+        return self._single_sample(n, batch_size), {}
+
+    def _empty(self):
+        super()._empty()
+        self._live = None
+        self._live_key = None
+
+    def load_state_dict(self, state_dict) -> None:
+        super().load_state_dict(state_dict)
+        self._live = None  # a new epoch over the (loaded) storage's live slots at the next sample
+        self._live_key = None

@@ -11,12 +11,6 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyTensorStorage
-from torchrl.data.replay_buffers.samplers import (
-    ConsumingSampler,
-    PrioritizedSampler,
-    SamplerWithoutReplacement,
-    SliceSampler,
-)
 
 from . import kernels as K
 from . import search as _search
@@ -724,13 +718,17 @@ class EpisodicMemoryGraph(LazyTensorStorage):
         return live[torch.randint(live.numel(), (batch_size,), generator=self._rng)]
 
     def attach(self, buffer) -> None:
+        from .samplers import check_graph_sampler  # samplers.py imports this module
+
         super().attach(buffer)
-        _check_graph_sampler(getattr(buffer, "_init_sampler", None))
-        _check_graph_sampler(getattr(buffer, "_sampler", None))
+        check_graph_sampler(getattr(buffer, "_init_sampler", None))
+        check_graph_sampler(getattr(buffer, "_sampler", None))
 
     def _check_samplers(self) -> None:
+        from .samplers import check_graph_sampler
+
         for ent in self._attached_entities:
-            _check_graph_sampler(getattr(ent, "_sampler", None))
+            check_graph_sampler(getattr(ent, "_sampler", None))
 
     def get(self, index):
         self._check_samplers()
@@ -1364,76 +1362,10 @@ class EpisodicMemoryGraph(LazyTensorStorage):
                 f"edges={self.num_edges()}, max_degree={self.max_degree})")
 
 
-# ---------------------------------------------------------------------------------------------------- samplers
-#: TorchRL samplers that cannot skip evicted slots: they draw positions in ``range(len(storage))`` or keep their
-#: own per-slot state that removals (``remove_vertex``, density eviction) never update.
-_UNSUPPORTED_SAMPLERS = (SamplerWithoutReplacement, ConsumingSampler, SliceSampler, PrioritizedSampler)
+def __getattr__(name):
+    # the sampler lives in samplers.py (which imports this module); its old import path keeps working
+    if name == "LiveSamplerWithoutReplacement":
+        from .samplers import LiveSamplerWithoutReplacement
 
-
-def _check_graph_sampler(sampler) -> None:
-    if sampler is None or isinstance(sampler, LiveSamplerWithoutReplacement):
-        return
-    if isinstance(sampler, _UNSUPPORTED_SAMPLERS):
-        name = type(sampler).__name__
-        raise TypeError(
-            f"{name} is not supported on an EpisodicMemoryGraph: it draws storage positions "
-            f"range(len(storage)) or tracks slots itself, so it would return empty or evicted vertex slots. "
-            f"Use RandomSampler (uniform over live vertices), "
-            f"uvpn_rl.graph.storage.LiveSamplerWithoutReplacement (without replacement over live vertices) "
-            f"or uvpn_rl.graph.GoalPairSampler (start, goal) pairs.")
-
-
-class LiveSamplerWithoutReplacement(SamplerWithoutReplacement):
-    """:class:`~torchrl.data.SamplerWithoutReplacement` over the live vertex slots of an
-    :class:`EpisodicMemoryGraph` (the stock one draws ``range(len(storage))`` positions and is refused there).
-
-    Each epoch is a permutation (or, with ``shuffle=False``, the ascending order) of the live slots at the time it
-    starts; any change of the vertices (``storage.vertex_version``: inserts, evictions, removals) starts a new
-    epoch, as the stock sampler does when the storage length changes. ``drop_last`` as in the stock sampler.
-    """
-
-    def __init__(self, drop_last: bool = False, shuffle: bool = True):
-        super().__init__(drop_last=drop_last, shuffle=shuffle)
-        self._live = None
-        self._live_key = None
-
-    def _get_sample_list(self, storage, len_storage: int, batch_size: int):
-        live = self._live
-        if self.shuffle:
-            live = live[torch.randperm(live.numel(), generator=self._rng)]
-        self._sample_list = live.clone()
-        if self.drop_last:
-            self._remaining_batches = self._sample_list.numel() // batch_size
-        else:
-            self._remaining_batches = -(self._sample_list.numel() // -batch_size)
-
-    def _storage_len(self, storage):
-        return len(storage)
-
-    def sample(self, storage, batch_size: int):
-        if not isinstance(storage, EpisodicMemoryGraph):
-            raise TypeError(f"LiveSamplerWithoutReplacement needs an EpisodicMemoryGraph storage, got "
-                            f"{type(storage).__name__} (use torchrl's SamplerWithoutReplacement there)")
-        key = (id(storage), storage.vertex_version)
-        if self._live is None or self._live_key != key or self._sample_list is None:
-            self._live = storage.live_indices()
-            self._live_key = key
-            if self._live.numel() == 0:
-                raise RuntimeError("Cannot sample from an empty storage.")
-            self._get_sample_list(storage, self._live.numel(), batch_size)
-        n = self._live.numel()
-        if n < batch_size and self.drop_last:
-            raise ValueError(f"The batch size ({batch_size}) is greater than the number of live vertices ({n}); "
-                             "set drop_last=False to sample without repeating indices within an epoch")
-        self.len_storage = n
-        return self._single_sample(n, batch_size), {}
-
-    def _empty(self):
-        super()._empty()
-        self._live = None
-        self._live_key = None
-
-    def load_state_dict(self, state_dict) -> None:
-        super().load_state_dict(state_dict)
-        self._live = None  # a new epoch over the (loaded) storage's live slots at the next sample
-        self._live_key = None
+        return LiveSamplerWithoutReplacement
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

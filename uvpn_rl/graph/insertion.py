@@ -1,0 +1,273 @@
+"""Inserting vertices into the graph: checks of the stored rows, batched sequential insertion, bulk loads.
+
+:class:`InsertionMixin` of :class:`~uvpn_rl.graph.EpisodicMemoryGraph`: ``insert_rows`` (what the writers and
+``set`` call), ``bulk_load``, and the exact-duplicate lookups (``exact_vertices``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+
+from . import kernels as K
+from .indices import as_index
+
+
+class InsertionMixin:
+    """Vertex insertion of :class:`~uvpn_rl.graph.EpisodicMemoryGraph` (see its docstring for the linking rules).
+    Expects the TorchRL storage (``_storage``, ``_init``, ``set``), the edge state (:class:`EdgeStateMixin`) and
+    ``_distances`` (:class:`MetricEdgesMixin`)."""
+
+    def _emb_table(self):
+        return self._storage.get(self.embedding_key).numpy()
+
+    def _prep_data(self, data):
+        if not isinstance(data, TensorDictBase):
+            raise TypeError(f"EpisodicMemoryGraph stores TensorDicts, got {type(data).__name__}")
+        if data.batch_dims == 0:
+            data = data.unsqueeze(0)
+        if data.batch_dims != 1:
+            raise ValueError(f"expected a TensorDict with one batch dimension, got batch_size {data.batch_size}")
+        ek = self.embedding_key
+        if ek not in data.keys(True):
+            raise KeyError(f"data has no embedding key {ek!r}")
+        emb = data.get(ek)
+        if not emb.dtype.is_floating_point:
+            raise TypeError(f"embedding {ek!r} must be floating point, got dtype {emb.dtype}")
+        if emb.ndim != 2:
+            raise ValueError(f"embedding {ek!r} must have shape [B, D], got {tuple(emb.shape)}")
+        if self.initialized:
+            ref = self._storage.get(ek)
+            if emb.shape[-1] != ref.shape[-1]:
+                raise ValueError(f"embedding width {emb.shape[-1]} != stored width {ref.shape[-1]}")
+            if emb.dtype != ref.dtype:
+                raise TypeError(f"embedding dtype {emb.dtype} != stored dtype {ref.dtype}")
+        elif emb.dtype != torch.float32:
+            raise TypeError(f"embedding {ek!r} must be float32, got {emb.dtype}")
+        if not torch.isfinite(emb).all():
+            raise ValueError(f"embedding {ek!r} contains NaN or inf")
+        return data
+
+    def _int_col(self, data, key, B):
+        if key is None or key not in data.keys(True):
+            return None
+        v = data.get(key)
+        if v.dtype.is_floating_point:
+            v = v.round()
+        return np.ascontiguousarray(v.reshape(B, -1)[:, 0].cpu().numpy().astype(np.int64))
+
+    def _exact_index(self, key, new: torch.Tensor, what: str) -> dict[bytes, int]:
+        """``bytes of a live vertex's key entry -> its slot`` (the lowest slot among equal entries)."""
+        index: dict[bytes, int] = {}
+        if self.initialized and key in self._storage.keys(True):
+            ref = self._storage.get(key)
+            if ref.dtype != new.dtype or ref.shape[1:] != new.shape[1:]:
+                raise ValueError(f"{what} {key!r}: rows of dtype {new.dtype} and shape "
+                                 f"{list(new.shape[1:])} cannot match the stored {ref.dtype} {list(ref.shape[1:])}")
+            live = np.nonzero(self._arrays["live"])[0]
+            if live.size:
+                stored = np.ascontiguousarray(ref[torch.from_numpy(live)].reshape(live.size, -1).cpu().numpy())
+                for s, r in zip(live.tolist(), stored):
+                    index.setdefault(r.tobytes(), s)
+        return index
+
+    def exact_vertices(self, key, values) -> torch.Tensor:
+        """The live slot whose ``key`` entry equals each row of ``values`` byte for byte (int64 ``[B]``, -1 where
+        none does; among equal vertices the lowest slot). ``values``: ``[B, *shape]`` of the stored dtype and shape
+        (else ``ValueError`` naming both); an unknown ``key`` gives all -1."""
+        new = torch.as_tensor(values)
+        B = new.shape[0]
+        index = self._exact_index(key, new, "key")
+        if not index:
+            return torch.full((B,), -1, dtype=torch.int64)
+        rows = np.ascontiguousarray(new.detach().reshape(B, -1).cpu().numpy())
+        return torch.tensor([index.get(r.tobytes(), -1) for r in rows], dtype=torch.int64)
+
+    def _duplicate_refs(self, data, key) -> np.ndarray:
+        """Per row of ``data``: the live slot whose ``key`` entry equals the row's byte for byte (``>= 0``), else
+        an earlier row of the batch that it equals (``-2 - row``), else -1. Exact: rows are compared as bytes."""
+        if key not in data.keys(True):
+            raise KeyError(f"data has no duplicate key {key!r} (keys: {sorted(map(str, data.keys(True)))})")
+        new = data.get(key)
+        B = new.shape[0]
+        rows = np.ascontiguousarray(new.detach().reshape(B, -1).cpu().numpy())
+        index = self._exact_index(key, new, "duplicate key")
+        out = np.full(B, -1, np.int64)
+        first: dict[bytes, int] = {}
+        for b in range(B):
+            k = rows[b].tobytes()
+            s = index.get(k)
+            if s is not None:
+                out[b] = s
+            elif k in first:
+                out[b] = -2 - first[k]
+            else:
+                first[k] = b
+        return out
+
+    def insert_rows(self, data, *, slots=None, evict: bool = True, novelty_r: float = 0.0,
+                    duplicate_key=None) -> torch.Tensor:
+        """Insert the rows of ``data`` (sequential semantics); returns the slot of each row (-1 = not stored).
+        Package-internal: what the writers (and :meth:`set`) call.
+
+        ``slots``: the slot of each row (``set``), else free slots or, with ``evict``, the densest vertex's.
+        ``novelty_r``: a row closer than this to a live vertex is not stored. ``duplicate_key``: a row whose entry
+        there equals a live vertex's (or an earlier row's) exactly is not stored; it links through that vertex."""
+        single = data if isinstance(data, TensorDictBase) and data.batch_dims == 0 else None
+        data = self._prep_data(data)
+        B = data.shape[0]
+        if B == 0:
+            return torch.empty(0, dtype=torch.long)
+        if slots is not None:
+            forced = as_index(slots, "cursor")
+            if forced.shape[0] != B:
+                raise ValueError(f"cursor has {forced.shape[0]} entries for {B} rows")
+            if ((forced < 0) | (forced >= self.capacity)).any():
+                raise IndexError(f"cursor {forced[(forced < 0) | (forced >= self.capacity)][0]} out of range")
+        else:
+            forced = np.full(B, -1, np.int64)
+        emb = data.get(self.embedding_key)
+        ep = self._int_col(data, self.episode_key, B)
+        st = self._int_col(data, self.step_key, B)
+        ac = self._int_col(data, self.action_key, B)
+        if not self.initialized:
+            self._init(data[0])
+        a = self._arrays
+        # previous step of the same episode
+        prev = np.full(B, -1, np.int64)
+        link_traj = self.trajectory_edges and ep is not None and st is not None and self.trajectory_degree > 0
+        traj_mode = (2 if self.reverse_trajectory else 1) if link_traj else 0
+        if link_traj:
+            batch_map = {}
+            ti = self._traj_index
+            for b in range(B):
+                key = (int(ep[b]), int(st[b]) - 1)
+                bb = batch_map.get(key)
+                if bb is not None:
+                    prev[b] = -2 - bb
+                else:
+                    sl = ti.get(key)
+                    if sl is not None and a["live"][sl] and a["episode"][sl] == key[0] and a["step"][sl] == key[1]:
+                        prev[b] = sl
+                batch_map[(int(ep[b]), int(st[b]))] = b
+        table = self._emb_table()
+        new = np.ascontiguousarray(emb.detach().cpu().numpy())
+        use_pre = self.metric != "l2" or B >= 16
+        if use_pre:
+            chunk = max(16, (1 << 25) // self.capacity)
+            if B > chunk:  # bound the [B, N] distance block: insert in chunks of rows (same sequential result)
+                out = torch.cat([self.insert_rows(data[i:i + chunk],
+                                                  slots=None if slots is None else slots[i:i + chunk],
+                                                  evict=evict, novelty_r=novelty_r, duplicate_key=duplicate_key)
+                                 for i in range(0, B, chunk)])
+                # a row whose slot is reused by a later row was evicted within the batch: -1, as unchunked
+                o = out.numpy()
+                ok = np.nonzero(o >= 0)[0]
+                _, last = np.unique(o[ok][::-1], return_index=True)
+                keep = np.zeros(B, bool)
+                keep[ok[::-1][last]] = True
+                out[~torch.from_numpy(keep)] = -1
+                return out
+            tab = self._storage.get(self.embedding_key)
+            x = emb.detach().to(tab.dtype)
+            use_top = novelty_r <= self.density_eps  # the top-k path also finds each row's nearest (duplicates)
+            with torch.no_grad():
+                dbat = np.ascontiguousarray(self._distances(x, x).float().numpy())
+                if use_top and self.metric == "l2":
+                    # rank by |t|^2 - 2 x.t (= squared distance minus a per-row constant): one addmm + one top-k
+                    # over [B, N]; the k kept get the constant back and a sqrt. Rows that must fall back to a
+                    # full scan use the exact L2 in the kernel, so no [B, N] matrix goes to numpy
+                    dm = torch.addmm((tab * tab).sum(-1), x, tab.T, alpha=-2.0)
+                    use_pre = False
+                    dmat = np.zeros((1, 1), np.float32)
+                else:
+                    dm = self._distances(x, tab).float()
+                    dmat = np.ascontiguousarray(dm.numpy())
+                    dm = dm.clone() if use_top else dm
+                if use_top:  # candidate lists by one vectorised top-k (the kernel checks them / falls back)
+                    dead = ~torch.from_numpy(a["live"])
+                    if dead.any():
+                        dm.masked_fill_(dead, math.inf)
+                    kk = min(self.max_degree + 9, self.capacity)
+                    topd, topi = torch.topk(dm, kk, dim=-1, largest=False, sorted=True)
+                    if self.metric == "l2":
+                        topd = topd.add_((x * x).sum(-1, keepdim=True)).clamp_min_(0).sqrt_()
+                    topd, topi = np.ascontiguousarray(topd.numpy()), np.ascontiguousarray(topi.numpy())
+                else:
+                    topd, topi = np.zeros((1, 1), np.float32), np.zeros((1, 1), np.int64)
+        else:
+            dmat = np.zeros((1, 1), np.float32)
+            dbat = np.zeros((1, 1), np.float32)
+            topd, topi, use_top = np.zeros((1, 1), np.float32), np.zeros((1, 1), np.int64), False
+        new_action = ac if ac is not None else np.full(B, -1, np.int64)
+        dup = np.full(B, -1, np.int64) if duplicate_key is None else self._duplicate_refs(data, duplicate_key)
+        out = np.empty(B, np.int64)
+        evicted = np.empty(B, np.int64)
+        hi = K.insert_batch(*self._kargs(), a["live"], a["density"], self.max_degree, self.density_p,
+                            self.density_eps, a["free_stack"], a["free_top"], a["in_stack"], table, a["vert_action"],
+                            new, new_action, forced, prev, dmat, dbat, use_pre, self.metric == "l2",
+                            self.r_min, self.r_max, float(novelty_r), bool(evict), traj_mode,
+                            -1.0 if self.trajectory_weight is None else self.trajectory_weight, out, evicted,
+                            topi, topd, bool(use_top), dup)
+        ok = out >= 0
+        rows = np.nonzero(ok)[0]
+        if rows.size:
+            slots_t = torch.from_numpy(out[rows])
+            if single is not None:
+                super().set(int(out[0]), single, set_cursor=False)
+            else:
+                super().set(slots_t, data if rows.size == B else data[torch.from_numpy(rows)], set_cursor=False)
+            self._set_last_cursor(slots_t)
+            self._len = max(self._len, int(hi) + 1)
+        # bookkeeping of the (episode, step) index
+        for s in evicted[evicted >= 0]:  # episode/step still hold the evicted vertex's values here
+            self._traj_index.pop((int(a["episode"][s]), int(a["step"][s])), None)
+            a["episode"][s] = -1
+            a["step"][s] = -1
+        a["vid"][out[rows]] = self._new_vids(rows.size)
+        if ep is not None and st is not None:
+            a["episode"][out[rows]] = ep[rows]
+            a["step"][out[rows]] = st[rows]
+            if link_traj:
+                for r in rows:
+                    self._traj_index[(int(ep[r]), int(st[r]))] = int(out[r])
+        if rows.size or (evicted >= 0).any():
+            self._bump_vertices()
+        self._bump_edges()
+        self._last_evicted = torch.from_numpy(evicted)
+        return torch.from_numpy(out)
+
+    def bulk_load(self, data) -> torch.Tensor:
+        """Write many vertices into free slots at once and link them with one batched kNN
+        (:meth:`rebuild_metric_edges`): much faster than incremental insertion to build a large graph (e.g. from
+        a dataset). No eviction: raises ``ValueError`` if they do not fit. Trajectory edges are not created.
+        Returns the slots."""
+        data = self._prep_data(data)
+        B = data.shape[0]
+        a = self._arrays
+        free = np.nonzero(~a["live"])[0]
+        if B > free.size:
+            raise ValueError(f"bulk_load of {B} vertices into {free.size} free slots")
+        slots = free[:B]
+        if not self.initialized:
+            self._init(data[0])
+        st = torch.from_numpy(slots)
+        super().set(st, data, set_cursor=False)
+        self._set_last_cursor(st)
+        a["live"][slots] = True  # their free-stack entries are skipped lazily
+        a["vid"][slots] = self._new_vids(B)
+        ac = self._int_col(data, self.action_key, B)
+        if ac is not None:
+            a["vert_action"][slots] = ac
+        ep, stp = self._int_col(data, self.episode_key, B), self._int_col(data, self.step_key, B)
+        if ep is not None and stp is not None:
+            a["episode"][slots], a["step"][slots] = ep, stp
+            for s_, e_, t_ in zip(slots.tolist(), ep.tolist(), stp.tolist()):
+                self._traj_index[(e_, t_)] = s_
+        self._len = max(self._len, int(slots.max()) + 1)
+        self._bump_vertices()
+        self.rebuild_metric_edges()
+        return st

@@ -24,7 +24,7 @@ from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayB
 
 from ..graph import EpisodicMemoryGraph, GoalPairSampler
 
-__all__ = ["Memory", "make_storage", "check_finite_batch"]
+__all__ = ["Memory", "make_storage", "check_finite_batch", "ReplayStorage", "MemmapReplayStorage"]
 
 
 def check_finite_batch(td: TensorDictBase, keys) -> None:
@@ -42,22 +42,46 @@ def check_finite_batch(td: TensorDictBase, keys) -> None:
                              f"of this batch was stored (check the env's observations)")
 
 
+class _WrittenLengthMixin:
+    """The one write of a lazy TorchRL storage's length that a resumed run needs, as a public method."""
+
+    def set_written_length(self, length: int) -> None:
+        """Count only the first ``length`` rows as written (``0 <= length <= len(self)``, else ``ValueError``): after
+        ``loads`` of files newer than a checkpoint, the rows past its length are overwritten as the run goes on."""
+        length = int(length)
+        if not 0 <= length <= len(self):
+            raise ValueError(f"written length must be in [0, {len(self)}], got {length}")
+        self._len = length
+
+
+class ReplayStorage(_WrittenLengthMixin, LazyTensorStorage):
+    """The in-RAM replay storage of :func:`make_storage`: a ``LazyTensorStorage`` with
+    :meth:`set_written_length`."""
+
+
+class MemmapReplayStorage(_WrittenLengthMixin, LazyMemmapStorage):
+    """The memory-mapped replay storage of :func:`make_storage`: a ``LazyMemmapStorage`` with
+    :meth:`set_written_length` (so a checkpoint can refer to its files instead of copying them)."""
+
+
 def make_storage(capacity: int, memmap: bool = False, scratch_dir: str | Path | None = None):
-    """A lazy TorchRL storage: in RAM (``LazyTensorStorage``) or memory-mapped files in ``scratch_dir``
-    (``LazyMemmapStorage``; ``None``: a temporary directory removed at exit)."""
+    """A lazy TorchRL storage: in RAM (:class:`ReplayStorage`, a ``LazyTensorStorage``) or memory-mapped files in
+    ``scratch_dir`` (:class:`MemmapReplayStorage`, a ``LazyMemmapStorage``; ``None``: a temporary directory removed
+    at exit)."""
     if not memmap:
-        return LazyTensorStorage(int(capacity))
+        return ReplayStorage(int(capacity))
     if scratch_dir is not None:
         Path(scratch_dir).mkdir(parents=True, exist_ok=True)
-    return LazyMemmapStorage(int(capacity), scratch_dir=None if scratch_dir is None else str(scratch_dir),
-                             existsok=True)
+    return MemmapReplayStorage(int(capacity), scratch_dir=None if scratch_dir is None else str(scratch_dir),
+                               existsok=True)
 
 
 def _by_reference(rb: TensorDictReplayBuffer) -> bool:
     """Whether ``rb``'s payload stays out of checkpoints: memory-mapped files in a directory that outlives the run
-    (not a temporary one)."""
+    (not a temporary one), in a storage that can be resumed at a checkpoint's length (:func:`make_storage`'s;
+    another ``LazyMemmapStorage`` is saved inside the checkpoints)."""
     st = rb.storage
-    return isinstance(st, LazyMemmapStorage) and st.scratch_dir is not None  # None: a temporary directory
+    return isinstance(st, MemmapReplayStorage) and st.scratch_dir is not None  # None: a temporary directory
 
 
 def _buffer_state(rb: TensorDictReplayBuffer) -> dict:
@@ -74,12 +98,15 @@ def _rows_only(sd: dict, st) -> dict:
     """An in-RAM replay's state with only the rows written so far (a lazy storage holds ``max_size`` rows from its
     first write: a 200k street replay is 242 MB, of which a default run fills a quarter; checkpoints wrote it all each
     iteration). A full storage, or one that is not a TensorDict, is kept as TorchRL gives it."""
-    if not (isinstance(st, LazyTensorStorage) and st.initialized and isinstance(st._storage, TensorDictBase)):
+    if not (isinstance(st, LazyTensorStorage) and st.initialized):
         return sd
     n = len(st)
     if n >= st.max_size:
         return sd
-    return {**sd, "_storage": {"rows": st._storage[:n].clone(), "max_size": int(st.max_size),
+    rows = st.get(slice(0, n))  # the first n rows, as TorchRL reads them
+    if not isinstance(rows, TensorDictBase):
+        return sd
+    return {**sd, "_storage": {"rows": rows.clone(), "max_size": int(st.max_size),
                                "initialized": True, "_len": sd["_storage"]["_len"]}}
 
 
@@ -110,7 +137,7 @@ def _load_buffer(rb: TensorDictReplayBuffer, sd: dict) -> None:
         if files < sd["length"]:
             raise ValueError(f"the checkpoint's replay in {path} holds {files} rows, fewer than the checkpoint's "
                              f"{sd['length']} (the folder was written by another run or an older copy of this one)")
-        rb.storage._len = int(sd["length"])
+        rb.storage.set_written_length(sd["length"])
     rb.writer.load_state_dict(sd["writer"])
     rb.sampler.load_state_dict(sd["sampler"])
 

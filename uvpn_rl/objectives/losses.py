@@ -724,7 +724,7 @@ class LatentModelLoss(_TransitionLoss):
         obs, action, nxt = self._transitions(tensordict)
         with self.latent_model_params.to_module(self.latent_model):
             m = self.latent_model
-            z, z_next = (m._checked(t) for t in m.value.encoder(torch.stack([obs, nxt])))
+            z, z_next = m.embed(torch.stack([obs, nxt]))  # one encoder call, detached and checked
             pred = m.predict_from_embeddings(z)
             pred = pred.gather(-2, action[..., None, None].expand(*action.shape, 1, m.latent_dim)).squeeze(-2)
         sq = (pred - z_next).pow(2).sum(-1)

@@ -2,6 +2,7 @@
 
 import logging
 import math
+import re
 
 import numpy as np
 import pytest
@@ -1038,3 +1039,96 @@ def test_shortcut_filter_unlinks_short_circuits_and_keeps_the_local_edges():
         EpisodicMemoryGraph(4, shortcut_jaccard=1.5)
     with pytest.raises(ValueError, match="passes must be an int >= 1, got 0"):
         g.filter_shortcuts(0.2, passes=0)
+
+
+def _graph_state(g):
+    """Everything the graph stores: its arrays, counters and (when initialized) every vertex entry."""
+    state = {k: v.copy() for k, v in g.edge_arrays().items()}
+    state["counters"] = np.array([g.high_water_mark, len(g), g.edge_version, g.vertex_version, g.next_vertex_id])
+    if g.initialized:
+        state.update({("v", k): g.vertex_data(k).clone().numpy() for k in g.vertex_keys()})
+    return state
+
+
+def _same_state(a, b):
+    return a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+
+
+@pytest.mark.parametrize("bad, what", [
+    (lambda n: torch.rand(n, 2), r"float32"),  # a continuous action: was rounded, column 0 kept as the edge action
+    (lambda n: torch.rand(n), r"float32"),
+    (lambda n: torch.ones(n, dtype=torch.bool), r"torch\.bool"),  # a bool index
+    (lambda n: torch.ones(n, 3, dtype=torch.long), r"not one-hot"),  # several 1s per row
+    (lambda n: torch.zeros(n, 3, dtype=torch.long), r"not one-hot"),  # no 1
+    (lambda n: 2 * torch.eye(3, dtype=torch.long)[torch.arange(n) % 3], r"not one-hot"),  # a 2, not a 1
+    (lambda n: torch.zeros(n, 2, 2, dtype=torch.long), r"int64"),  # no index, no one-hot
+])
+def test_bad_actions_raise_naming_key_shape_dtype_and_store_nothing(bad, what):
+    n = 6
+    rb = make_rb()
+    rb.extend(make_td(np.random.default_rng(0), 10))
+    g = rb.storage
+    before = _graph_state(g)
+    data = make_td(np.random.default_rng(1), n, episode=1)
+    data["action"] = bad(n)
+    for store, rows in ((rb.extend, n), (lambda d: rb.add(d[0]), 1), (lambda d: g.set(torch.arange(n) + 20, d), n),
+                        (g.bulk_load, n)):
+        shape = [rows, *data["action"].shape[1:]]
+        with pytest.raises(ValueError, match=rf"action 'action' of shape {re.escape(str(shape))} and dtype "
+                                             rf"{re.escape(str(data['action'].dtype))}") as err:
+            store(data)
+        assert re.search(what, str(err.value))
+        assert _same_state(_graph_state(g), before)
+    # nothing written on a fresh graph either: it stays uninitialized
+    fresh = EpisodicMemoryGraph(20, max_degree=4)
+    with pytest.raises(ValueError, match="action 'action'"):
+        fresh.bulk_load(data)
+    with pytest.raises(ValueError, match="action 'action'"):
+        TensorDictReplayBuffer(storage=fresh, writer=DensityEvictionWriter()).extend(data)
+    assert not fresh.initialized and len(fresh) == 0 and fresh.next_vertex_id == 0
+
+
+@pytest.mark.parametrize("encode", [
+    lambda a: a[:, None],  # an index [N, 1]
+    lambda a: torch.nn.functional.one_hot(a, 5),  # TorchRL's OneHot spec: int64 [N, num_actions]
+    lambda a: torch.nn.functional.one_hot(a, 5).bool(),
+])
+def test_index_column_and_one_hot_actions_store_the_same_edges_as_an_index(encode):
+    ref = make_rb(trajectory_edges=True)
+    got = make_rb(trajectory_edges=True)
+    for b in range(3):
+        data = make_td(np.random.default_rng(b), 20, episode=b)
+        ref.extend(data)
+        data["action"] = encode(data["action"])
+        got.extend(data)
+    ga, ra = got.storage.edge_arrays(), ref.storage.edge_arrays()
+    assert ga.keys() == ra.keys() and all(np.array_equal(ga[k], ra[k]) for k in ga)
+    assert got.storage.num_edges(kind="trajectory") > 0
+    # the vertex data keeps the action as given; the edges and the graph's checks read its index
+    assert torch.equal(got.storage.vertex_data("action"), encode(ref.storage.vertex_data("action")))
+    assert check_invariants_msgs(got.storage) == []
+    bulk_ref, bulk = EpisodicMemoryGraph(40, max_degree=5), EpisodicMemoryGraph(40, max_degree=5)
+    data = make_td(np.random.default_rng(7), 30)
+    bulk_ref.bulk_load(data)
+    data["action"] = encode(data["action"])
+    bulk.bulk_load(data)
+    assert np.array_equal(bulk.edge_arrays()["vert_action"], bulk_ref.edge_arrays()["vert_action"])
+
+
+def test_graph_package_interface_and_old_import_paths():
+    import uvpn_rl.graph as graph
+    import uvpn_rl.graph.storage as storage
+
+    assert storage.LiveSamplerWithoutReplacement is graph.LiveSamplerWithoutReplacement
+    for name in graph.__all__:
+        assert getattr(graph, name) is not None
+    rb = make_rb()
+    rb.extend(make_td(np.random.default_rng(0), 10))
+    g = rb.storage
+    assert g.high_water_mark == g._len == 10 and g.next_vertex_id == 10
+    with pytest.raises(TypeError):
+        g.edge_arrays()["nbr"] = None  # a read-only view of the graph's own arrays
+    assert g.edge_arrays()["nbr"] is g._arrays["nbr"]
+    assert dict(g.trajectory_index()) == {(0, s): s for s in range(10)}
+    with pytest.raises(IndexError, match="start 10 is not a live vertex"):
+        g.check_live(np.array([0, 10]), "start")

@@ -16,6 +16,36 @@ from . import kernels as K
 from .indices import as_index
 
 
+def action_indices(value: torch.Tensor, key) -> np.ndarray:
+    """The int64 ``[N]`` action index of each row of ``value``, the action entry of ``N`` rows to store.
+
+    Accepted: an integer index ``[N]`` (or ``[N, 1]``, any trailing size-1 dims), taken as is; or a one-hot
+    ``[N, num_actions]`` (TorchRL's ``OneHot`` spec; integer or bool, ``num_actions >= 2``, exactly one 1 per row
+    and 0 elsewhere), converted to the index of its 1. Anything else (a floating-point action, e.g. a continuous
+    one; a bool index; a multi-column integer action that is not one-hot; more dims) raises ``ValueError`` naming
+    ``key``, the shape and the dtype."""
+    shape, dtype = list(value.shape), value.dtype
+    what = f"action {key!r} of shape {shape} and dtype {dtype}"
+    expected = ("the graph stores discrete actions: an integer index of shape [N] (or [N, 1]) or a one-hot "
+                "[N, num_actions] (integer or bool, exactly one 1 per row)")
+    if dtype.is_floating_point or dtype.is_complex:
+        raise ValueError(f"{what}: {expected}; a floating-point action (e.g. a continuous one) has no index")
+    n = value.shape[0] if value.ndim else 0
+    width = math.prod(shape[1:]) if value.ndim else 0
+    if value.ndim >= 1 and width == 1:
+        if dtype == torch.bool:
+            raise ValueError(f"{what}: {expected}; a bool action must be one-hot")
+        return np.ascontiguousarray(value.reshape(n, 1)[:, 0].cpu().numpy().astype(np.int64))
+    if value.ndim != 2:
+        raise ValueError(f"{what}: {expected}")
+    x = value.detach().cpu()
+    ok = ((x == 0) | (x == 1)).all(-1) & ((x != 0).sum(-1) == 1)
+    if not bool(ok.all()):
+        r = int(torch.nonzero(~ok)[0, 0])
+        raise ValueError(f"{what} is not one-hot: row {r} is {x[r].tolist()}; {expected}")
+    return np.ascontiguousarray(x.to(torch.int64).argmax(-1).numpy())
+
+
 class InsertionMixin:
     """Vertex insertion of :class:`~uvpn_rl.graph.EpisodicMemoryGraph` (see its docstring for the linking rules).
     Expects the TorchRL storage (``_storage``, ``_init``, ``set``), the edge state (:class:`EdgeStateMixin`) and
@@ -50,6 +80,14 @@ class InsertionMixin:
         if not torch.isfinite(emb).all():
             raise ValueError(f"embedding {ek!r} contains NaN or inf")
         return data
+
+    def _action_col(self, data):
+        """The action index of each row (:func:`action_indices`), or ``None`` without an action key: checked before
+        anything is stored."""
+        key = self.action_key
+        if key is None or key not in data.keys(True):
+            return None
+        return action_indices(data.get(key), key)
 
     def _int_col(self, data, key, B):
         if key is None or key not in data.keys(True):
@@ -119,6 +157,7 @@ class InsertionMixin:
         single = data if isinstance(data, TensorDictBase) and data.batch_dims == 0 else None
         data = self._prep_data(data)
         B = data.shape[0]
+        ac = self._action_col(data)
         if B == 0:
             return torch.empty(0, dtype=torch.long)
         if slots is not None:
@@ -132,7 +171,6 @@ class InsertionMixin:
         emb = data.get(self.embedding_key)
         ep = self._int_col(data, self.episode_key, B)
         st = self._int_col(data, self.step_key, B)
-        ac = self._int_col(data, self.action_key, B)
         if not self.initialized:
             self._init(data[0])
         a = self._arrays
@@ -247,6 +285,7 @@ class InsertionMixin:
         Returns the slots."""
         data = self._prep_data(data)
         B = data.shape[0]
+        ac = self._action_col(data)
         a = self._arrays
         free = np.nonzero(~a["live"])[0]
         if B > free.size:
@@ -259,7 +298,6 @@ class InsertionMixin:
         self._set_last_cursor(st)
         a["live"][slots] = True  # their free-stack entries are skipped lazily
         a["vid"][slots] = self._new_vids(B)
-        ac = self._int_col(data, self.action_key, B)
         if ac is not None:
             a["vert_action"][slots] = ac
         ep, stp = self._int_col(data, self.episode_key, B), self._int_col(data, self.step_key, B)

@@ -388,7 +388,9 @@ def check_invariants(graph, *, after_rebuild: bool = False, weights_match_embedd
             if data_key is None or not graph.has_vertex_key(data_key):
                 continue
             stored = graph.vertex_data(data_key)
-            col = stored.reshape(stored.shape[0], -1)[:, 0]
+            col = stored.reshape(stored.shape[0], -1)
+            # a one-hot action is stored as given; its vertex's action is the index of its 1
+            col = col.long().argmax(-1) if arr_key == "vert_action" and col.shape[1] > 1 else col[:, 0]
             col = (col.round() if col.dtype.is_floating_point else col).numpy().astype(np.int64)
             diff = live & (col != a[arr_key])
             at, n = _first(diff)

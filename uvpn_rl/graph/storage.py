@@ -58,6 +58,13 @@ class EpisodicMemoryGraph(SnapshotMixin, InsertionMixin, MetricEdgesMixin, Short
     trajectory / user edges (so a trajectory edge is never dropped for a metric one), with reverse links so that
     removing a vertex costs O(its degree).
 
+    Actions: the ``action_key`` entry of a row is the action taken from that vertex (trajectory edges carry it). It
+    must be an integer index ``[N]`` (or ``[N, 1]``) or a one-hot ``[N, num_actions]`` (integer or bool, exactly one
+    1 per row: TorchRL's ``OneHot`` spec), which the edges record as the index of its 1 (the vertex data keeps the
+    one-hot as given). Any other action (a floating-point one, e.g. continuous; a bool index; a multi-column integer
+    action that is not one-hot) makes ``extend`` / ``add`` / ``set`` / :meth:`bulk_load` raise ``ValueError``
+    naming the key, shape and dtype, before anything is stored.
+
     Insertion (through :class:`DensityEvictionWriter` / :class:`NoveltyWriter`, or ``set``) links a new vertex
     ``s`` to at most ``max_degree`` nearest live vertices ``t`` with ``r_min < d(s, t) < r_max`` (edge ``s->t``,
     and ``t->s`` when ``t`` has a free metric slot or ``s`` is nearer than its farthest metric neighbour), and,

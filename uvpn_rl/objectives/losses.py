@@ -599,7 +599,11 @@ class UVPNLoss(_UVPNLossBase):
                 z_o, z_g, z_n = head.encode(torch.stack([obs, goal, nxt])).unbind(0)
             else:  # relabelled goals are rows of obs: their features are gathered (gradients add up the same)
                 z_o, z_n = head.encode(torch.stack([obs, nxt])).unbind(0)
-                z_g = z_o[rows]
+                # index_select, not z_o[rows]: the backward of advanced indexing (index_put_ with accumulate) adds
+                # the repeated rows' gradients with parallel atomic float adds on CPU (torch threads > 1, >= 32768
+                # elements), in no fixed order, so two runs of one seed drifted apart in the last bits;
+                # index_select's backward (index_add_) adds them in index order
+                z_g = z_o.index_select(0, rows)
             adv_goal = head.scores_from_features(z_o, z_g)  # A(. | o, g)   [*B, A]
             adv_next = head.scores_from_features(z_o, z_n)  # A(. | o, o')  [*B, A]
         a = action.unsqueeze(-1)
@@ -861,7 +865,8 @@ class GREDLoss(_UVPNLossBase):
             t_logits = self.inverse_model.scores_from_features(z[t_obs], z[t_next]) / self.teacher_temperature
         with self.goal_policy_params.to_module(self.goal_policy):
             z = self.goal_policy.encode(vertices)
-            s_logits = self.goal_policy.scores_from_features(z[s_obs], z[s_goal])
+            # index_select, not z[s_goal]: a reproducible backward (goals repeat; see UVPNLoss.forward)
+            s_logits = self.goal_policy.scores_from_features(z.index_select(0, s_obs), z.index_select(0, s_goal))
         log_t, log_s = torch.log_softmax(t_logits, -1), torch.log_softmax(s_logits, -1)
         if self.kl_direction == "forward":
             kl = (log_t.exp() * (log_t - log_s)).sum(-1)

@@ -24,7 +24,7 @@ from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayB
 
 from ..graph import EpisodicMemoryGraph, GoalPairSampler
 
-__all__ = ["Memory", "make_storage", "check_finite"]
+__all__ = ["Memory", "make_storage", "check_finite", "first_seen_ids"]
 
 
 def check_finite(td: TensorDictBase, keys) -> None:
@@ -40,6 +40,21 @@ def check_finite(td: TensorDictBase, keys) -> None:
             raise ValueError(f"the collected batch has non-finite values (NaN or inf) in {key!r}: {int(bad.sum())} of "
                              f"{x.shape[0]} rows, first at row {row} ({x[row].reshape(-1)[:6].tolist()}...); nothing "
                              f"of this batch was stored (check the env's observations)")
+
+
+def first_seen_ids(ids: torch.Tensor) -> torch.Tensor:
+    """``ids`` renumbered 0, 1, ... in order of first appearance (row-major). A multi-process collector's workers
+    draw trajectory ids from one shared counter as their episodes end, in an order that changes from run to run;
+    what rows share an episode does not, so the renumbered ids are the same in every run of one seed."""
+    flat = ids.reshape(-1)
+    if flat.numel() == 0:
+        return ids.clone()
+    uniq, inverse = torch.unique(flat, return_inverse=True)
+    first = torch.full((uniq.numel(),), flat.numel(), dtype=torch.int64).scatter_reduce_(
+        0, inverse, torch.arange(flat.numel()), "amin")
+    rank = torch.zeros_like(first)
+    rank[first.argsort()] = torch.arange(first.numel())
+    return rank[inverse].reshape(ids.shape)
 
 
 def make_storage(capacity: int, memmap: bool = False, scratch_dir: str | Path | None = None):
@@ -193,8 +208,9 @@ class Memory:
     def store(self, batch: TensorDictBase, embed: Callable[[torch.Tensor], torch.Tensor],
               episode_offset: int = 0) -> tuple[int, int]:
         """Flatten a collected batch into transitions; extend the replay buffer; insert the latest
-        ``insert_per_iteration`` rows into the graph as vertices (embedded by ``embed``, trajectory ids shifted by
-        ``episode_offset``). Returns ``(frames, largest episode id stored or -1)``."""
+        ``insert_per_iteration`` rows into the graph as vertices (embedded by ``embed``; their trajectory ids
+        renumbered ``episode_offset, episode_offset + 1, ...`` in order of first appearance, see
+        :func:`first_seen_ids`). Returns ``(frames, largest episode id stored or -1)``."""
         flat = batch.reshape(-1)
         nxt = ("next", self.obs_key)
         keys = [self.obs_key, "action", nxt, "position", ("next", "position")]
@@ -220,7 +236,7 @@ class Memory:
                           f"collector and an env that writes 'step_count' (e.g. TransformedEnv(env, StepCounter()))",
                           stacklevel=2)
         if episode is not None and step is not None:
-            vertices["episode"] = episode.reshape(-1).long() + episode_offset
+            vertices["episode"] = first_seen_ids(episode.reshape(-1).long()) + episode_offset
             vertices["step"] = step.reshape(-1).long()
             max_episode = int(vertices["episode"].max())
         self.graph_rb.extend(vertices)

@@ -63,7 +63,7 @@ class Counters:
     env_frames: int = 0
     optim_steps: int = 0
     elapsed: float = 0.0
-    max_episode: int = -1  # largest trajectory id stored (a resumed collector restarts its ids at 0)
+    max_episode: int = -1  # largest trajectory id stored (each batch's ids are renumbered from the next one)
 
 
 class UVPNTrainer:
@@ -90,7 +90,6 @@ class UVPNTrainer:
         check_evaluable(c)  # the final evaluation's pairs exist (raises naming the values before any training)
         self.parts = make_parts(c) if parts is None else parts
         self.counters = Counters()
-        self._episode_offset = 0  # added to the collector's trajectory ids (set at each start of train())
         self.history: list[dict] = []  # progress measurements per iteration (checkpointed)
         self.checkpoint_failures = 0  # saves that failed (warned) in this process
         self.timer = Timer()
@@ -103,7 +102,6 @@ class UVPNTrainer:
         """Run the remaining iterations, evaluate, write ``summary.json`` and the plots; returns the summary."""
         c, n = self.cfg, self.counters
         (self.run_dir / "config.json").write_text(json.dumps(dataclasses.asdict(c), indent=2, default=str))
-        self._episode_offset = n.max_episode + 1  # a resumed collector restarts its trajectory ids at 0
         collector = self._collector()
         from tqdm import tqdm
 
@@ -209,7 +207,9 @@ class UVPNTrainer:
             # reports first: they name vertices of the snapshot the batch was collected on, which storing the
             # batch may evict
             reports = p.memory.apply_reports(batch)
-            frames, max_episode = p.memory.store(batch, p.nets.metric.embed, episode_offset=self._episode_offset)
+            # the batch's trajectory ids renumbered from the next free one: the same in every run of one seed (a
+            # multi-process collector's own ids depend on which worker ends an episode first) and after a resume
+            frames, max_episode = p.memory.store(batch, p.nets.metric.embed, episode_offset=n.max_episode + 1)
             n.env_frames += frames
             n.max_episode = max(n.max_episode, max_episode)
         last = n.iteration + 1 == self.cfg.iterations

@@ -591,3 +591,36 @@ def test_dead_collector_worker_fails_loudly_and_keeps_the_checkpoint(tmp_path, k
     assert load_checkpoint(tmp_path)["counters"]["iteration"] == 2  # the last good checkpoint is intact
     if kind != "ray":
         assert not any(p.is_alive() for p in made[0].procs if not p._closed)  # the other worker is shut down
+
+
+def _non_timing(summary: dict) -> dict:
+    return {k: v for k, v in summary.items() if k != "wall_time_s" and not k.startswith("time/") and "time" not in k}
+
+
+def _train_scalars(run_dir: Path) -> dict:
+    root = run_dir / "uvpn" / "scalars" / "train"
+    return {str(f.relative_to(root)): [r.split(",")[1] for r in f.read_text().split()] for f in root.rglob("*.csv")}
+
+
+@pytest.mark.slow
+def test_two_multi_sync_runs_of_one_seed_are_identical(tmp_path):
+    """Two runs of one seed with the multi-process collector, on two learner threads: the same summary.json (timings
+    aside), the same per-iteration training figures and the same graph. The UVPN and GRED losses gather repeated
+    rows (relabelled goals) whose backward, as advanced indexing, added the gradients with parallel atomic adds (>= 2
+    threads, >= 32768 elements: the batch of 256 here) in no fixed order; and the workers draw trajectory ids from a
+    shared counter in the order their episodes end."""
+    runs = []
+    for name in ("a", "b"):
+        cfg = tiny(tmp_path / name, threads=2, collector={"kind": "multi_sync", "num_workers": 2},
+                   algo={"batch_size": 256, "uvpn_steps": 20, "gred_paths": 16})
+        cfg["eval"]["priorities"] = ["uvpn_star"]
+        trainer = UVPNTrainer(cfg)
+        trainer.train()
+        graph = trainer.parts.graph.state_dict()
+        runs.append((json.loads((tmp_path / name / "summary.json").read_text()), _train_scalars(tmp_path / name),
+                     {**graph["graph"], "records": graph["graph_records"]}))
+    (sa, ta, ga), (sb, tb, gb) = runs
+    assert _same_summary(_non_timing(sa), _non_timing(sb)) == {}
+    assert ta == tb and "uvpn/loss_advantage.csv" in ta
+    assert ga.keys() == gb.keys() and "episode" in ga  # the trajectory ids too
+    assert [k for k in ga if not torch.equal(ga[k], gb[k])] == []

@@ -6,15 +6,8 @@ Sign convention: V is a distance (>= 0); the paper's value is its negative. The 
 """
 
 from uvpn_rl.objectives.baselines import NCELoss, Plan2VecLoss, SPTMReachabilityLoss, VAELoss
-from uvpn_rl.objectives.losses import (
-    GREDLoss,
-    InverseModelLoss,
-    LatentModelLoss,
-    LocalMetricLoss,
-    UVPNLoss,
-    ValueDistillationLoss,
-    relabel_goals,
-)
+from uvpn_rl.objectives.losses import LocalMetricLoss, UVPNLoss, ValueDistillationLoss, relabel_goals
+from uvpn_rl.objectives.transitions import GREDLoss, InverseModelLoss, LatentModelLoss
 
 __all__ = ["GREDLoss", "InverseModelLoss", "LatentModelLoss", "LocalMetricLoss", "UVPNLoss", "ValueDistillationLoss",
            "relabel_goals", "VAELoss", "SPTMReachabilityLoss", "NCELoss", "Plan2VecLoss"]

@@ -1,5 +1,7 @@
 """Bad input fails at start or leaves everything stored as it was (the README's reliability section)."""
 
+import json
+
 import pytest
 import torch
 
@@ -91,3 +93,42 @@ def test_a_key_added_to_the_schema_after_a_checkpoint_counts_as_its_default():
     assert config_changes(saved, {"algo": {"near_goal_fraction": 0.0, "lr": 1e-3}}, defaults) == []
     assert config_changes(saved, {"algo": {"near_goal_fraction": 0.5, "lr": 1e-3}}, defaults) == [
         "algo.near_goal_fraction: 0.0 -> 0.5"]
+
+
+class _Payload:  # what a crafted checkpoint would hold: unpickling it runs code (here: it writes a file)
+    def __init__(self, path):
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (open, (self.path, "w"))
+
+
+def test_checkpoints_are_data_a_pickled_payload_is_refused_and_old_runs_convert(tmp_path):
+    from uvpn_rl.trainers import checkpoint as ckpt
+
+    run = tmp_path / "run"
+    UVPNTrainer(tiny(run, iterations=1)).train()
+    path = run / "checkpoints" / "000001" / "state.pt"
+    state = torch.load(path, weights_only=True)  # plain data: tensors, numbers, strings, containers
+    assert isinstance(state["config"]["algo"]["metric_objective"], str)
+    # a state.pt swapped for one holding a payload (with the manifest rewritten to match): refused, nothing runs
+    marker = tmp_path / "ran"
+    legit = ckpt.decode(state)
+    torch.save({**state, "extra": _Payload(marker)}, path)
+    manifest = run / "checkpoints" / "manifest.json"
+    entries = json.loads(manifest.read_text())
+    entries["checkpoints"][-1].update(bytes=path.stat().st_size, sha256=ckpt._sha256(path))
+    manifest.write_text(json.dumps(entries))
+    with pytest.raises(ckpt.UnsafeCheckpointError, match=r"state.pt is refused: it needs the Python global "
+                                                         r"io.open, .*checkpoint convert"):
+        UVPNTrainer(tiny(run, iterations=2, resume=True))
+    assert not marker.exists()
+    # a trusted run of an earlier release (pickled TensorDicts, numpy arrays, enums): converted, then it resumes
+    torch.save(legit, path)  # objects, no payload
+    entries["checkpoints"][-1].update(bytes=path.stat().st_size, sha256=ckpt._sha256(path))
+    manifest.write_text(json.dumps(entries))
+    with pytest.raises(ckpt.UnsafeCheckpointError):
+        ckpt.load(run)
+    assert ckpt.convert(run) == [path]
+    resumed = UVPNTrainer(tiny(run, iterations=2, resume=True))
+    assert resumed.counters.iteration == 1 and not marker.exists()

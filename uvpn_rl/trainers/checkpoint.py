@@ -13,8 +13,15 @@ versions beyond ``keep``. A crash (even SIGKILL) or a failed write (no space lef
 manifest naming complete versions only; a failed save removes its partial directory and raises
 :class:`CheckpointSaveError` naming the file and the intact version.
 
-:func:`load` takes the newest version whose size and SHA-256 match the manifest and that unpickles; a truncated or
-corrupt one is skipped with a warning naming its file (and the version it falls back to). Without a readable
+:func:`load` takes the newest version whose size and SHA-256 match the manifest and that loads; a truncated or
+corrupt one is skipped with a warning naming its file (and the version it falls back to).
+
+A checkpoint is data, never code: ``state.pt`` holds only tensors, numbers, strings and plain containers (TensorDicts
+and numpy arrays are written as marked dicts of tensors, choices as their names: :func:`encode` / :func:`decode`),
+and it is read with ``torch.load(..., weights_only=True)``. A file that needs any other global (a pickled object,
+as a crafted file or a checkpoint of an earlier release holds) is refused with :class:`UnsafeCheckpointError`
+naming the file and the global, and nothing in it runs; :func:`convert` rewrites a trusted older run in place
+(``python -m uvpn_rl.trainers.checkpoint convert RUN_DIR``, on your own machine). Without a readable
 manifest the version directories are tried newest first. Runs of earlier releases (``checkpoint.pt`` and
 ``checkpoint.pt.prev`` in the run directory) load the same way.
 
@@ -24,17 +31,22 @@ Memory-mapped replay buffers are not in ``state.pt``: the checkpoint refers to t
 
 from __future__ import annotations
 
+import enum
 import hashlib
 import json
 import os
+import re
 import shutil
 import warnings
+from collections import OrderedDict
 from pathlib import Path
 
+import numpy as np
 import torch
+from tensordict import TensorDict, TensorDictBase
 
-__all__ = ["save", "load", "CheckpointSaveError", "CHECKPOINT_DIR", "MANIFEST", "STATE_FILE",
-           "FORMAT"]
+__all__ = ["save", "load", "convert", "encode", "decode", "CheckpointSaveError", "UnsafeCheckpointError",
+           "CHECKPOINT_DIR", "MANIFEST", "STATE_FILE", "FORMAT"]
 
 CHECKPOINT_DIR = "checkpoints"
 MANIFEST = "manifest.json"
@@ -45,6 +57,61 @@ _LEGACY = ("checkpoint.pt", "checkpoint.pt.prev")  # before versioned directorie
 
 class CheckpointSaveError(OSError):
     """Writing a checkpoint failed; the previous good version is untouched (the message names both)."""
+
+
+class UnsafeCheckpointError(RuntimeError):
+    """A checkpoint file needs a global that plain data does not (a pickled object): refused, nothing ran."""
+
+
+_TD, _ND = "__tensordict__", "__ndarray__"
+
+
+def encode(obj):
+    """``obj`` as plain data that ``torch.load(weights_only=True)`` reads: a TensorDict becomes
+    ``{"__tensordict__": {key: value}, "batch_size": [...]}``, a numpy array ``{"__ndarray__": tensor, "dtype":
+    name}``, a numpy scalar its Python number, an enum (a config choice) its value; dicts, lists and tuples are
+    encoded entry by entry. :func:`decode` inverts it (choices stay their names)."""
+    if isinstance(obj, TensorDictBase):
+        return {_TD: {k: encode(obj.get(k)) for k in obj.keys()}, "batch_size": list(obj.batch_size)}
+    if isinstance(obj, np.ndarray):
+        if obj.dtype == object:
+            raise TypeError("a checkpoint cannot hold a numpy array of Python objects")
+        wide = obj.astype(np.int64) if obj.dtype in (np.uint16, np.uint32, np.uint64) else obj
+        return {_ND: torch.from_numpy(np.ascontiguousarray(wide)).clone(), "dtype": obj.dtype.str}
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, enum.Enum):
+        return obj.value
+    if isinstance(obj, dict):  # an OrderedDict stays one, with a module state_dict's _metadata
+        out = {k: encode(v) for k, v in obj.items()}
+        if isinstance(obj, OrderedDict):
+            out = OrderedDict(out)
+            if hasattr(obj, "_metadata"):
+                out._metadata = encode(obj._metadata)
+        return out
+    if isinstance(obj, torch.Size):
+        return obj
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(encode(v) for v in obj) if type(obj) in (list, tuple) else [encode(v) for v in obj]
+    return obj
+
+
+def decode(obj):
+    """The inverse of :func:`encode`."""
+    if isinstance(obj, dict):
+        if _TD in obj and set(obj) == {_TD, "batch_size"}:
+            return TensorDict({k: decode(v) for k, v in obj[_TD].items()}, batch_size=obj["batch_size"])
+        if _ND in obj and set(obj) == {_ND, "dtype"}:
+            return obj[_ND].numpy().astype(np.dtype(obj["dtype"]))
+        out = {k: decode(v) for k, v in obj.items()}
+        if isinstance(obj, OrderedDict):
+            out = OrderedDict(out)
+            if hasattr(obj, "_metadata"):
+                out._metadata = obj._metadata
+        return out
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(decode(v) for v in obj)
+    return obj
 
 
 class _HashingWriter:
@@ -127,7 +194,7 @@ def save(state: dict, run_dir: str | Path, iteration: int, keep: int = 2) -> Pat
         tmp.mkdir()
         with open(tmp / STATE_FILE, "wb") as f:
             w = _HashingWriter(f)
-            torch.save(state, w)
+            torch.save(encode(state), w)
             f.flush()
             os.fsync(f.fileno())
         _fsync_dir(tmp)
@@ -176,10 +243,20 @@ def _read(path: Path, entry: dict | None) -> dict:
             raise RuntimeError(f"it holds {size} bytes, the manifest says {entry['bytes']} (truncated?)")
         if "sha256" in entry and _sha256(path) != entry["sha256"]:
             raise RuntimeError("its SHA-256 does not match the manifest (corrupt)")
-    state = torch.load(path, map_location="cpu", weights_only=False)
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - weights_only refusals come as UnpicklingError or RuntimeError
+        found = re.search(r"Unsupported global: GLOBAL (\S+)", str(e))
+        if found:
+            raise UnsafeCheckpointError(
+                f"checkpoint {path} is refused: it needs the Python global {found.group(1)}, and a checkpoint "
+                f"holds plain data only (nothing in it was run). A run written by an earlier release of uvpn_rl: "
+                f"convert it on your own trusted machine with `python -m uvpn_rl.trainers.checkpoint convert "
+                f"{path.parent.parent.parent if path.parent.parent.name == CHECKPOINT_DIR else path.parent}`") from None
+        raise
     if not isinstance(state, dict) or "counters" not in state:
         raise RuntimeError("it is not a uvpn_rl trainer checkpoint")
-    return state
+    return decode(state)
 
 
 def load(run_dir: str | Path) -> dict:
@@ -200,6 +277,8 @@ def load(run_dir: str | Path) -> dict:
     for i, (path, entry) in enumerate(candidates):
         try:
             state = _read(path, entry)
+        except UnsafeCheckpointError:
+            raise  # not a damaged file: a file that would run code; nothing older is tried
         except Exception as e:  # noqa: BLE001 - any failure means this version is unusable
             failures.append(f"{path}: {type(e).__name__}: {e}")
             nxt = candidates[i + 1][0] if i + 1 < len(candidates) else None
@@ -210,3 +289,36 @@ def load(run_dir: str | Path) -> dict:
         return state
     raise RuntimeError(f"no good checkpoint in {run_dir}; every one is corrupt or unreadable:\n  "
                        + "\n  ".join(failures))
+
+
+def convert(run_dir: str | Path) -> list[Path]:
+    """Rewrite every checkpoint version of a **trusted** run directory written by an earlier release (pickled
+    objects inside) as plain data, in place, with a new manifest; returns the files rewritten. Unpickling runs
+    whatever the file holds: call this only on your own runs."""
+    root = Path(run_dir) / CHECKPOINT_DIR
+    entries = _read_manifest(root) or []
+    done = []
+    for e in entries:
+        path = root / e["file"]
+        state = torch.load(path, map_location="cpu", weights_only=False)  # trusted by the caller
+        with open(path.with_suffix(".tmp"), "wb") as f:
+            w = _HashingWriter(f)
+            torch.save(encode(state), w)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(path.with_suffix(".tmp"), path)
+        e.update(bytes=w.bytes, sha256=w.sha.hexdigest())
+        done.append(path)
+    if entries:
+        _write_manifest(root, entries)
+    return done
+
+
+if __name__ == "__main__":  # python -m uvpn_rl.trainers.checkpoint convert RUN_DIR
+    import sys
+
+    if len(sys.argv) != 3 or sys.argv[1] != "convert":
+        raise SystemExit("usage: python -m uvpn_rl.trainers.checkpoint convert RUN_DIR  (a run of your own: it is "
+                         "unpickled)")
+    for p in convert(sys.argv[2]):
+        print(f"converted {p}")

@@ -120,7 +120,7 @@ def test_checkpoints_are_data_a_pickled_payload_is_refused_and_old_runs_convert(
     entries["checkpoints"][-1].update(bytes=path.stat().st_size, sha256=ckpt._sha256(path))
     manifest.write_text(json.dumps(entries))
     with pytest.raises(ckpt.UnsafeCheckpointError, match=r"state.pt is refused: it needs the Python global "
-                                                         r"io.open, .*checkpoint convert"):
+                                                         r"io.open, .*python -m uvpn_rl.trainers.convert"):
         UVPNTrainer(tiny(run, iterations=2, resume=True))
     assert not marker.exists()
     # a trusted run of an earlier release (pickled TensorDicts, numpy arrays, enums): converted, then it resumes

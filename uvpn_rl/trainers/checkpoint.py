@@ -21,7 +21,7 @@ and numpy arrays are written as marked dicts of tensors, choices as their names:
 and it is read with ``torch.load(..., weights_only=True)``. A file that needs any other global (a pickled object,
 as a crafted file or a checkpoint of an earlier release holds) is refused with :class:`UnsafeCheckpointError`
 naming the file and the global, and nothing in it runs; :func:`convert` rewrites a trusted older run in place
-(``python -m uvpn_rl.trainers.checkpoint convert RUN_DIR``, on your own machine). Without a readable
+(``python -m uvpn_rl.trainers.convert RUN_DIR``, on your own machine). Without a readable
 manifest the version directories are tried newest first. Runs of earlier releases (``checkpoint.pt`` and
 ``checkpoint.pt.prev`` in the run directory) load the same way.
 
@@ -251,7 +251,7 @@ def _read(path: Path, entry: dict | None) -> dict:
             raise UnsafeCheckpointError(
                 f"checkpoint {path} is refused: it needs the Python global {found.group(1)}, and a checkpoint "
                 f"holds plain data only (nothing in it was run). A run written by an earlier release of uvpn_rl: "
-                f"convert it on your own trusted machine with `python -m uvpn_rl.trainers.checkpoint convert "
+                f"convert it on your own trusted machine with `python -m uvpn_rl.trainers.convert "
                 f"{path.parent.parent.parent if path.parent.parent.name == CHECKPOINT_DIR else path.parent}`") from None
         raise
     if not isinstance(state, dict) or "counters" not in state:
@@ -313,12 +313,3 @@ def convert(run_dir: str | Path) -> list[Path]:
         _write_manifest(root, entries)
     return done
 
-
-if __name__ == "__main__":  # python -m uvpn_rl.trainers.checkpoint convert RUN_DIR
-    import sys
-
-    if len(sys.argv) != 3 or sys.argv[1] != "convert":
-        raise SystemExit("usage: python -m uvpn_rl.trainers.checkpoint convert RUN_DIR  (a run of your own: it is "
-                         "unpickled)")
-    for p in convert(sys.argv[2]):
-        print(f"converted {p}")

@@ -15,15 +15,15 @@ manifest naming complete versions only; a failed save removes its partial direct
 
 :func:`load` takes the newest version whose size and SHA-256 match the manifest and that loads; a truncated or
 corrupt one is skipped with a warning naming its file (and the version it falls back to).
+Without a readable manifest the version directories are tried newest first. Runs of earlier releases
+(``checkpoint.pt`` and ``checkpoint.pt.prev`` in the run directory) are found the same way.
 
 A checkpoint is data, never code: ``state.pt`` holds only tensors, numbers, strings and plain containers (TensorDicts
 and numpy arrays are written as marked dicts of tensors, choices as their names: :func:`encode` / :func:`decode`),
 and it is read with ``torch.load(..., weights_only=True)``. A file that needs any other global (a pickled object,
 as a crafted file or a checkpoint of an earlier release holds) is refused with :class:`UnsafeCheckpointError`
 naming the file and the global, and nothing in it runs; :func:`convert` rewrites a trusted older run in place
-(``python -m uvpn_rl.trainers.convert RUN_DIR``, on your own machine). Without a readable
-manifest the version directories are tried newest first. Runs of earlier releases (``checkpoint.pt`` and
-``checkpoint.pt.prev`` in the run directory) load the same way.
+(``python -m uvpn_rl.trainers.convert RUN_DIR``, on your own machine).
 
 Memory-mapped replay buffers are not in ``state.pt``: the checkpoint refers to their files (see
 :mod:`uvpn_rl.trainers.memory`), so a save writes megabytes, not the gigabytes of a pixel replay.

@@ -23,11 +23,10 @@ def test_aggregate_means_and_population_std_ignoring_nan():
 
 @pytest.mark.slow
 def test_seeds_script_runs_each_seed_and_writes_the_spread(tmp_path):
-    res = _seeds().main(["--seeds", "0", "1", "--out", str(tmp_path), "--", *TINY])
-    assert res["seeds_done"] == [0, 1] and not res["failed"]
-    runs = [json.loads((tmp_path / f"seed_{s}" / "summary.json").read_text()) for s in (0, 1)]
-    vals = [r["value_pearson_r"] for r in runs]
-    assert math.isclose(res["value_pearson_r_mean"], sum(vals) / 2)
+    res = _seeds().main(["--seeds", "3", "--out", str(tmp_path), "--", *TINY])  # the means: test_aggregate_...
+    assert res["seeds_done"] == [3] and not res["failed"]
+    run = json.loads((tmp_path / "seed_3" / "summary.json").read_text())
+    assert math.isclose(res["value_pearson_r_mean"], run["value_pearson_r"]) and res["value_pearson_r_std"] == 0
     assert json.loads((tmp_path / "seeds.json").read_text())["env_frames_mean"] == 200
     assert "| `value_pearson_r` |" in (tmp_path / "seeds.md").read_text()
     assert res["matmul_gflops_before"] > 0

@@ -317,7 +317,7 @@ class UVPNTrainer:
 
     def load_state_dict(self, sd: dict) -> None:
         p = self.parts
-        sd["nets"]["metric"].setdefault("local_metric_params.scale", torch.ones(()))  # saved before calibration
+        self.method.upgrade_checkpoint(sd)  # what checkpoints of earlier releases lack
         for k, e in p.losses.items():
             if k not in sd["nets"]:
                 raise ValueError(f"the checkpoint has no {k!r} network (written by a run without it): this run's "

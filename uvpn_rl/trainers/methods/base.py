@@ -72,6 +72,9 @@ class Method:
         steps, or is absent, is not evaluated."""
         return {}
 
+    def upgrade_checkpoint(self, state: dict) -> None:
+        """Fill in, in place, what a checkpoint written by an earlier release lacks (called before loading it)."""
+
     # ----------------------------------------------------------------------------------------------- callbacks
     def on_iteration_start(self, trainer) -> None:
         """Called at the start of every iteration, before collection."""

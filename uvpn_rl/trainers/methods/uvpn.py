@@ -49,6 +49,10 @@ class UVPN(Method):
         a = self.cfg
         return a.metric_objective.value == "contrastive" if a.metric_calibration is None else bool(a.metric_calibration)
 
+    def upgrade_checkpoint(self, state: dict) -> None:
+        if "metric" in state.get("nets", {}):  # saved before the local metric's calibration existed
+            state["nets"]["metric"].setdefault("local_metric_params.scale", torch.ones(()))
+
     def losses(self, nets: "Networks", spec: "EnvSpec", memory: "Memory") -> dict[str, LossEntry]:
         a = self.cfg
         o, g, nxt = spec.obs_key, spec.goal_key, spec.next_obs_key

@@ -102,12 +102,14 @@ class UVPNTrainer:
         """Run the remaining iterations, evaluate, write ``summary.json`` and the plots; returns the summary."""
         c, n = self.cfg, self.counters
         (self.run_dir / "config.json").write_text(json.dumps(dataclasses.asdict(c), indent=2, default=str))
-        collector = self._collector()
+        # no collector when no iteration is left (a finished run resumed to be evaluated again): torchrl's weight-sync
+        # scheme of a collector that never ran can hang the interpreter's exit in its finaliser
+        collector = self._collector() if n.iteration < c.iterations else None
         from tqdm import tqdm
 
         bar = tqdm(total=c.iterations, initial=n.iteration, disable=not c.progress, desc="think-act-learn")
         t_start = time.perf_counter() - n.elapsed
-        batches = iter(collector)
+        batches = iter(collector) if collector is not None else iter(())
         try:
             while n.iteration < c.iterations:
                 with self.timer("iteration"):
@@ -141,7 +143,8 @@ class UVPNTrainer:
                     return {"stopped_at": n.iteration}
         finally:
             bar.close()
-            shutdown(collector)
+            if collector is not None:
+                shutdown(collector)
         summary = self.evaluate(plots=c.plots)
         summary.update(graph_size=self.parts.graph.num_vertices, env_frames=n.env_frames,
                        wall_time_s=time.perf_counter() - t_start, iterations=n.iteration, optim_steps=n.optim_steps)

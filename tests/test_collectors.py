@@ -259,3 +259,16 @@ def test_a_worker_process_closed_by_torchrl_is_still_named():
                                                    r"\(SIGKILL\)\. The batch in progress is lost") as e:
         check_workers(Fake(), cause=cause)
     assert "stopped" not in str(e.value) and e.value.__cause__ is cause
+
+
+def test_joining_a_ray_cluster_warns_once_that_it_is_unauthenticated():
+    from uvpn_rl import collectors
+
+    collectors._WARNED_RAY.discard("ray://head:10001")
+    with pytest.warns(UserWarning, match=r"ray://head:10001.*no authentication by default.*private network"):
+        collectors.warn_ray_exposure("ray://head:10001")
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        collectors.warn_ray_exposure("ray://head:10001")  # once per address

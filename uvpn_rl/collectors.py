@@ -165,6 +165,22 @@ def _as_config(cfg: CollectorConfig | Mapping[str, Any]) -> CollectorConfig:
     raise TypeError(f"cfg must be a CollectorConfig or a mapping, got {type(cfg).__name__}.")
 
 
+_WARNED_RAY: set[str] = set()
+
+#: What joining a Ray cluster means for its security (printed once per address by :func:`warn_ray_exposure`).
+RAY_EXPOSURE = ("a Ray cluster runs whatever code reaches its ports and has no authentication by default: keep its "
+                "head and workers on a private network (a firewall or VPN around them, `ray start --head "
+                "--node-ip-address=<private address>`, never a public interface), and join only clusters you control")
+
+
+def warn_ray_exposure(address: str) -> None:
+    """Warn once per ``address`` (``collector.ray_address``) that a Ray cluster is unauthenticated by default."""
+    if address in _WARNED_RAY:
+        return
+    _WARNED_RAY.add(address)
+    warnings.warn(f"collector.ray_address={address!r}: {RAY_EXPOSURE}", UserWarning, stacklevel=3)
+
+
 def _start_local_ray(cfg: CollectorConfig) -> bool:
     """Initialises Ray in this process if needed (starting a local instance, or connecting to
     ``cfg.ray_address``); returns True when it did, so that shutdown() undoes it."""
@@ -173,6 +189,7 @@ def _start_local_ray(cfg: CollectorConfig) -> bool:
     if ray.is_initialized():
         return False
     if cfg.ray_address is not None:
+        warn_ray_exposure(cfg.ray_address)
         ray.init(address=cfg.ray_address, log_to_driver=False)
         return True  # shutdown() disconnects; the cluster keeps running
     # Local workers must import the same code as the driver (the project may be run from a checkout

@@ -2,15 +2,20 @@
 
 import heapq
 import math
+import time
 
+import hypothesis.strategies as st
 import numpy as np
 import pytest
 import torch
+import yaml
+from hypothesis import given, settings
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from uvpn_rl.envs import GeodesicOracle, Layout, MazeEnv, load_layout
 from uvpn_rl.envs.geodesic import GridGeodesic, occupancy_grid, segment_blocked
+from uvpn_rl.envs.layout import LAYOUT_DIR
 
 
 @pytest.mark.parametrize("obs_mode", ["state", "pixels", "both"])
@@ -242,3 +247,39 @@ def test_gymnasium_adapter_check_env():
         check_env(env.unwrapped, skip_render_check=True)
         obs, info = env.reset(seed=0, options={"goal_position": [0.5, 0.5]})
         assert np.allclose(info["goal_position"], [0.5, 0.5])
+
+
+_LAYOUT_BYTES = (LAYOUT_DIR / "c_maze.yaml").read_bytes()
+_YAML_LEAVES = st.none() | st.booleans() | st.integers(-10**30, 10**30) | st.floats() | st.text(max_size=8)
+_YAML_VALUES = st.recursive(_YAML_LEAVES, lambda kids: st.lists(kids, max_size=5)
+                            | st.dictionaries(st.text(max_size=6), kids, max_size=4), max_leaves=20)
+
+
+@settings(max_examples=120, deadline=None)
+@given(cut=st.integers(0, len(_LAYOUT_BYTES)), flips=st.lists(st.tuples(st.integers(0, len(_LAYOUT_BYTES) - 1),
+                                                                        st.integers(0, 255)), max_size=6))
+def test_fuzzed_layout_files_load_or_fail_naming_the_file(tmp_path_factory, cut, flips):
+    data = bytearray(_LAYOUT_BYTES[:cut] if cut < len(_LAYOUT_BYTES) else _LAYOUT_BYTES)
+    for i, b in flips:
+        if i < len(data):
+            data[i] = b
+    _check_layout_file(tmp_path_factory.mktemp("layout") / "mutated.yaml", bytes(data))
+
+
+@settings(max_examples=120, deadline=None)
+@given(doc=st.dictionaries(st.sampled_from(["walls", "size", "name", "extra"]), _YAML_VALUES, max_size=4)
+       | _YAML_VALUES)
+def test_layout_files_of_any_yaml_structure_load_or_fail_naming_the_file(tmp_path_factory, doc):
+    _check_layout_file(tmp_path_factory.mktemp("layout") / "doc.yaml", yaml.safe_dump(doc).encode())
+
+
+def _check_layout_file(path, data: bytes):
+    path.write_bytes(data)
+    t0 = time.perf_counter()
+    try:
+        layout = load_layout(str(path))
+    except ValueError as e:
+        assert str(path) in str(e) and "\n" not in str(e).strip()
+    else:
+        assert isinstance(layout, Layout) and all(len(w) == 4 for w in layout.walls)
+    assert time.perf_counter() - t0 < 5

@@ -62,6 +62,27 @@ class Layout:
         return {"name": self.name, "size": self.size, "walls": [list(w) for w in self.walls]}
 
 
+def _from_mapping(data: Mapping, default_name: str) -> Layout:
+    """A :class:`Layout` from ``{"walls", "size", "name"}``; anything else raises ``ValueError`` naming the key."""
+    unknown = set(data) - {"walls", "size", "name"}
+    if unknown:
+        raise ValueError(f"unknown layout keys {sorted(map(str, unknown))}; expected walls, size, name")
+    walls, size, name = data.get("walls") or (), data.get("size", 1.0), data.get("name", default_name)
+    if not isinstance(walls, (list, tuple)) or not all(isinstance(w, (list, tuple)) for w in walls):
+        raise ValueError(f"layout walls must be a list of [x0, y0, x1, y1] lists, got {str(walls)[:80]!r}")
+    for w in walls:
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in w):
+            raise ValueError(f"layout walls: a wall must be 4 numbers [x0, y0, x1, y1], got {str(w)[:80]!r}")
+    if isinstance(size, bool) or not isinstance(size, (int, float)):
+        raise ValueError(f"layout size must be a number, got {str(size)[:80]!r}")
+    if not isinstance(name, str):
+        raise ValueError(f"layout name must be a string, got {str(name)[:80]!r}")
+    try:
+        return Layout(walls=tuple(tuple(w) for w in walls), size=float(size), name=name)
+    except OverflowError:
+        raise ValueError(f"layout {name!r}: a number is too large for a float") from None
+
+
 def load_layout(spec: Any) -> Layout:
     """Build a :class:`Layout` from a name, a YAML path, a mapping, a list of walls, or a Layout."""
     if isinstance(spec, Layout):
@@ -74,17 +95,22 @@ def load_layout(spec: Any) -> Layout:
                 raise ValueError(f"unknown maze layout {str(spec)!r}; available: {available_layouts()}")
         elif not path.exists():
             raise ValueError(f"maze layout file {str(spec)!r} does not exist")
-        with open(path) as f:
-            data = yaml.safe_load(f) or {}
-        return Layout(walls=tuple(tuple(w) for w in data.get("walls") or ()), size=float(data.get("size", 1.0)),
-                      name=data.get("name", path.stem))
+        try:
+            data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, yaml.YAMLError) as e:
+            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise ValueError(f"maze layout file {str(path)!r} is not readable YAML ({first})") from None
+        if data is None:
+            data = {}
+        if not isinstance(data, Mapping):
+            raise ValueError(f"maze layout file {str(path)!r} must hold a mapping with walls, size and name, got a "
+                             f"{type(data).__name__}")
+        try:
+            return _from_mapping(data, path.stem)
+        except ValueError as e:
+            raise ValueError(f"maze layout file {str(path)!r}: {e}") from None
     if isinstance(spec, Mapping) or hasattr(spec, "keys"):
-        data = dict(spec)
-        unknown = set(data) - {"walls", "size", "name"}
-        if unknown:
-            raise ValueError(f"unknown layout keys {sorted(unknown)}; expected walls, size, name")
-        return Layout(walls=tuple(tuple(w) for w in data.get("walls") or ()), size=float(data.get("size", 1.0)),
-                      name=str(data.get("name", "custom")))
+        return _from_mapping(dict(spec), "custom")
     if isinstance(spec, Sequence):
         return Layout(walls=tuple(tuple(w) for w in spec))
     raise TypeError(f"cannot build a maze layout from {type(spec).__name__}: {spec!r}")

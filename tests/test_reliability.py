@@ -1,9 +1,12 @@
 """Bad input fails at start or leaves everything stored as it was (the README's reliability section)."""
 
 import json
+import time
 
+import hypothesis.strategies as st
 import pytest
 import torch
+from hypothesis import HealthCheck, given, settings
 
 from tests.test_trainer import tiny
 from uvpn_rl.envs.factory import make_env
@@ -132,3 +135,38 @@ def test_checkpoints_are_data_a_pickled_payload_is_refused_and_old_runs_convert(
     assert ckpt.convert(run) == [path]
     resumed = UVPNTrainer(tiny(run, iterations=2, resume=True))
     assert resumed.counters.iteration == 1 and not marker.exists()
+
+
+@pytest.fixture(scope="module")
+def checkpoint_bytes(tmp_path_factory):
+    run = tmp_path_factory.mktemp("ckpt")
+    trainer = UVPNTrainer(tiny(run, iterations=1, graph={"capacity": 50}, replay={"capacity": 200}))
+    return trainer.save(run).read_bytes()
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_fuzzed_checkpoint_files_load_or_fail_naming_the_file(tmp_path_factory, checkpoint_bytes, data):
+    from uvpn_rl.trainers import checkpoint as ckpt
+
+    raw = bytearray(checkpoint_bytes)
+    kind = data.draw(st.sampled_from(["truncate", "flip", "splice"]))
+    if kind == "truncate":
+        raw = raw[:data.draw(st.integers(0, len(raw) - 1))]
+    elif kind == "flip":
+        for _ in range(data.draw(st.integers(1, 8))):
+            raw[data.draw(st.integers(0, len(raw) - 1))] = data.draw(st.integers(0, 255))
+    else:
+        at = data.draw(st.integers(0, len(raw)))
+        raw[at:at] = data.draw(st.binary(min_size=1, max_size=64))
+    path = tmp_path_factory.mktemp("fuzz") / "state.pt"
+    path.write_bytes(bytes(raw))
+    t0 = time.perf_counter()
+    try:
+        state = ckpt.load(path)
+    except RuntimeError as e:  # UnsafeCheckpointError included
+        assert str(path) in str(e) and "\n" not in str(e)
+    else:
+        assert isinstance(state, dict) and "counters" in state
+    assert time.perf_counter() - t0 < 5
+    assert path.read_bytes() == bytes(raw)  # a failed load changes nothing on disk

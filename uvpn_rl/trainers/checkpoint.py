@@ -268,7 +268,13 @@ def load(run_dir: str | Path) -> dict:
     """
     run_dir = Path(run_dir)
     if run_dir.suffix == ".pt" or run_dir.is_file():  # a checkpoint file given directly
-        return _read(run_dir, None)
+        try:
+            return _read(run_dir, None)
+        except UnsafeCheckpointError:
+            raise
+        except Exception as e:  # noqa: BLE001 - whatever the bytes are, one line naming the file
+            first = str(e).strip().splitlines()[0] if str(e).strip() else ""
+            raise RuntimeError(f"checkpoint {run_dir} is unusable ({type(e).__name__}: {first})") from None
     candidates = _candidates(run_dir)
     if not candidates:
         raise FileNotFoundError(f"no checkpoint to resume from in {run_dir} (no {CHECKPOINT_DIR}/{MANIFEST}; run "

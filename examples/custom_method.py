@@ -3,7 +3,8 @@
     python examples/custom_method.py [--quick]        # or: uvpn-train algo.name=uvpn_lean (after importing this)
 
 A method subclasses ``Method`` (here the shipped ``UVPN``), says which loss entries it trains (``losses``), which
-head collects (``collect_head``) and which policies evaluation reports (``evaluated``), and registers itself;
+head collects (``collect_head``), which policies evaluation reports (``evaluated``) and its own keys
+(``Config``, set as ``algo.options.<key>``), and registers itself;
 the trainer runs its entries phase by phase and calls its callbacks (``on_iteration_start``, ``after_learn``,
 ``after_evaluation``). An option file ``conf/algo/uvpn_lean.yaml`` holding ``name: uvpn_lean`` would make it
 ``algo=uvpn_lean`` on the command line; registered methods get that option from ``register_configs`` too.
@@ -12,6 +13,8 @@ the trainer runs its entries phase by phase and calls its callbacks (``on_iterat
 from __future__ import annotations
 
 import argparse
+
+from dataclasses import dataclass
 
 from uvpn_rl.planners import Baseline
 from uvpn_rl.trainers import UVPNTrainer
@@ -24,6 +27,10 @@ class LeanUVPN(UVPN):
 
     name = "uvpn_lean"
 
+    @dataclass
+    class Config:  # the method's own keys: algo.options.log_degree=false
+        log_degree: bool = True  # log train/graph/mean_degree after every learn phase
+
     def losses(self, nets, spec, memory):
         return {k: e for k, e in super().losses(nets, spec, memory).items() if k not in ("inverse", "gred")}
 
@@ -31,6 +38,8 @@ class LeanUVPN(UVPN):
         return {Baseline.uvpn: "uvpn", Baseline.random: None}
 
     def after_learn(self, trainer, metrics):
+        if not self.options.log_degree:
+            return
         graph = trainer.parts.graph
         metrics["train/graph/mean_degree"] = graph.num_edges() / max(graph.num_vertices, 1)
 

@@ -1,6 +1,7 @@
 """The scripts of examples/ run (``--quick``) and do what their docstrings say."""
 
 import importlib.util
+import sys
 
 from tests.cli import ROOT
 
@@ -8,6 +9,7 @@ from tests.cli import ROOT
 def _main(name):
     spec = importlib.util.spec_from_file_location(f"example_{name}", ROOT / "examples" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # as for a script run directly: dataclasses resolve their annotations there
     spec.loader.exec_module(module)
     return module.main
 

@@ -696,3 +696,22 @@ def test_two_multi_sync_runs_of_one_seed_are_identical(tmp_path):
     assert ta == tb and "uvpn/loss_advantage.csv" in ta
     assert ga.keys() == gb.keys() and "episode" in ga  # the trajectory ids too
     assert [k for k in ga if not torch.equal(ga[k], gb[k])] == []
+
+
+def test_a_methods_own_keys_are_checked_by_the_method():
+    from dataclasses import dataclass
+
+    from uvpn_rl.trainers.methods import UVPN, get_method
+
+    with pytest.raises(ValueError, match=r"algo.options \['beta2'\]: method 'uvpn' takes no options"):
+        get_method(load_config({"algo": {"options": {"beta2": 1}}}).algo)
+
+    class WithKeys(UVPN):
+        @dataclass
+        class Config:
+            horizon: int = 3
+
+    cfg = load_config(_compose(["+algo.options.horizon=5"]))
+    assert WithKeys(cfg.algo).options.horizon == 5
+    with pytest.raises(ValueError, match="horizn"):
+        WithKeys(load_config({"algo": {"options": {"horizn": 5}}}).algo)

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, List, Optional
+from typing import Any, Dict, List, Optional
 
 from .._config import Choice, as_config, check
 from ..collectors import CollectorConfig
@@ -256,6 +256,8 @@ class AlgoConfig:
     explore_epsilon: float = 0.3  # uniform-action probability of the collection policy after the first batch
     target_value: bool = False  # use a soft-updated target value network in the UVPN loss
     target_tau: float = 0.01  # soft-update rate of the target network
+    options: Dict[str, Any] = field(default_factory=dict)  # the method's own keys (its Method.Config dataclass,
+    #   checked by the method): a method registered outside the package brings its keys here, algo.options.<key>
 
     def __post_init__(self) -> None:
         self.name = str(self.name)

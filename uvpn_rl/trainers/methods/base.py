@@ -54,9 +54,20 @@ class Method:
 
     #: ``algo.name`` of the method.
     name: ClassVar[str] = ""
+    #: The method's own keys (``algo.options``): a dataclass, or ``None`` for a method that takes none.
+    Config: ClassVar[type | None] = None
 
     def __init__(self, algo_cfg) -> None:
         self.cfg = algo_cfg
+        given = dict(getattr(algo_cfg, "options", None) or {})
+        if self.Config is None:
+            if given:
+                raise ValueError(f"algo.options {sorted(given)}: method {self.name!r} takes no options")
+            self.options = None
+        else:  # unknown keys, wrong types and bad values raise naming the key
+            from ..._config import as_config
+
+            self.options = as_config(given, self.Config)
 
     def losses(self, nets: "Networks", spec: "EnvSpec", memory: "Memory") -> dict[str, LossEntry]:
         """The loss entries, by name, in the order the learn phase runs them."""

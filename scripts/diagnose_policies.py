@@ -15,7 +15,10 @@ geodesic its action loses on average against the best (``loss_<chooser>_<bin>``,
 * ``a_target``: argmax of UVPN's own advantage target A* over the 8 simulated moves (the labels the head fits);
 * ``v_err_<bin>``: mean |s V(o, g) - d(o, g)| / d (s: least squares), V's relative error in the bin.
 
-Also the inverse model's one-step accuracy on fresh moves (``inverse_one_step_accuracy``), and the rollout success
+Along each head's own greedy episodes from the evaluation pairs: ``episode_success_<head>`` and, over its failed
+episodes, the share of good moves, of steps that did not move, the geodesic left and how often V-greedy would have
+moved well at the same states (``failed_*_<head>``). Also the inverse model's one-step accuracy on fresh moves
+(``inverse_one_step_accuracy``), and the rollout success
 of ``v_greedy`` on the run's evaluation pairs (``success_v_greedy``: the ceiling for a head that distils this V).
 Writes one flat JSON object.
 """
@@ -93,6 +96,9 @@ def diagnose(parts, num_pairs: int = 2000, tolerance: float = 0.25, seed: int = 
     moved = nxt[torch.arange(num_pairs), acts]
     ok = (moved - s).norm(dim=-1) > 0.5 * step
     out["inverse_one_step_accuracy"] = float((nets.inverse.scores(s, moved).argmax(-1) == acts)[ok].float().mean())
+    if rollouts:  # along the evaluation episodes of each head: where do failed episodes go wrong?
+        out.update(_along_episodes(parts, choosers={"uvpn": nets.advantage.scores, "gred": nets.goal_policy.scores},
+                                   v_distance=V, tolerance=tolerance))
     if rollouts:  # V-greedy with the env as model on the run's evaluation pairs
         n = c.eval.num_pairs
         ev = make_env(dataclasses.replace(c.env, num_envs=n, max_steps=max(c.env.max_steps, c.eval.max_steps)),
@@ -113,6 +119,61 @@ def diagnose(parts, num_pairs: int = 2000, tolerance: float = 0.25, seed: int = 
         res = run_episodes(ev, VGreedy(), TensorDict(position=starts, goal_position=goals, batch_size=[n]),
                            c.eval.max_steps)
         out["success_v_greedy"] = float(res["success"])
+    return out
+
+
+@torch.no_grad()
+def _along_episodes(parts, choosers: dict, v_distance, tolerance: float) -> dict:
+    """Roll each head greedily (argmax) from the run's evaluation pairs, with the env's own collision (``sweep``),
+    and score every visited state against the oracle: ``episode_success_<k>``, and over the failed episodes
+    ``failed_good_<k>`` (share of their steps whose move is one of the oracle's good ones), ``failed_stuck_<k>``
+    (share of steps that did not move), ``failed_final_moves_<k>`` (mean geodesic left, in moves) and
+    ``failed_v_greedy_good_<k>`` (how often V-greedy's move would have been good at those same states)."""
+    import dataclasses
+
+    from uvpn_rl.envs import make_env
+    from uvpn_rl.envs.geometry import sweep
+    from uvpn_rl.trainers.evaluation import maze_eval_pairs
+
+    c = parts.cfg
+    n = c.eval.num_pairs
+    env = make_env(dataclasses.replace(c.env, num_envs=n), seed=c.eval.seed)
+    starts, goals = maze_eval_pairs(env, n, c.eval.pairs, c.eval.seed)
+    oracle, step, dirs = env.geodesic_oracle(), float(env.step_size), env.directions
+    A = dirs.shape[0]
+    out = {}
+
+    def next_positions(p):
+        return torch.stack([sweep(p, dirs[a].expand_as(p), env.walls, env.size, slide=env.slide) for a in range(A)], 1)
+
+    for name, scores in choosers.items():
+        p, done = starts.clone(), torch.zeros(n, dtype=torch.bool)
+        good_steps, stuck_steps, vg_good, steps = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+        for _ in range(c.eval.max_steps):
+            nx = next_positions(p)
+            gg = goals.unsqueeze(1).expand_as(nx)
+            d_next = oracle.distance(nx.reshape(-1, 2).double().numpy(), gg.reshape(-1, 2).double().numpy()
+                                     ).reshape(n, A) / step
+            good = d_next <= d_next.min(1, keepdims=True) + tolerance
+            a = scores(p, goals).argmax(-1)
+            va = v_distance(nx.reshape(-1, 2), gg.reshape(-1, 2)).reshape(n, A).argmin(-1)
+            live = ~done.numpy()
+            rows = np.arange(n)
+            good_steps += live * good[rows, a.numpy()]
+            vg_good += live * good[rows, va.numpy()]
+            new = nx[torch.arange(n), a]
+            stuck_steps += live * ((new - p).norm(dim=-1) < 0.1 * step).numpy()
+            steps += live
+            p = torch.where(done.unsqueeze(-1), p, new)
+            done |= (p - goals).norm(dim=-1) <= env.success_radius
+        failed = ~done.numpy()
+        left = oracle.distance(p.double().numpy(), goals.double().numpy()) / step
+        out[f"episode_success_{name}"] = float(done.float().mean())
+        if failed.any():
+            out[f"failed_good_{name}"] = float(good_steps[failed].sum() / steps[failed].sum())
+            out[f"failed_stuck_{name}"] = float(stuck_steps[failed].sum() / steps[failed].sum())
+            out[f"failed_final_moves_{name}"] = float(left[failed].mean())
+            out[f"failed_v_greedy_good_{name}"] = float(vg_good[failed].sum() / steps[failed].sum())
     return out
 
 

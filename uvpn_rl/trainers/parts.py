@@ -222,10 +222,10 @@ class Parts:
 def make_parts(cfg: TrainConfig) -> Parts:
     """All parts of a run from its config (networks are initialised from the current torch RNG state)."""
     spec = make_env_spec(cfg.env)
-    nets = make_networks(cfg.algo, spec)
+    method = get_method(cfg.algo)
+    nets = method.networks(spec)
     memory = make_memory(cfg.graph, cfg.replay, spec, num_masks=max(cfg.eval.num_pairs, cfg.env.num_envs, 1),
                          batch_size=cfg.algo.batch_size, run_dir=cfg.run_dir)
-    method = get_method(cfg.algo)
     losses = method.losses(nets, spec, memory)
     policy, collect_policy = make_policies(cfg.algo, cfg.planner, nets, spec, memory.graph,
                                            chunk_size=cfg.graph.embed_batch_size, method=method)

@@ -1,6 +1,7 @@
 """What a learning method is to the trainer: its loss entries, the head that collects, the policies it reports.
 
-A method is one class registered under a name (``algo.name``, the ``algo`` group's options). The trainer
+A method is one class registered under a name (``algo.name``, the ``algo`` group's options): its networks, loss
+entries, collecting head, evaluated policies and own keys (``algo.options``). The trainer
 (:class:`~uvpn_rl.trainers.UVPNTrainer`) never names a loss or a network: each iteration it runs the method's
 :class:`LossEntry` objects in order, grouped by their ``phase`` (the timer's phase), each for its ``steps``
 (plus its ``final_steps`` in the last iteration: a closing fit), then the entry's ``after_fit`` hook; evaluation
@@ -68,6 +69,15 @@ class Method:
             from ..._config import as_config
 
             self.options = as_config(given, self.Config)
+
+    def networks(self, spec: "EnvSpec") -> "Networks":
+        """The networks the method trains and acts with (default: :func:`~uvpn_rl.trainers.parts.make_networks`,
+        the local metric, V, the advantage head, the inverse model, the GRED policy and, with
+        ``algo.model_steps > 0``, the latent model). A method that needs others builds them here or in
+        :meth:`losses` (a network inside a loss entry's module is checkpointed with it)."""
+        from ..parts import make_networks
+
+        return make_networks(self.cfg, spec)
 
     def losses(self, nets: "Networks", spec: "EnvSpec", memory: "Memory") -> dict[str, LossEntry]:
         """The loss entries, by name, in the order the learn phase runs them."""

@@ -162,6 +162,39 @@ def test_advantage_argmax_with_true_distance(gw):
     assert figures[1.0] >= 0.95
 
 
+def test_stay_cost_sets_the_target_of_moves_that_left_the_observation_unchanged(gw):
+    """``stay_cost``: every blocked move (o' == o) gets the target -stay_cost whatever the goal; every other move
+    keeps Eq. 3's; with a few goals per transition the same holds row by row."""
+    S, G = all_pairs(gw)
+    a = torch.arange(len(S)) % 4
+    S2 = gw.next_t[S, a]
+    stay = S2 == S
+    assert stay.any() and (~stay).any()
+    plain = UVPNLoss(AdvantageHead(gw.obs_dim, 4, feature_dim=8, hidden=(8,)), OracleValue(gw), min_step_cost=1.0)
+    costly = UVPNLoss(AdvantageHead(gw.obs_dim, 4, feature_dim=8, hidden=(8,)), OracleValue(gw), min_step_cost=1.0,
+                      stay_cost=5.0)
+    ref = plain.advantage_target(gw.obs(S), gw.obs(S2), gw.obs(G))
+    got = costly.advantage_target(gw.obs(S), gw.obs(S2), gw.obs(G))
+    assert (got[stay] == -5.0).all() and torch.equal(got[~stay], ref[~stay])
+    assert (ref[stay] == -1.0).all()  # Eq. 3 with the step-cost floor: a blocked move costs one step only
+    # with the oracle V the best move of every (s, g) still has A* = 0, so the argmax stays optimal
+    A = torch.stack([costly.advantage_target(gw.obs(S), gw.obs(gw.next_t[S, b]), gw.obs(G)) for b in range(4)], -1)
+    assert gw.optimal[S, G, A.argmax(-1)].float().mean().item() == 1.0
+    # K goals per transition (relabelled from the batch): a blocked transition's K targets are all -stay_cost
+    n = 64
+    td = TensorDict({"observation": gw.obs(S[:n]), "action": a[:n], ("next", "observation"): gw.obs(S2[:n])},
+                    batch_size=[n])
+    multi = UVPNLoss(AdvantageHead(gw.obs_dim, 4, feature_dim=8, hidden=(8,)), OracleValue(gw), min_step_cost=1.0,
+                     stay_cost=5.0, relabel_goals=True, goals_per_transition=3)
+    obs, _, nxt, goal, rows = multi._inputs(td)
+    t = multi.advantage_target(obs, nxt, goal, rows).view(n, 3)
+    assert (t[stay[:n]] == -5.0).all() and (t[~stay[:n]] > -5.0).all()
+    with pytest.raises(ValueError, match="stay_cost must be > 0 or None, got 0"):
+        UVPNLoss(AdvantageHead(gw.obs_dim, 4, feature_dim=8, hidden=(8,)), OracleValue(gw), stay_cost=0)
+    with pytest.raises(ValueError, match="goals_per_transition=2 draws goals from the batch: it needs"):
+        UVPNLoss(AdvantageHead(gw.obs_dim, 4, feature_dim=8, hidden=(8,)), OracleValue(gw), goals_per_transition=2)
+
+
 @pytest.mark.slow
 def test_uvpn_loss_recovers_optimal_actions_from_data(gw):
     g = torch.Generator().manual_seed(0)
@@ -325,7 +358,7 @@ def test_inverse_model_accuracy(gw, trained_inverse):
     assert exact >= 0.95 and consistent >= 0.95
 
 
-@pytest.mark.parametrize("relabel", ["forward", "backward"])
+@pytest.mark.parametrize("relabel", ["forward", "backward", "all"])
 def test_gred_goal_policy_beats_random(gw, trained_inverse, relabel):
     g = torch.Generator().manual_seed(2)
     paths = [path_batch(gw, 64, g) for _ in range(20)]
@@ -665,23 +698,29 @@ def test_shared_encodings_give_the_losses_and_gradients_of_encoding_every_pair(g
     td = transitions(gw, 64, g)
     head = AdvantageHead(gw.obs_dim, 4, feature_dim=8, hidden=(16,), fusion=fusion)
     value = DistanceValue(MLPEncoder(gw.obs_dim, 4, hidden=(16,)))
-    shared = UVPNLoss(head, value, relabel_goals=True, awr_coef=1.0)
     apart = UVPNLoss(head, value, relabel_goals=False, awr_coef=1.0)
-    torch.manual_seed(3)
-    out = shared(td)
-    sum(v for k, v in out.items() if k.startswith("loss_")).backward()
-    got = _grads(head)
-    head.zero_grad(set_to_none=True)
-    torch.manual_seed(3)
-    ref_td = td.clone().set("goal", td["observation"][_other_rows(64, None, "cpu")])  # the same draw
-    ref = apart(ref_td)
-    sum(v for k, v in ref.items() if k.startswith("loss_")).backward()
-    for k in ("loss_advantage", "loss_inverse", "loss_awr", "advantage_target_mean"):
-        torch.testing.assert_close(out[k], ref[k], msg=k)
-    for k, v in _grads(head).items():
-        torch.testing.assert_close(got[k], v, msg=k)
-    head.zero_grad(set_to_none=True)
-    for relabel in ("backward", "forward"):
+
+    def same_as_apart(k_goals: int) -> None:
+        """The relabelling loss with ``k_goals`` goals per transition gives the losses and gradients of ``apart`` on
+        the batch repeated ``k_goals`` times with the same goals set (the same draws)."""
+        torch.manual_seed(3)
+        out = UVPNLoss(head, value, relabel_goals=True, awr_coef=1.0, goals_per_transition=k_goals)(td)
+        sum(v for k, v in out.items() if k.startswith("loss_")).backward()
+        got = _grads(head)
+        head.zero_grad(set_to_none=True)
+        torch.manual_seed(3)
+        rows = torch.stack([_other_rows(64, None, "cpu") for _ in range(k_goals)], 1).reshape(-1)
+        ref = apart(td[torch.arange(64).repeat_interleave(k_goals)].set("goal", td["observation"][rows]))
+        sum(v for k, v in ref.items() if k.startswith("loss_")).backward()
+        for k in ("loss_advantage", "loss_inverse", "loss_awr", "advantage_target_mean"):
+            torch.testing.assert_close(out[k], ref[k], msg=k)
+        for k, v in _grads(head).items():
+            torch.testing.assert_close(got[k], v, msg=k)
+        head.zero_grad(set_to_none=True)
+
+    same_as_apart(1)
+    same_as_apart(3)  # K goals per transition: each transition's loss is the mean over its K goals
+    for relabel in ("backward", "forward", "all"):
         pol = GoalPolicy(gw.obs_dim, 4, feature_dim=8, hidden=(16,), fusion=fusion)
         inv = InverseModel(gw.obs_dim, 4, feature_dim=8, hidden=(16,), fusion=fusion)
         loss = GREDLoss(pol, inv, relabel=relabel, goal_stride=2)
@@ -708,6 +747,12 @@ def test_shared_encodings_give_the_losses_and_gradients_of_encoding_every_pair(g
             torch.testing.assert_close(s_o, want)
             torch.testing.assert_close(s_g, torch.cat([path[i, lengths[i] - 1].expand(lengths[i] - 1, -1) for i in b]))
             torch.testing.assert_close(t_n, torch.cat([path[i, 1: lengths[i]] for i in b]))
+        if relabel == "all":  # every step toward every later vertex on the stride (2) and the path's end
+            want = [(i, t, j) for i in b.tolist() for t in range(int(lengths[i]) - 1)
+                    for j in range(t + 1, int(lengths[i])) if j % 2 == 0 or j == int(lengths[i]) - 1]
+            torch.testing.assert_close(s_o, torch.stack([path[i, t] for i, t, _ in want]))
+            torch.testing.assert_close(s_g, torch.stack([path[i, j] for i, _, j in want]))
+            torch.testing.assert_close(t_n, torch.stack([path[i, t + 1] for i, t, _ in want]))
 
 
 # ------------------------------------------------------------------------------------------------ bad input
@@ -851,9 +896,9 @@ def test_reduction_none_gives_per_sample_losses_whose_mean_is_the_mean(gw):
     adv = AdvantageHead(gw.obs_dim, 4, feature_dim=8, hidden=(16,))
     val = DistanceValue(MLPEncoder(gw.obs_dim, 4, hidden=(16,)))
     terms = ("loss_advantage", "loss_inverse", "loss_awr")
-    for relabel in (False, True):
+    for relabel, k_goals in ((False, 1), (True, 1), (True, 3)):
         outs = _by_reduction(lambda r: UVPNLoss(adv, val, awr_coef=0.5, advantage_coef=2.0, relabel_goals=relabel,
-                                                reduction=r), td2)
+                                                goals_per_transition=k_goals, reduction=r), td2)
         _check_terms(outs, {k: (4, 8) for k in terms})
 
     inv = InverseModel(gw.obs_dim, 4, feature_dim=8, hidden=(16,))
@@ -863,7 +908,7 @@ def test_reduction_none_gives_per_sample_losses_whose_mean_is_the_mean(gw):
     paths = path_batch(gw, 12, torch.Generator().manual_seed(22))
     paths.batch_size = []
     paths.update(flat)  # transitions for train_inverse
-    for relabel in ("forward", "backward"):
+    for relabel in ("forward", "backward", "all"):
         outs = _by_reduction(lambda r: GREDLoss(pol, inv, relabel=relabel, train_inverse=True, inverse_coef=0.5,
                                                 reduction=r), paths)
         n_pairs = int(outs["mean"]["num_pairs"])

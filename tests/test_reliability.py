@@ -22,7 +22,7 @@ from uvpn_rl.trainers import UVPNTrainer, load_config
     ({"graph": {"trajectory_weight": 0.0}}, r"graph.trajectory_weight must be null or a finite number > 0, got 0.0"),
     ({"graph": {"target_distance_power": -0.5}}, r"graph.target_distance_power must be a finite number >= 0, got -0.5"),
     ({"algo": {"latent_p": 0.0}}, r"algo.latent_p must be a finite number > 0, got 0.0"),
-    ({"algo": {"final_uvpn_steps": -1}}, r"algo.final_uvpn_steps must be >= 0, got -1"),
+    ({"algo": {"final_uvpn_steps": -1}}, r"algo.final_uvpn_steps must be >= 0 or null, got -1"),
     ({"algo": {"final_value_steps": -2}}, r"algo.final_value_steps must be >= 0, got -2"),
     ({"algo": {"final_metric_steps": -3}}, r"algo.final_metric_steps must be >= 0, got -3"),
     ({"algo": {"final_lr": 0.0}}, r"algo.final_lr must be a finite number > 0 or null, got 0.0"),

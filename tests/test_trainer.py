@@ -80,7 +80,8 @@ def test_smoke_dmc_point_mass(tmp_path):
     assert summary["env_frames"] == 800
     a = cfg["algo"]  # every loss's steps in each of the 2 iterations, and the closing fits' 7 + 5 + 3 in the last only
     per_iteration = sum(a[k] for k in ("metric_steps", "value_steps", "uvpn_steps", "inverse_steps", "gred_steps"))
-    assert summary["optim_steps"] == 2 * per_iteration + 7 + 5 + 3
+    # ... and the GRED policy's default closing fit (algo.final_gred_steps null: 5 x gred_steps)
+    assert summary["optim_steps"] == 2 * per_iteration + 7 + 5 + 3 + 5 * a["gred_steps"]
     # algo.final_lr_decay=cosine: the last iteration's fit of a loss with a closing fit runs from algo.final_lr
     # down to ~0
     lr, peak = trainer.cfg.algo.lr, 1e-3
@@ -96,7 +97,7 @@ def test_smoke_dmc_point_mass(tmp_path):
     rows = (tmp_path / "uvpn" / "scalars" / "train" / "metric" / "scale.csv").read_text().strip().splitlines()
     assert len(rows) == 2 and float(rows[-1].split(",")[1]) == pytest.approx(scale) and scale != 1.0
     with pytest.warns(RuntimeWarning, match=r"closing fit \(algo.final_metric_steps=3, algo.final_value_steps=5, "
-                                                 r"algo.final_uvpn_steps=7\)"):
+                                                 r"algo.final_uvpn_steps=7, algo.final_gred_steps=25\)"):
         resumed = UVPNTrainer({**cfg, "iterations": 3, "resume": True})
     assert float(resumed.parts.nets.metric.scale) == pytest.approx(scale)
     assert np.isfinite(summary["value_pearson_r"])  # against the task's reference (dmc_reference)
@@ -198,14 +199,15 @@ def test_latent_model_low_level_trains_resumes_and_is_evaluated(tmp_path):
     a = cfg["algo"]
     per_iteration = sum(a[k] for k in ("metric_steps", "value_steps", "uvpn_steps", "inverse_steps", "gred_steps",
                                        "model_steps"))
-    assert summary["optim_steps"] == 2 * per_iteration + 6  # and the closing fit's 6 in the last iteration
+    closing = 6 + 5 * (a["uvpn_steps"] + a["gred_steps"])  # the model's 6, the policy heads' defaults (5 x steps)
+    assert summary["optim_steps"] == 2 * per_iteration + closing  # the closing fits in the last iteration
     assert math.isfinite(summary["success_model_policy"])
     assert (tmp_path / "model" / "uvpn" / "scalars" / "train" / "model" / "error.csv").exists()
     saved = {k: v.clone() for k, v in trainer.parts.nets.model.delta.state_dict().items()}
     with pytest.warns(RuntimeWarning, match="algo.final_model_steps=6"):  # its closing fit is kept
         resumed = UVPNTrainer({**cfg, "resume": True, "iterations": 3})
     assert all(torch.equal(saved[k], v) for k, v in resumed.parts.nets.model.delta.state_dict().items())
-    assert resumed.train()["optim_steps"] == 3 * per_iteration + 2 * 6  # iterations 2 and 3 both closed
+    assert resumed.train()["optim_steps"] == 3 * per_iteration + 2 * closing  # iterations 2 and 3 both closed
     plain = tiny(tmp_path / "plain", iterations=1)
     summary = UVPNTrainer(plain).train()
     assert math.isnan(summary["success_model_policy"])  # no model built: no figure

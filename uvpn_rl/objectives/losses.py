@@ -438,14 +438,23 @@ class UVPNLoss(_UVPNLossBase):
     the last moves of an approach. ``goal_rest_dims`` zeroes those observation dims of every goal (dm-control state:
     the velocities, since goals are given at rest and the planner aims at vertices at rest); ``goal_rest_frames``
     k > 1 takes goals of k stacked frames at rest (every frame the latest: dm-control pixels with
-    ``frame_stack``), :func:`~uvpn_rl.modules.at_rest`.
+    ``frame_stack``), :func:`~uvpn_rl.modules.at_rest`. ``goals_per_transition`` K > 1 (relabelling only) draws K
+    goals for every transition and fits the taken action's advantage toward each (the transition's loss is the mean
+    over its K goals): the target needs only V, so one transition labels its action for many goals at the cost of
+    the head's MLP alone, and what an action does whatever the goal (a move blocked by a wall costs
+    ``min_step_cost`` toward every goal) is seen K times as often. ``stay_cost`` c (None: off) sets the target of
+    every transition whose ``o'`` equals ``o`` exactly (a move blocked by a wall, a turn into no street) to ``-c``
+    whatever the goal: in Eq. 3 such a move costs only ``min_step_cost``, about what a move around a corner costs
+    where V is smooth across the corner, so a greedy head may prefer it there, and a deterministic policy that
+    chose it once chooses it again from the same observation, for ever.
     ``loss.parameters()`` includes V's (online) parameters, shared with the value network passed in (train V
     with :class:`ValueDistillationLoss`); they never get a gradient here, so optimizers skip them.
     Diagnostics: ``advantage_target_mean``, ``advantage_mae``, ``inverse_accuracy`` (argmax of
     ``A(. | o, o')`` equals ``a``), ``geodesic_fraction`` (share of targets within 1e-3 of 0).
 
     ``reduction="none"``: ``loss_advantage``, ``loss_inverse`` and ``loss_awr`` are ``[*B]`` (the input batch
-    shape, also with ``relabel_goals=True``); the AWR weights are normalised by the batch's largest target.
+    shape, also with ``relabel_goals=True``; with K goals each row's mean over them); the AWR weights are
+    normalised by the batch's largest target.
     """
 
     @dataclass
@@ -478,8 +487,18 @@ class UVPNLoss(_UVPNLossBase):
                  awr_beta: float = 1.0, min_step_cost: float = 0.0, advantage_clip: float | None = None,
                  target_value_network: bool = False, relabel_goals: bool = False, near_goal_fraction: float = 0.0,
                  near_goal_k: int = 8, goal_rest_dims: tuple = (), goal_rest_frames: int = 1,
-                 reduction: str = "mean"):
+                 goals_per_transition: int = 1, stay_cost: float | None = None, reduction: str = "mean"):
         super().__init__()
+        if stay_cost is not None and not stay_cost > 0:
+            raise ValueError(f"stay_cost must be > 0 or None, got {stay_cost}")
+        self.stay_cost = None if stay_cost is None else float(stay_cost)
+        if isinstance(goals_per_transition, bool) or int(goals_per_transition) != goals_per_transition or \
+                goals_per_transition < 1:
+            raise ValueError(f"goals_per_transition must be an int >= 1, got {goals_per_transition!r}")
+        if goals_per_transition > 1 and not relabel_goals:
+            raise ValueError(f"goals_per_transition={goals_per_transition} draws goals from the batch: it needs "
+                             "relabel_goals=True")
+        self.goals_per_transition = int(goals_per_transition)
         if not 0.0 <= near_goal_fraction <= 1.0:
             raise ValueError(f"near_goal_fraction must be in [0, 1], got {near_goal_fraction}")
         if near_goal_fraction > 0 and not relabel_goals:
@@ -528,14 +547,19 @@ class UVPNLoss(_UVPNLossBase):
         if self.relabel:
             tensordict = tensordict.reshape(-1)
             obs = get_key(tensordict, k.observation, "UVPNLoss")
-            rows = _other_rows(tensordict.batch_size[0], None, obs.device)  # relabel_goals' draw
+            n = tensordict.batch_size[0]
+            # relabel_goals' draw, goals_per_transition times: [n * K], row i's K goals at i * K ... i * K + K - 1
+            rows = torch.stack([_other_rows(n, None, obs.device) for _ in range(self.goals_per_transition)], 1)
+            rows = rows.reshape(-1)
             goal = obs[rows]
         else:
             obs = get_key(tensordict, k.observation, "UVPNLoss")
             goal = get_key(tensordict, k.goal, "UVPNLoss")
         nxt = get_key(tensordict, k.next_observation, "UVPNLoss")
         check_same_shape(obs, nxt, str(k.observation), str(k.next_observation))
-        check_same_shape(obs, goal, str(k.observation), str(k.goal))
+        check_same_shape(obs[:1], goal[:1], str(k.observation), str(k.goal))
+        if not self.relabel:
+            check_same_shape(obs, goal, str(k.observation), str(k.goal))
         if self.near_goal_fraction > 0:  # only with relabel_goals (checked at construction)
             rows = self._near_goals(obs, rows)
             goal = obs[rows]
@@ -555,9 +579,11 @@ class UVPNLoss(_UVPNLossBase):
 
     @torch.no_grad()
     def _near_goals(self, obs: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
-        """The goal rows ``rows`` with a ``near_goal_fraction`` share replaced by one of the ``near_goal_k`` other
-        rows nearest to the row's observation in V (online parameters, no gradient)."""
+        """The goal rows ``rows`` (``[n * K]``: row i's K goals together) with a ``near_goal_fraction`` share
+        replaced by one of the ``near_goal_k`` other rows nearest to the row's observation in V (online parameters,
+        no gradient)."""
         n = obs.shape[0]
+        K = rows.shape[0] // n
         k = min(self.near_goal_k, n - 1)
         with self.value_network_params.to_module(self.value_network):
             phi = self.value_network.embed(obs)
@@ -565,8 +591,8 @@ class UVPNLoss(_UVPNLossBase):
         dist = dist.clone()
         dist.fill_diagonal_(float("inf"))
         nearest = dist.topk(k, dim=-1, largest=False).indices  # [n, k]
-        pick = nearest.gather(-1, torch.randint(0, k, (n, 1), device=obs.device)).squeeze(-1)
-        near = torch.rand(n, device=obs.device) < self.near_goal_fraction
+        pick = nearest.gather(-1, torch.randint(0, k, (n, K), device=obs.device)).reshape(-1)
+        near = torch.rand(n * K, device=obs.device) < self.near_goal_fraction
         return torch.where(near, pick, rows)
 
     @torch.no_grad()
@@ -574,18 +600,29 @@ class UVPNLoss(_UVPNLossBase):
                          goal_rows: torch.Tensor | None = None) -> torch.Tensor:
         """``A*(a | o, g)`` ``[*B]`` for transitions ``o -> o'`` (V detached; target params if enabled).
         ``goal_rows`` (int64 ``[N]``, 1-D batches): ``goal`` is ``obs[goal_rows]``, whose embeddings are then
-        gathered from the observations' instead of computed again (a third fewer frames through V)."""
+        gathered from the observations' instead of computed again (a third fewer frames through V).
+        ``K`` goals per transition (1-D batches of ``N`` transitions): ``goal`` (and ``goal_rows``) hold ``N * K``
+        entries, transition i's at ``i * K ... i * K + K - 1``, and the target is ``[N * K]`` in that order."""
+        n = obs.shape[0]
+        K = (goal.shape[0] if goal_rows is None else goal_rows.shape[0]) // max(n, 1)
         params = self.target_value_network_params if self.use_target_value_network else self.value_network_params
         with params.to_module(self.value_network):
-            if goal_rows is None:
+            if goal_rows is None and K == 1:
                 phi_o, phi_n, phi_g = self.value_network.embed(torch.stack([obs, next_obs, goal])).unbind(0)
             else:
                 phi_o, phi_n = self.value_network.embed(torch.stack([obs, next_obs])).unbind(0)
-                phi_g = phi_o[goal_rows]
+                phi_g = self.value_network.embed(goal) if goal_rows is None else phi_o[goal_rows]
+                if K > 1:
+                    phi_o, phi_n = phi_o.repeat_interleave(K, 0), phi_n.repeat_interleave(K, 0)
             d = self.value_network.distance_from_embeddings
             v_og, v_on, v_ng = d(phi_o, phi_g), d(phi_o, phi_n), d(phi_n, phi_g)
         target = v_og - v_on.clamp_min(self.min_step_cost) - v_ng
         check_finite(target, "advantage target A*(a|o,g) (value network output)")
+        if self.stay_cost is not None:  # a move that left the observation as it was
+            same = next_obs == obs
+            stay = (same.reshape(*target.shape, -1).all(-1) if K == 1
+                    else same.reshape(n, -1).all(-1).repeat_interleave(K))
+            target = torch.where(stay, target.new_tensor(-self.stay_cost), target)
         if self.advantage_clip is not None:
             target = target.clamp(min=-self.advantage_clip)
         return target
@@ -594,10 +631,11 @@ class UVPNLoss(_UVPNLossBase):
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         bs, r = tensordict.batch_size, self.reduction
         obs, action, nxt, goal, rows = self._inputs(tensordict)
-        target = self.advantage_target(obs, nxt, goal, rows)
+        K = self.goals_per_transition
+        target = self.advantage_target(obs, nxt, goal, rows)  # [*B] (K > 1: [N * K])
         with self.advantage_network_params.to_module(self.advantage_network):
             head = self.advantage_network
-            if rows is None:
+            if rows is None and K == 1:
                 z_o, z_g, z_n = head.encode(torch.stack([obs, goal, nxt])).unbind(0)
             else:  # relabelled goals are rows of obs: their features are gathered (gradients add up the same)
                 z_o, z_n = head.encode(torch.stack([obs, nxt])).unbind(0)
@@ -605,21 +643,28 @@ class UVPNLoss(_UVPNLossBase):
                 # the repeated rows' gradients with parallel atomic float adds on CPU (torch threads > 1, >= 32768
                 # elements), in no fixed order, so two runs of one seed drifted apart in the last bits;
                 # index_select's backward (index_add_) adds them in index order
-                z_g = z_o.index_select(0, rows)
-            adv_goal = head.scores_from_features(z_o, z_g)  # A(. | o, g)   [*B, A]
+                z_g = head.encode(goal) if rows is None else z_o.index_select(0, rows)
+            z_oK = z_o if K == 1 else z_o.index_select(0, torch.arange(z_o.shape[0], device=z_o.device
+                                                                      ).repeat_interleave(K))
+            adv_goal = head.scores_from_features(z_oK, z_g)  # A(. | o, g)   [*B, A] (K > 1: [N * K, A])
             adv_next = head.scores_from_features(z_o, z_n)  # A(. | o, o')  [*B, A]
         a = action.unsqueeze(-1)
-        adv_taken = adv_goal.gather(-1, a).squeeze(-1)
+        aK = a if K == 1 else a.reshape(-1, 1).repeat_interleave(K, 0)
+        adv_taken = adv_goal.gather(-1, aK).squeeze(-1)
         check_batch(adv_taken, target.shape, "A(a|o,g)", "the advantage target")
         logp_inv = torch.log_softmax(self.beta * adv_next, dim=-1).gather(-1, a).squeeze(-1)
+
+        def per_row(x):  # [N * K] -> the transition's mean over its K goals, in the batch shape
+            return _rows(x if K == 1 else x.view(-1, K).mean(1), bs, r)
+
         out = TensorDict(
-            loss_advantage=self.advantage_coef * reduce(_rows((adv_taken - target).abs(), bs, r), r),
+            loss_advantage=self.advantage_coef * reduce(per_row((adv_taken - target).abs()), r),
             loss_inverse=self.inverse_coef * reduce(_rows(-logp_inv, bs, r), r),
         )
         if self.awr_coef > 0:
             w = torch.exp(self.awr_beta * (target - target.max())).clamp(max=1.0)
-            logp = torch.log_softmax(self.beta * adv_goal, dim=-1).gather(-1, a).squeeze(-1)
-            out.set("loss_awr", self.awr_coef * reduce(_rows(-w * logp, bs, r), r))
+            logp = torch.log_softmax(self.beta * adv_goal, dim=-1).gather(-1, aK).squeeze(-1)
+            out.set("loss_awr", self.awr_coef * reduce(per_row(-w * logp), r))
         scale = goal.new_tensor(1e-3)
         out.update(dict(
             advantage_target_mean=target.mean(),

@@ -139,6 +139,10 @@ class GREDLoss(_UVPNLossBase):
       taken every ``goal_stride`` (k) steps along tau, plus the final goal.
     * ``relabel="backward"``: every ``(o_t, o_t+1)`` on tau with the far goal kept: student ``l(o_t, o_g)`` against
       ``l_inv(o_t, o_t+1)``.
+    * ``relabel="all"``: both at once: every ``(o_t, o_t+1)`` toward every later vertex ``o_j`` (``j > t``, every
+      ``goal_stride`` steps, and ``o_g``): student ``l(o_t, o_j)`` against ``l_inv(o_t, o_t+1)``, since every part
+      of a shortest path is a shortest path; about ``L^2 / 2`` pairs from a path of ``L`` vertices instead of ``L``,
+      near goals among them, for the head's MLP alone (each vertex is still encoded once).
 
     The teacher is detached: ``loss_gred`` updates the goal policy only. With ``train_inverse=True`` the loss adds
     ``loss_inverse`` (Algorithm 1's ``L_Inv``: cross-entropy of ``l_inv`` on action-labelled transitions read from
@@ -177,7 +181,7 @@ class GREDLoss(_UVPNLossBase):
     inverse_model_params: TensorDictParams
     target_inverse_model_params: TensorDictParams
 
-    RELABEL = ("forward", "backward")
+    RELABEL = ("forward", "backward", "all")
 
     def __init__(self, goal_policy: PairHead, inverse_model: PairHead, *, relabel: str = "backward",
                  goal_stride: int = 1, kl_direction: str = "forward", teacher_temperature: float = 1.0,
@@ -245,6 +249,13 @@ class GREDLoss(_UVPNLossBase):
             b, jj = sel.nonzero(as_tuple=True)
             jj = jj + 1
             return flat[b, 0], flat[b, jj], flat[b, 0], flat[b, 1]
+        if self.relabel == "all":  # every (o_t, o_t+1) toward every later vertex o_j, j > t (stride k, and o_g)
+            j = torch.arange(L, device=mask.device)
+            later = j.view(1, L) > j.view(L, 1)  # [t, j]
+            stride = (j % self.goal_stride == 0).unsqueeze(0) | (j.unsqueeze(0) == (lengths - 1).unsqueeze(1))
+            sel = later.unsqueeze(0) & mask.unsqueeze(1) & stride.unsqueeze(1)  # [B, t, j]: j valid, so t + 1 too
+            b, t, jj = sel.nonzero(as_tuple=True)
+            return flat[b, t], flat[b, jj], flat[b, t], flat[b, t + 1]
         sel = mask[:, 1:]  # t = 0 .. n-2
         b, t = sel.nonzero(as_tuple=True)
         return flat[b, t], goal[b], flat[b, t], flat[b, t + 1]

@@ -88,6 +88,7 @@ class GREDRelabel(Choice):
 
     forward = "forward"
     backward = "backward"
+    all = "all"
 
 
 @dataclass
@@ -220,9 +221,10 @@ class AlgoConfig:
     final_value_steps: int = 0  # the last iteration fits V this many steps more, on the final graph (a closing fit,
     #   as final_uvpn_steps: no collection follows it; the planner's heuristic in the evaluation is this V)
     uvpn_steps: int = 300  # advantage + inverse (Eq. 3-4) steps per iteration
-    final_uvpn_steps: int = 0  # the last iteration fits the UVPN head this many steps more, on all the replay (a
-    #   closing fit: no collection follows it, so the extra fitting never changes what the agent collects)
-    final_lr_decay: LrDecay = LrDecay.constant  # constant | cosine: the learning rate of the last iteration's fit of a
+    final_uvpn_steps: Optional[int] = None  # the last iteration fits the UVPN head this many steps more, on all the
+    #   replay and the final V (a closing fit: no collection follows it, so it never changes what the agent collects;
+    #   null: 5 x uvpn_steps; 0: none): the head otherwise ends chasing the V of one iteration ago
+    final_lr_decay: LrDecay = LrDecay.cosine  # constant | cosine: the learning rate of the last iteration's fit of a
     #   loss that has a closing fit (final_metric_steps / final_value_steps / final_uvpn_steps / ... > 0); cosine ends
     #   it near a minimum of the loss instead of where the last noisy step left it (it is algo.lr again afterwards)
     final_lr: Optional[float] = None  # the learning rate that fit starts from (null: algo.lr; cosine lowers it to 0):
@@ -239,7 +241,12 @@ class AlgoConfig:
     #   the final V or metric (a closing fit, as final_uvpn_steps: they move every iteration, and the model predicts
     #   in their embedding)
     gred_steps: int = 400  # GRED steps per iteration (0: off)
-    gred_relabel: GREDRelabel = GREDRelabel.backward  # GRED relabelling: forward | backward
+    final_gred_steps: Optional[int] = None  # the last iteration fits the GRED policy this many steps more, on paths
+    #   of the final graph (a closing fit, as final_uvpn_steps; null: 5 x gred_steps; 0: none)
+    gred_relabel: GREDRelabel = GREDRelabel.all  # GRED relabelling: forward | backward | all (both: every step toward
+    #   every later vertex of the path, near goals among them)
+    gred_goal_stride: int = 4  # GRED forward / all: goals every this many path vertices (and the path's end); 4 keeps
+    #   the pairs of "all" about 4x those of backward
     gred_paths: int = 16  # planned paths per GRED step (each gives one student pair per vertex)
     gred_spacing: float = 1.0  # thin paths to vertices about this far apart (local-metric units; 0: keep all)
     beta: float = 1.0  # inverse temperature of softmax(beta A)
@@ -247,8 +254,11 @@ class AlgoConfig:
     awr_beta: float = 1.0  # AWR weights exp(awr_beta (A* - max A*)): normalised to a maximum of 1 (paper 6.8)
     advantage_clip: Optional[float] = 5.0  # clip |A target| (paper 6.8 normalises weights to max 1)
     min_step_cost: float = 1.0  # A* uses max(V(o, o'), this): a move blocked by a wall is not free
+    stay_cost: Optional[float] = 5.0  # A* of a move that left the observation unchanged is -stay_cost, whatever the
+    #   goal (null: Eq. 3's -min_step_cost): a greedy policy that takes it once takes it for ever; 5 = advantage_clip
     near_goal_fraction: float = 0.0  # UVPN loss: share of relabelled goals drawn among the batch rows nearest in V
     near_goal_k: int = 8  # ... among this many nearest rows
+    goals_per_transition: int = 1  # UVPN loss: relabelled goals per transition, each with its own advantage target
     goal_rest_dims: List[int] = field(default_factory=list)  # UVPN loss: observation dims zeroed in every goal
     #   (dm-control state: the velocities; goals are given at rest)
     goal_rest_frames: int = 1  # UVPN loss: k > 1 takes goals of k stacked frames (env.frame_stack) at rest, every
@@ -279,6 +289,7 @@ class AlgoConfig:
         self.final_lr_decay = LrDecay.parse(self.final_lr_decay, "algo.final_lr_decay")
         self.model_space = ModelSpace.parse(self.model_space, "algo.model_space")
         for k in ("hidden", "metric_dim", "metric_ensemble", "latent_dim", "feature_dim", "batch_size", "gred_paths",
+                  "gred_goal_stride",
                   "conv_downsample"):
             check(getattr(self, k) >= 1, f"algo.{k} must be >= 1, got {getattr(self, k)}")
         for k in ("metric_batch_size", "value_batch_size"):
@@ -286,15 +297,21 @@ class AlgoConfig:
                                                                      f"{getattr(self, k)}")
         check(math.isfinite(self.latent_p) and self.latent_p > 0, "algo.latent_p must be a finite number > 0, got "
                                                                   f"{self.latent_p}")
+        check(self.stay_cost is None or self.stay_cost > 0, f"algo.stay_cost must be > 0 or null, got {self.stay_cost}")
         check(self.awr_coef >= 0, f"algo.awr_coef must be >= 0, got {self.awr_coef}")
         check(self.awr_beta > 0, f"algo.awr_beta must be > 0, got {self.awr_beta}")
         check(0.0 <= self.near_goal_fraction <= 1.0,
               f"algo.near_goal_fraction must be in [0, 1], got {self.near_goal_fraction}")
         check(self.near_goal_k >= 1, f"algo.near_goal_k must be >= 1, got {self.near_goal_k}")
+        check(self.goals_per_transition >= 1,
+              f"algo.goals_per_transition must be >= 1, got {self.goals_per_transition}")
         check(self.goal_rest_frames >= 1, f"algo.goal_rest_frames must be >= 1, got {self.goal_rest_frames}")
         for k in ("metric_steps", "final_metric_steps", "value_steps", "final_value_steps", "uvpn_steps",
-                  "final_uvpn_steps", "inverse_steps", "model_steps", "final_model_steps", "gred_steps"):
+                  "inverse_steps", "model_steps", "final_model_steps", "gred_steps"):
             check(getattr(self, k) >= 0, f"algo.{k} must be >= 0, got {getattr(self, k)}")
+        for k in ("final_uvpn_steps", "final_gred_steps"):
+            check(getattr(self, k) is None or getattr(self, k) >= 0,
+                  f"algo.{k} must be >= 0 or null, got {getattr(self, k)}")
         check(self.lr > 0, f"algo.lr must be > 0, got {self.lr}")
         check(self.final_lr is None or (math.isfinite(self.final_lr) and self.final_lr > 0),
               f"algo.final_lr must be a finite number > 0 or null, got {self.final_lr}")

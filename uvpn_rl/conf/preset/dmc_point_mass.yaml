@@ -15,3 +15,4 @@ algo:
   near_goal_fraction: 0.5   # half the UVPN head's relabelled goals among the batch rows nearest in V, not all far
   goal_rest_dims: [2, 3]    # its goals taken at rest, as the eval goals and the planner's targets are
   final_uvpn_steps: 4500    # a closing fit of the UVPN head (the planner's low level) on the whole final replay
+  final_lr_decay: constant  # these closing fits were measured at the loop's constant rate

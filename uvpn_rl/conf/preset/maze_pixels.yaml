@@ -10,6 +10,7 @@ algo:
   failure_margin: 1.3      # ... and only just beyond graph.r_max (default: metric_margin)
   final_metric_steps: 300  # a closing fit of the local metric before the final rebuild ...
   final_value_steps: 400   # ... and of V on that graph: fewer mid-wall edges in the final graph
+  final_lr_decay: constant # these closing fits were measured at the loop's constant rate
   model_steps: 300         # a one-step model in the local metric's embedding ...
   model_space: metric
 planner:

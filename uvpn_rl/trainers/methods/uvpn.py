@@ -17,7 +17,15 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..memory import Memory
     from ..parts import EnvSpec, Networks
 
-__all__ = ["UVPN", "calibrate_metric"]
+__all__ = ["UVPN", "calibrate_metric", "closing"]
+
+
+CLOSING_FIT = 5  # a policy head's closing fit when its algo.final_*_steps is null: this many iterations' steps
+
+
+def closing(final_steps: int | None, steps: int) -> int:
+    """A closing fit's steps: ``final_steps``, or ``CLOSING_FIT x steps`` for null."""
+    return CLOSING_FIT * int(steps) if final_steps is None else int(final_steps)
 
 
 def calibrate_metric(metric, memory: "Memory", spec: "EnvSpec", batches: int = 4) -> float:
@@ -64,9 +72,11 @@ class UVPN(Method):
                              min_step_cost=a.min_step_cost, target_value_network=a.target_value, relabel_goals=True,
                              awr_coef=a.awr_coef, awr_beta=a.awr_beta, near_goal_fraction=a.near_goal_fraction,
                              near_goal_k=a.near_goal_k, goal_rest_dims=tuple(a.goal_rest_dims),
-                             goal_rest_frames=a.goal_rest_frames),
+                             goal_rest_frames=a.goal_rest_frames, goals_per_transition=a.goals_per_transition,
+                             stay_cost=a.stay_cost),
             "inverse": InverseModelLoss(nets.inverse),
-            "gred": GREDLoss(nets.goal_policy, nets.inverse, relabel=a.gred_relabel.value),
+            "gred": GREDLoss(nets.goal_policy, nets.inverse, relabel=a.gred_relabel.value,
+                             goal_stride=a.gred_goal_stride),
         }
         if nets.model is not None:
             losses["model"] = LatentModelLoss(nets.model)
@@ -102,10 +112,11 @@ class UVPN(Method):
             "value": LossEntry(losses["value"], optims["value"], a.value_steps, lambda: memory.value_batch(value_bs),
                                phase="value", final_steps=a.final_value_steps, final_key="algo.final_value_steps"),
             "uvpn": LossEntry(losses["uvpn"], optims["uvpn"], a.uvpn_steps, memory.transitions, target_update,
-                              final_steps=a.final_uvpn_steps, final_key="algo.final_uvpn_steps"),
+                              final_steps=closing(a.final_uvpn_steps, a.uvpn_steps), final_key="algo.final_uvpn_steps"),
             "inverse": LossEntry(losses["inverse"], optims["inverse"], a.inverse_steps, memory.transitions),
             "gred": LossEntry(losses["gred"], optims["gred"], a.gred_steps,
-                              lambda: memory.path_batch(a.gred_paths, a.gred_spacing)),
+                              lambda: memory.path_batch(a.gred_paths, a.gred_spacing),
+                              final_steps=closing(a.final_gred_steps, a.gred_steps), final_key="algo.final_gred_steps"),
         }
         if nets.model is not None:
             entries["model"] = LossEntry(losses["model"], optims["model"], a.model_steps, memory.transitions,

@@ -1,4 +1,4 @@
-"""scripts/seeds.py: a config over seeds, the mean and spread of every summary figure."""
+"""scripts/seeds.py (a config over seeds, the mean and spread of every summary figure) and scripts/refit_head.py."""
 
 import importlib.util
 import json
@@ -8,11 +8,15 @@ import pytest
 
 from tests.cli import ROOT, TINY
 
-def _seeds():
-    spec = importlib.util.spec_from_file_location("seeds_script", ROOT / "scripts" / "seeds.py")
+def _script(name):
+    spec = importlib.util.spec_from_file_location(f"{name}_script", ROOT / "scripts" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def _seeds():
+    return _script("seeds")
 
 
 def test_aggregate_means_and_population_std_ignoring_nan():
@@ -30,3 +34,24 @@ def test_seeds_script_runs_each_seed_and_writes_the_spread(tmp_path):
     assert json.loads((tmp_path / "seeds.json").read_text())["env_frames_mean"] == 200
     assert "| `value_pearson_r` |" in (tmp_path / "seeds.md").read_text()
     assert res["matmul_gflops_before"] > 0
+
+
+@pytest.mark.slow
+def test_refit_head_fits_a_policy_head_and_v_again_on_a_finished_run(tmp_path):
+    """scripts/refit_head.py: a head refit with a changed loss option is scored, the run directory is untouched."""
+    from tests.cli import train
+
+    run = tmp_path / "run"
+    train([*TINY, f"hydra.run.dir={run}", f"run_dir={run}"])
+    before = {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file()}
+    refit = _script("refit_head")
+    out = refit.main(["--run-dir", str(run), "--head", "uvpn", "--steps", "3", "--set", "stay_cost=2.5",
+                      "--out", str(tmp_path / "refits.jsonl")])
+    assert 0.0 <= out["success"] <= 1.0 and out["set"] == {"stay_cost": 2.5} and "train/uvpn/loss_advantage" in out
+    v = refit.main(["--run-dir", str(run), "--head", "value", "--steps", "3", "--keep", "--decay", "cosine",
+                    "--weights", "1", "1.5"])
+    assert {"expanded_per_step_w1", "plan_length_ratio_w1.5", "value_pearson_r"} <= set(v)
+    assert len((tmp_path / "refits.jsonl").read_text().splitlines()) == 1
+    assert {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file()} == before
+    with pytest.raises(SystemExit, match="UVPNLoss has no attribute 'nope'"):
+        refit.main(["--run-dir", str(run), "--head", "uvpn", "--steps", "2", "--set", "nope=1"])

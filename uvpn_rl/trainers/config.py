@@ -246,7 +246,7 @@ class AlgoConfig:
     gred_relabel: GREDRelabel = GREDRelabel.all  # GRED relabelling: forward | backward | all (both: every step toward
     #   every later vertex of the path, near goals among them)
     gred_goal_stride: int = 4  # GRED forward / all: goals every this many path vertices (and the path's end); 4 keeps
-    #   the pairs of "all" about 4x those of backward
+    #   the pairs of "all" about 3.5x those of backward
     gred_paths: int = 16  # planned paths per GRED step (each gives one student pair per vertex)
     gred_spacing: float = 1.0  # thin paths to vertices about this far apart (local-metric units; 0: keep all)
     beta: float = 1.0  # inverse temperature of softmax(beta A)

@@ -18,8 +18,8 @@ PIP_C := $(if $(CONSTRAINTS),-c $(CONSTRAINTS))
 RUN_EXTRAS :=
 # The tests: pytest & co (test), Ray for the `ray`-marked tests (distributed), the Hydra joblib launcher
 # (launchers) and the Optuna sweeper (optuna) for tests/test_sweeps.py, the street-map readers (street) for
-# tests/test_street.py.
-TEST_EXTRAS := test,distributed,launchers,optuna,street
+# tests/test_street.py, OGBench's mazes (ogbench) for tests/test_ogbench.py.
+TEST_EXTRAS := test,distributed,launchers,optuna,street,ogbench
 # The benchmarks: scripts/bench_envs.py measures the Ray collector too.
 BENCH_EXTRAS := distributed
 

@@ -2,7 +2,7 @@
 # configs (uvpn_rl.trainers.config.TrainConfig, registered as train_schema); this file only picks the options.
 defaults:
   - train_schema
-  - env: maze_c            # env/: maze_c, maze_four_rooms, dmc_point_mass, dmc_reacher, street_manhattan, street_helsinki (+ _pixels)
+  - env: maze_c            # env/: maze_c, maze_four_rooms, dmc_point_mass, dmc_reacher, street_manhattan, street_helsinki (+ _pixels), ogbench
   - collector: multi_sync  # collector/: single, multi_sync, multi_async, ray
   - planner: uvpn_star     # one option per search priority: bfs, dijkstra, greedy, astar, uvpn, uvpn_star
   - algo: uvpn             # uvpn, gred

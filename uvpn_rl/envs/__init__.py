@@ -1,5 +1,6 @@
-"""Goal-conditioned environments: the batched point-mass Maze, dm-control tasks and the street views of real cities
-(:class:`StreetEnv`, the ``[street]`` extra; collectors: :mod:`uvpn_rl.collectors`).
+"""Goal-conditioned environments: the batched point-mass Maze, dm-control tasks, the street views of real cities
+(:class:`StreetEnv`, the ``[street]`` extra) and any goal-conditioned gymnasium env (:class:`GoalGymEnv`, OGBench's
+mazes with the ``[ogbench]`` extra); collectors: :mod:`uvpn_rl.collectors`.
 
 Importing this package registers the gymnasium ids ``uvpn_rl/PointMaze-v0`` and ``uvpn_rl/StreetNav-v0``.
 """
@@ -11,9 +12,10 @@ from .dmc import GoalDMControlEnv, make_dmc_env
 from .factory import ActionMode, EnvConfig, EnvFactory, EnvKind, ObsMode, make_env
 from .maze import MazeEnv
 from .street import StreetEnv
+from .gym_goal import GoalGymEnv, make_gym_env
 
 _register_gym()
 
-__all__ = ["MazeEnv", "StreetEnv", "PointMazeGymEnv", "StreetGymEnv", "GYM_ID", "STREET_GYM_ID", "GoalDMControlEnv",
+__all__ = ["MazeEnv", "StreetEnv", "GoalGymEnv", "make_gym_env", "PointMazeGymEnv", "StreetGymEnv", "GYM_ID", "STREET_GYM_ID", "GoalDMControlEnv",
            "make_dmc_env", "EnvConfig", "EnvFactory", "make_env", "EnvKind", "ObsMode", "ActionMode", "Layout",
            "load_layout", "available_layouts", "GeodesicOracle"]

@@ -19,6 +19,7 @@ class EnvKind(Choice):
     maze = "maze"  # the paper's point-mass Maze (uvpn_rl.envs.maze)
     dmc = "dmc"  # dm-control (uvpn_rl.envs.dmc)
     street = "street"  # street views of a real city (uvpn_rl.envs.street; the [street] extra)
+    gym = "gym"  # any goal-conditioned gymnasium env, OGBench's mazes included (uvpn_rl.envs.gym_goal)
 
     @property
     def has_oracle(self) -> bool:
@@ -48,7 +49,9 @@ ENV_KINDS = EnvKind.names()
 class EnvConfig:
     """Environment config (the ``env`` group); option files hold only what differs from these defaults."""
 
-    kind: EnvKind = EnvKind.maze  # maze (the paper's point-mass Maze) | dmc (dm-control)
+    kind: EnvKind = EnvKind.maze  # maze (the paper's point-mass Maze) | dmc (dm-control) | street | gym
+    name: str = ""  # gym: a gymnasium env id or an OGBench env / dataset name (pointmaze-large-navigate-v0)
+    goal_key: str = "goal"  # gym: the reset-info (or dict-observation) key of the goal observation
     layout: Any = "c_maze"  # maze: layout name, YAML path or {"size", "walls"} mapping
     city: str = "manhattan"  # street: manhattan | helsinki | path of a .graphml / .osm.pbf street map
     max_views: Optional[int] = None  # street: square sub-area around the centre holding about this many views
@@ -87,6 +90,12 @@ class EnvConfig:
               f"street env.action_mode must be 'discrete' (moves between views), got {self.action_mode!r}")
         check(self.max_views is None or self.max_views >= 2,
               f"env.max_views must be >= 2 or null, got {self.max_views}")
+        check(self.kind != EnvKind.gym or bool(self.name),
+              "env.kind=gym needs env.name: a gymnasium env id or an OGBench name (e.g. pointmaze-large-navigate-v0)")
+        check(self.kind != EnvKind.gym or self.obs_mode == ObsMode.state,
+              f"gym env.obs_mode must be 'state', got {self.obs_mode!r}")
+        check(self.kind != EnvKind.gym or self.success_radius is None,
+              f"env.success_radius={self.success_radius}: a gym env's success is its own (the step info)")
         check(self.view_radius > 0, f"env.view_radius must be > 0 metres, got {self.view_radius}")
 
 
@@ -117,6 +126,11 @@ def make_env(cfg: Any = None, *, seed: int | None = None, device: Any = "cpu") -
                          spacing=cfg.step_size, max_views=cfg.max_views, view_radius=cfg.view_radius,
                          success_radius=cfg.success_radius, max_steps=cfg.max_steps, image_size=cfg.image_size,
                          seed=seed, device=device)
+    if cfg.kind == "gym":
+        from .gym_goal import GoalGymEnv
+
+        return GoalGymEnv(cfg.name, action_mode=cfg.action_mode.value, num_directions=cfg.num_directions,
+                          max_steps=cfg.max_steps, goal_key=cfg.goal_key, seed=seed, device=device)
     raise ValueError(f"unknown env kind {cfg.kind!r}; expected one of {ENV_KINDS}")
 
 

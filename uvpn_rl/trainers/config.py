@@ -22,13 +22,14 @@ from typing import Any, Dict, List, Optional
 
 from .._config import Choice, as_config, check
 from ..collectors import CollectorConfig
-from ..envs.factory import ActionMode, EnvConfig
+from ..envs.factory import ActionMode, EnvConfig, EnvKind
 from ..graph import Priority, WriterKind
 from ..modules import Encoder, PairFusion
 from ..planners.factory import LowLevel, PlannerConfig
 
 __all__ = ["Algo", "ALGO_OPTIONS", "LowLevel", "LoggerBackend", "LrDecay", "ModelSpace", "EvalPairs", "GraphConfig",
-           "ReplayConfig", "ReplayStorage", "PlannerConfig", "AlgoConfig", "LoggerConfig", "EvalConfig", "TrainConfig",
+           "ReplayConfig", "ReplayStorage", "DataConfig",
+           "PlannerConfig", "AlgoConfig", "LoggerConfig", "EvalConfig", "TrainConfig",
            "load_config", "register_configs", "SUMMARY_KEYS", "PER_PRIORITY_KEYS"]
 
 #: Keys ``summary.json`` always holds, with ``<prefix>_<p>`` for each prefix of :data:`PER_PRIORITY_KEYS` and
@@ -354,6 +355,20 @@ class EvalConfig:
 
 
 @dataclass
+class DataConfig:
+    """Learning from a dataset (``data``): all its transitions in the replay, its episodes offered to the graph."""
+
+    path: Optional[str] = None  # an npz dataset in OGBench's layout (scripts/ogbench_data.py writes them); null: none
+    collect: bool = True  # also collect from the env each iteration (false: learn from the dataset alone, no frames)
+    graph_stride: int = 5  # every k-th step of each dataset episode is offered to the graph (the replay holds all):
+    #   the graph keeps capacity vertices anyway, and k-step links are still shorter than graph.r_max
+
+    def __post_init__(self) -> None:
+        check(isinstance(self.graph_stride, int) and self.graph_stride >= 1,
+              f"data.graph_stride must be an int >= 1, got {self.graph_stride!r}")
+
+
+@dataclass
 class TrainConfig:
     """The whole run (``uvpn-train``; ``config.yaml`` only picks the groups' options)."""
 
@@ -365,6 +380,7 @@ class TrainConfig:
     algo: AlgoConfig = field(default_factory=AlgoConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
+    data: DataConfig = field(default_factory=DataConfig)
     seed: int = 0  # global seed
     iterations: int = 10  # think-act-learn iterations: one collected batch of collector.frames_per_batch each
     run_dir: Optional[str] = None  # where outputs go (the Hydra app sets it to Hydra's run dir)
@@ -393,6 +409,11 @@ class TrainConfig:
         check(self.collector.total_frames is None,
               f"collector.total_frames={self.collector.total_frames} is not used by the trainer: iterations rules "
               f"(iterations x collector.frames_per_batch frames); leave collector.total_frames null")
+        check(self.data.path is None or self.env.kind == EnvKind.gym,
+              f"data.path={self.data.path!r} needs env.kind=gym (the env the dataset was recorded in), got "
+              f"env.kind={self.env.kind}")
+        check(self.data.collect or self.data.path is not None,
+              "data.collect=false learns from a dataset alone, but data.path is null")
         check(self.env.action_mode == ActionMode.discrete,
               f"the trainer needs a discrete action set (env.action_mode={self.env.action_mode!r})")
         for key, k in (("algo.goal_rest_frames", self.algo.goal_rest_frames),

@@ -203,13 +203,15 @@ def evaluate(parts: "Parts", run_dir: str | Path | None = None, details: dict | 
         return out
     snapshot = graph.state_dict()
     episode_steps: dict = {}
+    np_state = np.random.get_state() if c.env.kind == EnvKind.gym else None  # the training's stream, kept as it was
     try:
         env = _eval_env(parts, n)
         is_maze, has_oracle = c.env.kind == EnvKind.maze, c.env.kind.has_oracle
         # graph quality before the evaluation's own pruning (which is undone anyway)
         out.update(graph_wall_stats(parts, env.walls if is_maze else None))
         reset_td = None
-        is_dmc = c.env.kind == EnvKind.dmc
+        is_dmc, is_gym = c.env.kind == EnvKind.dmc, c.env.kind == EnvKind.gym
+        gym_oracle = None
         if has_oracle:
             starts, goals = maze_eval_pairs(env, n, c.eval.pairs, c.eval.seed)
             reset_td = TensorDict(position=starts, goal_position=goals, batch_size=[n])
@@ -218,6 +220,14 @@ def evaluate(parts: "Parts", run_dir: str | Path | None = None, details: dict | 
             starts, goals = dmc_eval_pairs(ref_env, n, c.eval.seed, c.eval.max_steps)
             reset_td = TensorDict(init_qpos=starts, desired_goal_qpos=goals, batch_size=[n])
             out["eval_reference_steps_mean"] = float(ref_env.reference_steps(starts, goals).mean())
+        elif is_gym:  # the env's own evaluation tasks, in turn (OGBench: 5), else its own seeded goals
+            probe = make_env(c.env, seed=c.eval.seed)
+            if probe.num_tasks:
+                reset_td = TensorDict(task_id=torch.arange(n) % probe.num_tasks + 1, batch_size=[n])
+            if probe.is_ogbench_maze and probe.observation_spec["observation"].shape[-1] == 2:
+                gym_oracle = probe  # observations are positions: V can be scored against the maze's geodesic
+            else:
+                probe.close()
         planner_policy = parts.plan_following(n)
         keys = dict(observation_key=spec.obs_key, goal_key=spec.goal_key)
         policies = {"planner": planner_policy}
@@ -235,9 +245,15 @@ def evaluate(parts: "Parts", run_dir: str | Path | None = None, details: dict | 
         for name, pol in policies.items():
             if reset_td is None:
                 env.set_seed(c.eval.seed)  # same start/goal draws for every policy
+            if is_gym:  # the benchmark draws its start / goal noise from numpy's global generator
+                np.random.seed(c.eval.seed)
             res = run_episodes(env, pol, reset_td.clone() if reset_td is not None else None, c.eval.max_steps)
             out[f"success_{name}"] = res["success"]
             out[f"steps_{name}"] = res["steps"]
+            if reset_td is not None and "task_id" in reset_td.keys():  # the benchmark's figure per task
+                for k in reset_td["task_id"].unique().tolist():
+                    rows = reset_td["task_id"] == k
+                    out[f"success_{name}_task{k}"] = float(res["success_mask"][rows].float().mean())
             episode_steps[name] = [None if not np.isfinite(v) else int(v) for v in res["episode_steps"].tolist()]
             if name == "planner":
                 out["planner_edges_pruned"] = planner_policy.total_pruned
@@ -248,7 +264,7 @@ def evaluate(parts: "Parts", run_dir: str | Path | None = None, details: dict | 
         out.update(success_at_k(episode_steps, c.eval.max_steps))
         graph.load_state_dict(snapshot)  # undo the evaluation's pruning before measuring the rest
         # value accuracy
-        value = _value_accuracy(parts, env if has_oracle else (ref_env if is_dmc else None))
+        value = _value_accuracy(parts, env if has_oracle else (ref_env if is_dmc else gym_oracle))
         out.update({k: v for k, v in value.items() if not k.startswith("_")})
         # planning cost per priority on the evaluation pairs
         if has_oracle:
@@ -278,8 +294,12 @@ def evaluate(parts: "Parts", run_dir: str | Path | None = None, details: dict | 
         env.close()
         if is_dmc:
             ref_env.close()
+        if gym_oracle is not None:
+            gym_oracle.close()
     finally:
         graph.load_state_dict(snapshot)
+        if np_state is not None:
+            np.random.set_state(np_state)
     return {k: v for k, v in out.items() if not k.startswith("_")}
 
 
@@ -329,6 +349,14 @@ def _value_accuracy(parts: "Parts", oracle_env) -> dict:
         v = value.distance(oracle_env.observation_at(p, key), oracle_env.observation_at(q, key)).double().numpy()
         unit = oracle_env.step_duration  # one env step of simulated time
         extra["value_pearson_r_graph_hops"] = _graph_hops_r(parts)
+    elif oracle_env is not None and c.env.kind == EnvKind.gym:  # an OGBench maze: positions are observations
+        rng = np.random.default_rng(c.eval.seed + 1)
+        m = c.eval.value_pairs
+        p, q = oracle_env.sample_free(m, rng), oracle_env.sample_free(m, rng)
+        truth = oracle_env.geodesic_oracle().distance(p, q)
+        v = value.distance(torch.as_tensor(p, dtype=torch.float32),
+                           torch.as_tensor(q, dtype=torch.float32)).double().numpy()
+        unit = parts.spec.step_size
     elif oracle_env is not None:
         gen = torch.Generator().manual_seed(c.eval.seed + 1)
         m = c.eval.value_pairs

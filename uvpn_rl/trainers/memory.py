@@ -245,15 +245,8 @@ class Memory:
         self.replay.extend(flat.select(*keys, strict=False))
         n = min(flat.numel(), self.insert_per_iteration)
         rows = flat[-n:] if n < flat.numel() else flat
-        with torch.no_grad():
-            emb = embed(rows[self.obs_key])
         episode = rows.get(("collector", "traj_ids"), None)
         step = rows.get("step_count", None)
-        vertices = TensorDict({self.obs_key: rows[self.obs_key], "embedding": emb.float(),
-                               "action": rows["action"].long()}, batch_size=[rows.numel()])
-        if "position" in rows.keys():
-            vertices["position"] = rows["position"]
-        max_episode = -1
         links = self.graph.trajectory_edges and self.graph.trajectory_degree > 0  # the graph would link them
         if (episode is None or step is None) and links and not self._warned_no_trajectory:
             self._warned_no_trajectory = True
@@ -263,11 +256,41 @@ class Memory:
                           f"collector and an env that writes 'step_count' (e.g. TransformedEnv(env, StepCounter()))",
                           stacklevel=2)
         if episode is not None and step is not None:
-            vertices["episode"] = first_seen_ids(episode.reshape(-1).long()) + episode_offset
+            episode = first_seen_ids(episode.reshape(-1).long()) + episode_offset
+        return flat.numel(), self.insert_vertices(rows, embed, episode, step)
+
+    def insert_vertices(self, rows: TensorDictBase, embed: Callable[[torch.Tensor], torch.Tensor],
+                        episode: torch.Tensor | None = None, step: torch.Tensor | None = None) -> int:
+        """Offer ``rows`` (observation, action, optional position) to the graph as vertices, embedded by ``embed``;
+        with ``episode`` / ``step`` ids, consecutive steps of one episode get trajectory edges. Returns the largest
+        episode id offered, or -1."""
+        with torch.no_grad():
+            emb = embed(rows[self.obs_key])
+        vertices = TensorDict({self.obs_key: rows[self.obs_key], "embedding": emb.float(),
+                               "action": rows["action"].long()}, batch_size=[rows.numel()])
+        if "position" in rows.keys():
+            vertices["position"] = rows["position"]
+        max_episode = -1
+        if episode is not None and step is not None:
+            vertices["episode"] = episode.reshape(-1).long()
             vertices["step"] = step.reshape(-1).long()
             max_episode = int(vertices["episode"].max())
         self.graph_rb.extend(vertices)
-        return flat.numel(), max_episode
+        return max_episode
+
+    def store_dataset(self, data: TensorDictBase) -> int:
+        """Put a dataset's transitions ``[N]`` (:func:`uvpn_rl.data.load_goal_dataset`) into the replay, all of them,
+        checked first (a dataset larger than the replay, or with non-finite observations, stores nothing). Returns
+        ``N``. The graph gets its vertices through :meth:`insert_vertices`."""
+        room = self.replay.storage.max_size
+        if data.numel() + len(self.replay) > room:
+            raise ValueError(f"the dataset has {data.numel()} transitions and the replay holds {len(self.replay)} of "
+                             f"replay.capacity={room}: raise replay.capacity to at least "
+                             f"{data.numel() + len(self.replay)} (a FIFO replay would drop the dataset's first ones)")
+        check_finite_batch(data, (self.obs_key, ("next", self.obs_key)))
+        keys = [self.obs_key, "action", ("next", self.obs_key), "position", ("next", "position")]
+        self.replay.extend(data.select(*keys, strict=False))
+        return data.numel()
 
     def refresh(self, embed: Callable[[torch.Tensor], torch.Tensor]) -> None:
         """Re-embed every vertex with the retrained local metric and rebuild the metric edges."""

@@ -63,6 +63,8 @@ class Counters:
     optim_steps: int = 0
     elapsed: float = 0.0
     max_episode: int = -1  # largest trajectory id stored (each batch's ids are renumbered from the next one)
+    data_transitions: int = 0  # transitions of data.path in the replay (0: none loaded yet)
+    data_cursor: int = 0  # dataset rows offered to the graph so far (it cycles through them)
 
 
 class UVPNTrainer:
@@ -94,6 +96,7 @@ class UVPNTrainer:
         self.checkpoint_failures = 0  # saves that failed (warned) in this process
         self.timer = Timer()
         self.logger = make_logger(c.logger, self.run_dir)
+        self._data_rows: TensorDictBase | None = None  # the dataset rows the graph is offered (data.path)
         if c.resume:
             self.load(self.run_dir, check_config=True)
 
@@ -104,7 +107,9 @@ class UVPNTrainer:
         (self.run_dir / "config.json").write_text(json.dumps(dataclasses.asdict(c), indent=2, default=str))
         # no collector when no iteration is left (a finished run resumed to be evaluated again): torchrl's weight-sync
         # scheme of a collector that never ran can hang the interpreter's exit in its finaliser
-        collector = self._collector() if n.iteration < c.iterations else None
+        if c.data.path is not None and n.data_transitions == 0:
+            self.load_data()
+        collector = self._collector() if n.iteration < c.iterations and c.data.collect else None
         from tqdm import tqdm
 
         bar = tqdm(total=c.iterations, initial=n.iteration, disable=not c.progress, desc="think-act-learn")
@@ -116,8 +121,10 @@ class UVPNTrainer:
                     with self.timer("collect"):
                         try:
                             self.method.on_iteration_start(self)
-                            self._reset_point(collector)
-                            batch = next(batches)  # 1. act
+                            batch = None
+                            if collector is not None:
+                                self._reset_point(collector)
+                                batch = next(batches)  # 1. act
                         except Exception as e:  # a dead worker: say which, not torchrl's timeout
                             check_workers(collector, cause=e)
                             raise
@@ -146,6 +153,8 @@ class UVPNTrainer:
             if collector is not None:
                 shutdown(collector)
         summary = self.evaluate(plots=c.plots)
+        if c.data.path is not None:
+            summary["data_transitions"] = n.data_transitions
         summary.update(graph_size=self.parts.graph.num_vertices, env_frames=n.env_frames,
                        wall_time_s=time.perf_counter() - t_start, iterations=n.iteration, optim_steps=n.optim_steps)
         wall = [h.get("graph/wall_crossing_edges", float("nan")) for h in self.history]
@@ -201,21 +210,74 @@ class UVPNTrainer:
         random.setstate(rng[1])
         return collector
 
-    def learn(self, batch: TensorDictBase) -> dict:
-        """Steps 2-5 of one iteration on a collected batch; returns the iteration's training metrics."""
+    # ------------------------------------------------------------------------------------------- datasets
+    def load_data(self) -> int:
+        """Put every transition of ``data.path`` into the replay (checked against the env first: a bad dataset
+        stores nothing); the graph is offered its episodes ``graph.insert_per_iteration`` rows per iteration
+        (:meth:`learn`). Returns the number of transitions."""
+        data = self._dataset()
+        n = self.counters
+        n.data_transitions = self.parts.memory.store_dataset(data)
+        n.max_episode = max(n.max_episode, int(data["episode"].max()))
+        return n.data_transitions
+
+    def _dataset(self) -> TensorDictBase:
+        from ..data import load_goal_dataset
+        from ..envs.factory import make_env
+
+        env = make_env(self.cfg.env)
+        try:
+            return load_goal_dataset(self.cfg.data.path, env)
+        finally:
+            env.close()
+
+    def data_rows(self) -> TensorDictBase:
+        """The dataset rows the graph is offered, in the order it is offered them: every ``data.graph_stride``-th
+        step of each episode (steps renumbered ``step // stride``, so that the trajectory edges link them), the
+        episodes in a seeded random order."""
+        if self._data_rows is None:
+            data = self._dataset()
+            k = self.cfg.data.graph_stride
+            step = data["step_count"].reshape(-1)
+            rows = data[step % k == 0]
+            gen = torch.Generator().manual_seed(self.cfg.seed)
+            perm = torch.randperm(int(rows["episode"].max()) + 1, generator=gen)
+            order = np.lexsort((rows["step_count"].reshape(-1).numpy(), perm[rows["episode"]].numpy()))
+            rows = rows[torch.as_tensor(order)]
+            rows["step_count"] = rows["step_count"] // k
+            self._data_rows = rows
+        return self._data_rows
+
+    def _offer_data(self) -> None:
+        """The next ``graph.insert_per_iteration`` dataset rows offered to the graph (cycling)."""
+        rows, n = self.data_rows(), self.counters
+        m = min(self.parts.memory.insert_per_iteration, rows.numel())
+        idx = (n.data_cursor + torch.arange(m)) % rows.numel()
+        chunk = rows[idx]
+        self.parts.memory.insert_vertices(chunk, self.parts.nets.metric.embed, chunk["episode"], chunk["step_count"])
+        n.data_cursor += m
+
+    def learn(self, batch: TensorDictBase | None) -> dict:
+        """Steps 2-5 of one iteration on a collected batch (``None``: learning from ``data.path`` alone); returns
+        the iteration's training metrics."""
         p, n, t = self.parts, self.counters, self.timer
         metrics: dict = {}
         graph = p.graph
         pruned0, restored0 = graph.pruned_events, graph.restored_events
+        reports = {"reports_failed": 0, "reports_reached": 0, "walks_restored": 0}
         with t("store"):  # 2. replay buffer + graph insertion; the plan followers' traversal reports
-            # reports first: they name vertices of the snapshot the batch was collected on, which storing the
-            # batch may evict
-            reports = p.memory.apply_reports(batch)
-            # the batch's trajectory ids renumbered from the next free one: the same in every run of one seed (a
-            # multi-process collector's own ids depend on which worker ends an episode first) and after a resume
-            frames, max_episode = p.memory.store(batch, p.nets.metric.embed, episode_offset=n.max_episode + 1)
-            n.env_frames += frames
-            n.max_episode = max(n.max_episode, max_episode)
+            if self.cfg.data.path is not None:
+                self._offer_data()
+            if batch is not None:
+                # reports first: they name vertices of the snapshot the batch was collected on, which storing the
+                # batch may evict
+                reports = p.memory.apply_reports(batch)
+                # the batch's trajectory ids renumbered from the next free one: the same in every run of one seed
+                # (a multi-process collector's own ids depend on which worker ends an episode first) and after a
+                # resume
+                frames, max_episode = p.memory.store(batch, p.nets.metric.embed, episode_offset=n.max_episode + 1)
+                n.env_frames += frames
+                n.max_episode = max(n.max_episode, max_episode)
         last = n.iteration + 1 == self.cfg.iterations
         a = self.cfg.algo
         for phase, names in self.phases():
@@ -237,7 +299,7 @@ class UVPNTrainer:
                         "train/graph/reports_reached": reports["reports_reached"],
                         "train/graph/walks_restored": reports["walks_restored"],
                         "train/graph/shortcuts_filtered": graph.shortcuts_filtered})
-        if "plan_row" in batch.keys():
+        if batch is not None and "plan_row" in batch.keys():
             metrics["train/collect/plan_share"] = float(batch["plan_row"].float().mean())
         self.method.after_learn(self, metrics)
         return metrics

@@ -7,6 +7,8 @@ import json
 import numpy as np
 import pytest
 import torch
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from torchrl.envs.utils import check_env_specs
 
 pytest.importorskip("ogbench")
@@ -16,6 +18,7 @@ from uvpn_rl.envs.factory import make_env  # noqa: E402
 from uvpn_rl.envs.gym_goal import GoalGymEnv, ogbench_env_name  # noqa: E402
 
 MAZE = "pointmaze-medium-navigate-v0"
+_ENV: dict = {}  # one env for the fuzz examples
 
 
 @pytest.fixture(scope="module")
@@ -139,3 +142,78 @@ def test_learning_from_a_tiny_dataset(tiny_data, tmp_path):
     with pytest.raises(ValueError, match="raise replay.capacity to at least 3600"):
         trainer.load_data()
     assert len(trainer.parts.memory.replay) == 1800 and trainer.parts.graph.num_vertices == 300
+
+
+@pytest.fixture(scope="module")
+def dataset_arrays(tiny_data):
+    with np.load(tiny_data) as f:
+        return {k: f[k][:300].copy() for k in f.files} | {"terminals": np.r_[np.zeros(149), 1, np.zeros(149), 1]
+                                                        .astype(np.float32)}
+
+
+def _huge_header_npz(path, arrays):
+    """An npz whose 'observations' header claims 10^12 rows over a few bytes."""
+    import io
+    import zipfile
+
+    with zipfile.ZipFile(path, "w") as zf:
+        for k, v in arrays.items():
+            buf = io.BytesIO()
+            if k == "observations":
+                np.lib.format.write_array_header_1_0(buf, {"descr": "<f4", "fortran_order": False,
+                                                           "shape": (10**12, 2)})
+                buf.write(v.tobytes()[:64])
+            else:
+                np.lib.format.write_array(buf, v)
+            zf.writestr(f"{k}.npy", buf.getvalue())
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_fuzzed_datasets_load_or_fail_naming_the_file(tmp_path_factory, dataset_arrays, data):
+    import io
+    import time
+
+    env = _ENV.setdefault("env", GoalGymEnv(MAZE))
+    path = tmp_path_factory.mktemp("fuzz") / "data.npz"
+    arrays = {k: v.copy() for k, v in dataset_arrays.items()}
+    kind = data.draw(st.sampled_from(["truncate", "flip", "splice", "dtype", "shape", "nonfinite", "huge",
+                                      "missing", "extra"]))
+    key = data.draw(st.sampled_from(sorted(arrays)))
+    if kind == "dtype":
+        arrays[key] = arrays[key].astype(data.draw(st.sampled_from([np.int64, np.float16, np.bool_, np.uint8])))
+    elif kind == "shape":
+        arrays[key] = arrays[key].reshape(-1)[: data.draw(st.integers(0, arrays[key].size))]
+    elif kind == "nonfinite":
+        flat = arrays[key].reshape(-1)
+        flat[data.draw(st.integers(0, flat.size - 1))] = data.draw(st.sampled_from([np.nan, np.inf, -np.inf]))
+    elif kind == "missing":
+        del arrays[key]
+    elif kind == "extra":
+        arrays["qpos"] = np.zeros((3, 7), np.float64)
+    if kind == "huge":
+        _huge_header_npz(path, arrays)
+    else:
+        buf = io.BytesIO()
+        np.savez(buf, **arrays)
+        raw = bytearray(buf.getvalue())
+        if kind == "truncate":
+            raw = raw[: data.draw(st.integers(0, len(raw) - 1))]
+        elif kind == "flip":
+            for _ in range(data.draw(st.integers(1, 8))):
+                raw[data.draw(st.integers(0, len(raw) - 1))] = data.draw(st.integers(0, 255))
+        elif kind == "splice":
+            at = data.draw(st.integers(0, len(raw)))
+            raw[at:at] = data.draw(st.binary(min_size=1, max_size=64))
+        path.write_bytes(bytes(raw))
+    before = path.read_bytes()
+    t0 = time.perf_counter()
+    try:
+        td = load_goal_dataset(path, env)
+    except ValueError as e:
+        assert str(path) in str(e), e
+    else:
+        assert td.numel() >= 1 and torch.isfinite(td["observation"]).all() and int(td["action"].max()) < 8
+    assert time.perf_counter() - t0 < 5
+    assert path.read_bytes() == before  # a failed load changes nothing on disk
+

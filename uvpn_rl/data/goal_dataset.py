@@ -18,6 +18,7 @@ direction (largest cosine), the move the agent would make to take that step (:fu
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -32,11 +33,46 @@ REQUIRED_KEYS = ("observations", "actions", "terminals")
 
 
 def _read(path: str | Path) -> dict[str, np.ndarray]:
+    """The arrays of an npz file, read as data: no pickled object is ever loaded, and an array whose header
+    claims more bytes than the file holds is refused before anything is allocated. Any fault raises
+    ``ValueError`` naming the file (and the array)."""
+    import zipfile
+
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"dataset {str(p)!r} does not exist (generate one: python scripts/ogbench_data.py)")
-    with np.load(p, allow_pickle=False) as f:
-        return {k: f[k] for k in f.files}
+    fmt = np.lib.format
+    out: dict[str, np.ndarray] = {}
+    try:
+        with zipfile.ZipFile(p) as zf:
+            for info in zf.infolist():
+                if not info.filename.endswith(".npy"):
+                    continue
+                key = info.filename[:-4]
+                with zf.open(info) as f:
+                    version = fmt.read_magic(f)
+                    read_header = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
+                    shape, fortran, dtype = read_header(f)
+                    if dtype.hasobject:
+                        raise ValueError(f"dataset {str(p)!r}: {key!r} holds Python objects (only numeric arrays "
+                                         f"are read)")
+                    need = math.prod(shape) * dtype.itemsize
+                    if need > info.file_size:
+                        raise ValueError(f"dataset {str(p)!r}: {key!r} claims shape {list(shape)} ({need} bytes) but "
+                                         f"the file holds {info.file_size} bytes for it")
+                    data = f.read(need)
+                    if len(data) != need:
+                        raise ValueError(f"dataset {str(p)!r}: {key!r} is truncated ({len(data)} of {need} bytes)")
+                    arr = np.frombuffer(data, dtype=dtype)
+                    out[key] = (arr.reshape(shape[::-1]).T if fortran else arr.reshape(shape)).copy()
+    except ValueError as e:
+        if str(p) in str(e):
+            raise
+        raise ValueError(f"dataset {str(p)!r}: not a readable npz file ({e})") from None
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError, KeyError, NotImplementedError,
+            RuntimeError) as e:
+        raise ValueError(f"dataset {str(p)!r}: not a readable npz file ({type(e).__name__}: {e})") from None
+    return out
 
 
 def check_dataset(arrays: dict, env, name: str = "dataset") -> None:
@@ -46,6 +82,8 @@ def check_dataset(arrays: dict, env, name: str = "dataset") -> None:
     if missing:
         raise ValueError(f"{name}: no key {missing[0]!r} (it has {sorted(arrays)}; expected {list(REQUIRED_KEYS)})")
     obs, act, term = arrays["observations"], arrays["actions"], arrays["terminals"]
+    if obs.ndim < 1 or len(obs) < 2:
+        raise ValueError(f"{name}: 'observations' has shape {list(obs.shape)}: a dataset needs at least 2 rows")
     d = int(env.observation_spec["observation"].shape[-1])
     if obs.ndim != 2 or obs.shape[1] != d:
         raise ValueError(f"{name}: 'observations' has shape {list(obs.shape)}, the env's observation is [{d}]")
@@ -71,6 +109,8 @@ def check_dataset(arrays: dict, env, name: str = "dataset") -> None:
                              f"bounds [{bounds[0].tolist()}, {bounds[1].tolist()}]")
     if not set(np.unique(term).tolist()) <= {0.0, 1.0} or term[-1] != 1:
         raise ValueError(f"{name}: 'terminals' must be 0 / 1 with a 1 at the last row (episode ends)")
+    if not (term[:-1] == 0).any():
+        raise ValueError(f"{name}: 'terminals' leaves no transition (every row ends an episode)")
 
 
 def to_table_actions(actions: np.ndarray, table: np.ndarray) -> np.ndarray:

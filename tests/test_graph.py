@@ -1132,3 +1132,91 @@ def test_graph_package_interface_and_old_import_paths():
     assert dict(g.trajectory_index()) == {(0, s): s for s in range(10)}
     with pytest.raises(IndexError, match="start 10 is not a live vertex"):
         g.check_live(np.array([0, 10]), "start")
+
+
+@pytest.fixture(scope="module")
+def graph_dump(tmp_path_factory):
+    """The files of a dumped graph (pruned edges, records): name -> bytes."""
+    rb = make_rb(30, fail_threshold=2)
+    rb.extend(make_td(np.random.default_rng(3), 50))
+    src, dst, _, _ = rb.storage.edge_list()
+    rb.storage.prune(src[:3], dst[:3])
+    path = tmp_path_factory.mktemp("dump") / "g"
+    rb.storage.dumps(path)
+    return {p.name: p.read_bytes() for p in path.iterdir()}
+
+
+def _mutate_npz(raw: bytes, data) -> bytes:
+    import io
+
+    with np.load(io.BytesIO(raw)) as z:
+        arrays = {k: z[k].copy() for k in z.files}
+    key = data.draw(st.sampled_from(sorted(arrays)))
+    a = arrays[key]
+    how = data.draw(st.sampled_from(["value", "shape", "dtype", "drop"]))
+    if how == "value" and a.size:
+        flat = a.reshape(-1)
+        i = data.draw(st.integers(0, flat.size - 1))
+        flat[i] = (data.draw(st.sampled_from([np.nan, np.inf, -1.0, 1e12])) if a.dtype.kind == "f"
+                   else data.draw(st.sampled_from([-7, -1, 1, 29, 30, 10**9])) if a.dtype.kind in "iu"
+                   else not flat[i])
+    elif how == "shape":
+        arrays[key] = a.reshape(-1)[: data.draw(st.integers(0, a.size))]
+    elif how == "dtype":
+        arrays[key] = a.astype(data.draw(st.sampled_from([np.float16, np.int8, np.bool_])))
+    else:
+        del arrays[key]
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
+
+
+@settings(max_examples=200, deadline=None)
+@given(data=st.data())
+def test_fuzzed_graph_snapshots_load_or_fail_naming_the_directory(tmp_path_factory, graph_dump, data):
+    """A mutated snapshot either loads into a graph that passes every invariant, or raises one ValueError naming
+    the directory and leaves the graph that tried to load it as it was."""
+    import json
+    import time
+
+    files = dict(graph_dump)
+    name = data.draw(st.sampled_from(sorted(files)))
+    kind = data.draw(st.sampled_from(["truncate", "flip", "splice", "json", "npz", "missing"]))
+    raw = bytearray(files[name])
+    if kind == "json" and name.endswith(".json"):
+        obj = json.loads(raw)
+        key = data.draw(st.sampled_from(sorted(obj)))
+        obj[key] = data.draw(st.sampled_from([None, "x", -1, 10**12, 3.5, [1, 2]]))
+        raw = bytearray(json.dumps(obj).encode())
+    elif kind == "npz" and name.endswith(".npz"):
+        raw = bytearray(_mutate_npz(bytes(raw), data))
+    elif kind == "missing":
+        raw = None
+    elif kind == "truncate":
+        raw = raw[: data.draw(st.integers(0, max(len(raw) - 1, 0)))]
+    elif kind == "flip" and raw:
+        for _ in range(data.draw(st.integers(1, 8))):
+            raw[data.draw(st.integers(0, len(raw) - 1))] = data.draw(st.integers(0, 255))
+    else:
+        at = data.draw(st.integers(0, len(raw)))
+        raw[at:at] = data.draw(st.binary(min_size=1, max_size=32))
+    path = tmp_path_factory.mktemp("fuzz") / "g"
+    path.mkdir()
+    for k, v in files.items():
+        if k != name or raw is not None:
+            (path / k).write_bytes(bytes(raw) if k == name else v)
+    rb = make_rb(30, fail_threshold=2)  # a graph already holding other vertices
+    rb.extend(make_td(np.random.default_rng(4), 40))
+    g = rb.storage
+    before = ({k: v.copy() for k, v in g._arrays.items()}, g._storage.clone(), len(g))
+    t0 = time.perf_counter()
+    try:
+        g.loads(path)
+    except ValueError as e:
+        assert str(path) in str(e) and "\n" not in str(e), e
+        for k, v in before[0].items():
+            np.testing.assert_array_equal(g._arrays[k], v, err_msg=k)
+        assert (g._storage == before[1]).all() and len(g) == before[2]
+    else:
+        assert check_invariants_msgs(g) == []
+    assert time.perf_counter() - t0 < 5

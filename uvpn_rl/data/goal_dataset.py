@@ -18,7 +18,6 @@ direction (largest cosine), the move the agent would make to take that step (:fu
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
@@ -27,52 +26,18 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
 
+from .._npz import read_npz
+
 __all__ = ["GoalDataset", "load_goal_dataset", "check_dataset", "to_table_actions", "REQUIRED_KEYS"]
 
 REQUIRED_KEYS = ("observations", "actions", "terminals")
 
 
 def _read(path: str | Path) -> dict[str, np.ndarray]:
-    """The arrays of an npz file, read as data: no pickled object is ever loaded, and an array whose header
-    claims more bytes than the file holds is refused before anything is allocated. Any fault raises
-    ``ValueError`` naming the file (and the array)."""
-    import zipfile
-
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"dataset {str(p)!r} does not exist (generate one: python scripts/ogbench_data.py)")
-    fmt = np.lib.format
-    out: dict[str, np.ndarray] = {}
-    try:
-        with zipfile.ZipFile(p) as zf:
-            for info in zf.infolist():
-                if not info.filename.endswith(".npy"):
-                    continue
-                key = info.filename[:-4]
-                with zf.open(info) as f:
-                    version = fmt.read_magic(f)
-                    read_header = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
-                    shape, fortran, dtype = read_header(f)
-                    if dtype.hasobject:
-                        raise ValueError(f"dataset {str(p)!r}: {key!r} holds Python objects (only numeric arrays "
-                                         f"are read)")
-                    need = math.prod(shape) * dtype.itemsize
-                    if need > info.file_size:
-                        raise ValueError(f"dataset {str(p)!r}: {key!r} claims shape {list(shape)} ({need} bytes) but "
-                                         f"the file holds {info.file_size} bytes for it")
-                    data = f.read(need)
-                    if len(data) != need:
-                        raise ValueError(f"dataset {str(p)!r}: {key!r} is truncated ({len(data)} of {need} bytes)")
-                    arr = np.frombuffer(data, dtype=dtype)
-                    out[key] = (arr.reshape(shape[::-1]).T if fortran else arr.reshape(shape)).copy()
-    except ValueError as e:
-        if str(p) in str(e):
-            raise
-        raise ValueError(f"dataset {str(p)!r}: not a readable npz file ({e})") from None
-    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError, KeyError, NotImplementedError,
-            RuntimeError) as e:
-        raise ValueError(f"dataset {str(p)!r}: not a readable npz file ({type(e).__name__}: {e})") from None
-    return out
+    return read_npz(p, "dataset")
 
 
 def check_dataset(arrays: dict, env, name: str = "dataset") -> None:

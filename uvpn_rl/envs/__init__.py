@@ -16,6 +16,6 @@ from .gym_goal import GoalGymEnv, make_gym_env
 
 _register_gym()
 
-__all__ = ["MazeEnv", "StreetEnv", "GoalGymEnv", "make_gym_env", "PointMazeGymEnv", "StreetGymEnv", "GYM_ID", "STREET_GYM_ID", "GoalDMControlEnv",
-           "make_dmc_env", "EnvConfig", "EnvFactory", "make_env", "EnvKind", "ObsMode", "ActionMode", "Layout",
-           "load_layout", "available_layouts", "GeodesicOracle"]
+__all__ = ["MazeEnv", "StreetEnv", "GoalGymEnv", "make_gym_env", "PointMazeGymEnv", "StreetGymEnv", "GYM_ID",
+           "STREET_GYM_ID", "GoalDMControlEnv", "make_dmc_env", "EnvConfig", "EnvFactory", "make_env", "EnvKind",
+           "ObsMode", "ActionMode", "Layout", "load_layout", "available_layouts", "GeodesicOracle"]

@@ -108,15 +108,63 @@ class SnapshotMixin:
             json.dump(self._meta(), f)
 
     def loads(self, path):
-        import json
+        """Load a graph written by :meth:`dumps` (TorchRL's storage files plus ``graph_arrays.npz`` and
+        ``graph_meta.json``), read as data: the arrays without pickle, then the whole graph checked
+        (:func:`~uvpn_rl.graph.invariants.check_invariants`: edge indices, kinds, weights, reverse links,
+        densities, free slots, ids, records). A snapshot that fails anywhere raises one ``ValueError`` naming the
+        directory and the first fault, and leaves this graph exactly as it was."""
         path = Path(path)
+        backup = _deep_copy(self.state_dict()) if self.initialized else None
+        arrays0, meta0 = {k: v.copy() for k, v in self._arrays.items()}, self._meta()
+        try:
+            self._loads(path)
+            from .invariants import check_invariants
+
+            problems = check_invariants(self)
+            if problems:
+                raise ValueError(f"{len(problems)} broken invariant(s), the first: {problems[0]}")
+        except Exception as e:
+            if backup is not None:
+                self.load_state_dict(backup)
+            else:  # an empty graph stays empty
+                self._reset_empty(arrays0, meta0)
+            msg = f"{type(e).__name__}: {e}" if not isinstance(e, ValueError) else str(e)
+            raise ValueError(f"graph snapshot {str(path)!r} cannot be loaded: {msg}".replace("\n", " ")) from None
+
+    def _reset_empty(self, arrays, meta) -> None:
+        self._arrays = arrays
+        self._storage, self.initialized, self._len = None, False, 0
+        self.edge_version = int(meta["edge_version"])
+        self._next_vid = int(meta["next_vid"])
+        self.records = EdgeRecords()
+        self._traj_index = {}
+
+    def _loads(self, path: Path) -> None:
+        import json
+
+        from .._npz import read_npz
+
+        for name in ("graph_meta.json", "graph_arrays.npz"):
+            if not (path / name).is_file():
+                raise ValueError(f"no {name} in it (a directory written by EpisodicMemoryGraph.dumps holds one)")
+        try:
+            meta = json.loads((path / "graph_meta.json").read_text())
+        except (UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise ValueError(f"graph_meta.json is not JSON ({e})") from None
+        if not isinstance(meta, dict):
+            raise ValueError(f"graph_meta.json holds a {type(meta).__name__}, not an object")
+        z = read_npz(path / "graph_arrays.npz", "graph arrays")
+        missing = [k for k in ARRAY_NAMES if k not in z and k != "vid"]
+        if missing:
+            raise ValueError(f"graph_arrays.npz has no array {missing[0]!r}")
         with self._free_len():
             super().loads(path)
-        with open(path / "graph_meta.json") as f:
-            meta = json.load(f)
-        with np.load(path / "graph_arrays.npz") as z:
-            self._load_meta_arrays(meta, {k: z[k] for k in ARRAY_NAMES if k in z.files})
-            self._load_records(meta, z["records"] if "records" in z.files else np.zeros((0, 4), np.int64))
+        self._load_meta_arrays(meta, {k: z[k] for k in ARRAY_NAMES if k in z})
+        records = z.get("records", np.zeros((0, 4), np.int64))
+        if records.ndim != 2 or records.shape[1] != 4 or records.dtype.kind not in "iu":
+            raise ValueError(f"graph_arrays.npz 'records' has shape {list(records.shape)} and dtype {records.dtype}, "
+                             f"expected [n, 4] integers")
+        self._load_records(meta, records)
         if self.initialized and self._storage is not None:
             # decouple from the memory-mapped checkpoint files, so in-place kernel writes stay in memory
             self._storage = self._storage.clone()
@@ -153,3 +201,18 @@ class SnapshotMixin:
         self._fix_trajectory_weights()
         self._bump_vertices()
         self._bump_edges()
+
+
+def _deep_copy(obj):
+    """A copy of a state dict whose tensors and arrays share no memory with the original."""
+    if isinstance(obj, torch.Tensor):
+        return obj.clone()
+    if isinstance(obj, np.ndarray):
+        return obj.copy()
+    if hasattr(obj, "clone") and hasattr(obj, "batch_size"):  # a TensorDict
+        return obj.clone()
+    if isinstance(obj, dict):
+        return {k: _deep_copy(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(_deep_copy(v) for v in obj)
+    return obj

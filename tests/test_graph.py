@@ -1220,3 +1220,21 @@ def test_fuzzed_graph_snapshots_load_or_fail_naming_the_directory(tmp_path_facto
     else:
         assert check_invariants_msgs(g) == []
     assert time.perf_counter() - t0 < 5
+
+
+@settings(max_examples=200, deadline=None)
+@given(state=st.dictionaries(st.sampled_from(["min_distance", "sources_per_batch", "all_pairs_max_vertices",
+                                              "return_path", "include_self", "distance_power", "_cache", "x"]),
+                             st.one_of(st.none(), st.booleans(), st.integers(-3, 10**6), st.text(max_size=3),
+                                       st.floats(allow_nan=True, allow_infinity=True))))
+def test_sampler_state_loads_or_fails_naming_the_key(state):
+    sampler = GoalPairSampler(min_distance=0.5, sources_per_batch=4)
+    before = sampler.state_dict()
+    try:
+        sampler.load_state_dict(state)
+    except ValueError as e:
+        assert sampler.state_dict() == before and any(repr(k) in str(e) for k in state), e
+    else:
+        after = sampler.state_dict()
+        assert after["sources_per_batch"] >= 1 and math.isfinite(after["min_distance"])
+        assert all(after[k] == before[k] for k in before if k not in state)

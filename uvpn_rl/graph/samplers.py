@@ -149,8 +149,27 @@ class GoalPairSampler(JsonStateMixin, Sampler):
                 "include_self": self.include_self, "distance_power": self.distance_power}
 
     def load_state_dict(self, state_dict):
+        """Take the settings of :meth:`state_dict`: every key checked (a known one, of its type and range) before
+        any is set, so a bad state raises one ``ValueError`` naming the key and changes nothing."""
+        if not isinstance(state_dict, dict):
+            raise ValueError(f"{type(self).__name__} state must be a dict, got {type(state_dict).__name__}")
+        known = self.state_dict()
+        unknown = sorted(set(state_dict) - set(known), key=str)
+        if unknown:
+            raise ValueError(f"{type(self).__name__} state has unknown key {unknown[0]!r} (known: {sorted(known)})")
+        new = {}
         for k, v in state_dict.items():
-            setattr(self, k, type(getattr(self, k))(v))
+            kind = type(known[k])
+            ok = isinstance(v, bool) if kind is bool else (
+                isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+                and math.isfinite(float(v)) and float(v) >= 0 and (kind is float or float(v) == int(v)))
+            if not ok:
+                raise ValueError(f"{type(self).__name__} state {k!r}={v!r} is not a finite {kind.__name__} >= 0")
+            new[k] = kind(v)
+        if new.get("sources_per_batch", self.sources_per_batch) < 1:
+            raise ValueError(f"{type(self).__name__} state 'sources_per_batch'={new['sources_per_batch']} must be >= 1")
+        for k, v in new.items():
+            setattr(self, k, v)
         self._cache = None
 
     def __repr__(self):

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import gymnasium as gym
 import networkx as nx
 import numpy as np
 import pytest
 import torch
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import check_env_specs
@@ -261,3 +264,47 @@ def test_the_loop_learns_a_small_city(tmp_path):
     assert {"corner_expanded_per_step_astar_l1", "corner_expanded_per_step_astar_geodesic",
             "corner_generated_per_step_uvpn_star_generate",
             "embedding_procrustes_error_m"} <= set(s)
+
+
+@pytest.fixture(scope="module")
+def grid_graphml_bytes(tmp_path_factory):
+    return Path(_grid_graphml(tmp_path_factory.mktemp("g") / "grid.graphml", n=3, block=40.0)).read_bytes()
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_fuzzed_graphml_loads_or_fails_naming_the_file(tmp_path_factory, grid_graphml_bytes, data):
+    """A mutated street GraphML (bytes cut, flipped or spliced; a coordinate made huge, NaN or text) either builds a
+    valid map or raises one ValueError naming the file, within seconds."""
+    import re
+    import time
+
+    from uvpn_rl.envs import streets
+
+    text = grid_graphml_bytes.decode()
+    kind = data.draw(st.sampled_from(["truncate", "flip", "splice", "coordinate"]))
+    raw = bytearray(grid_graphml_bytes)
+    if kind == "truncate":
+        raw = raw[: data.draw(st.integers(0, len(raw) - 1))]
+    elif kind == "flip":
+        for _ in range(data.draw(st.integers(1, 8))):
+            raw[data.draw(st.integers(0, len(raw) - 1))] = data.draw(st.integers(0, 255))
+    elif kind == "splice":
+        at = data.draw(st.integers(0, len(raw)))
+        raw[at:at] = data.draw(st.binary(min_size=1, max_size=32))
+    else:
+        values = list(re.finditer(r'<data key="d\d+">(-?[0-9.]+)</data>', text))
+        m = values[data.draw(st.integers(0, len(values) - 1))]
+        new = data.draw(st.sampled_from(["1e300", "nan", "inf", "abc", "-1e12", ""]))
+        raw = bytearray((text[: m.start(1)] + new + text[m.end(1):]).encode())
+    path = tmp_path_factory.mktemp("fuzz") / "city.graphml"
+    path.write_bytes(bytes(raw))
+    t0 = time.perf_counter()
+    try:
+        smap = streets.load_street_map.__wrapped__(str(path), 10.0)
+    except ValueError as e:
+        assert str(path) in str(e) and "\n" not in str(e), e
+    else:
+        assert smap.num_views >= 2 and np.isfinite(smap.positions).all()
+    assert time.perf_counter() - t0 < 5
+    assert path.read_bytes() == bytes(raw)

@@ -86,8 +86,25 @@ def _parse_linestring(wkt: str) -> np.ndarray | None:
     return np.asarray(pts, np.float64) if len(pts) >= 2 else None
 
 
+#: The most views a street map may give: a guard against a file whose coordinates claim a continent.
+MAX_VIEWS = 5_000_000
+
+
 def _read_graphml(path: Path):
-    """(node id -> xy metres, [(u, v, polyline [P, 2], street name)])."""
+    """(node id -> xy metres, [(u, v, polyline [P, 2], street name)]); a file that is not a street GraphML raises
+    one ``ValueError`` naming it."""
+    try:
+        return _parse_graphml(path)
+    except ValueError as e:
+        if str(path) in str(e):
+            raise
+        raise ValueError(f"street map {str(path)!r}: {e}") from None
+    except Exception as e:  # XML, networkx and attribute-type errors of a file from elsewhere
+        raise ValueError(f"street map {str(path)!r} is not a readable GraphML street graph "
+                         f"({type(e).__name__}: {e})".replace("\n", " ")) from None
+
+
+def _parse_graphml(path: Path):
     import networkx as nx
 
     G = nx.read_graphml(path)
@@ -100,6 +117,11 @@ def _read_graphml(path: Path):
         raw = np.asarray([[float(G.nodes[n]["x"]), float(G.nodes[n]["y"])] for n in ids], np.float64)
     except KeyError as e:
         raise ValueError(f"street map {str(path)!r}: every node needs 'x' and 'y' attributes") from e
+    if not np.isfinite(raw).all():
+        bad = ids[int(np.nonzero(~np.isfinite(raw).all(1))[0][0])]
+        raise ValueError(f"street map {str(path)!r}: node {bad!r} has non-finite coordinates")
+    if not metric and (np.abs(raw[:, 1]).max() > 90 or np.abs(raw[:, 0]).max() > 180):
+        raise ValueError(f"street map {str(path)!r}: longitude / latitude out of range (no metric 'crs' given)")
     if metric:
         proj = lambda a: a  # noqa: E731
     else:
@@ -125,7 +147,11 @@ def _read_pbf(path: Path, network_type: str = "walking"):
         raise ImportError("reading .osm.pbf street maps needs pyrosm: pip install 'uvpn_rl[street]'") from e
     import shapely
 
-    nodes, edges = pyrosm.OSM(str(path)).get_network(network_type=network_type, nodes=True)
+    try:
+        nodes, edges = pyrosm.OSM(str(path)).get_network(network_type=network_type, nodes=True)
+    except Exception as e:  # a file from elsewhere that is not an OSM PBF extract
+        raise ValueError(f"street map {str(path)!r} is not a readable OSM PBF extract "
+                         f"({type(e).__name__}: {e})".replace("\n", " ")) from None
     if nodes is None or len(nodes) == 0 or edges is None or len(edges) == 0:
         raise ValueError(f"street map {str(path)!r} has no {network_type} network")
     lon, lat = nodes["lon"].to_numpy(np.float64), nodes["lat"].to_numpy(np.float64)
@@ -271,6 +297,11 @@ class StreetMap:
         chains = _chains(xy, edges)
         if not chains:
             raise ValueError(f"street map {name!r} has no street between two distinct places")
+        views = sum(_arc(line)[-1] for _, _, line, _ in chains) / spacing
+        if not views <= MAX_VIEWS:
+            raise ValueError(f"street map {name!r}: its streets ({views * spacing:.3g} m) would give {views:.3g} "
+                             f"views at spacing {spacing} m, above {MAX_VIEWS}: crop it (env.max_views) or raise "
+                             f"the spacing")
         # merge junctions joined by a street shorter than half the spacing (one place on the map)
         uf = _Union()
         for u, v, line, _ in chains:

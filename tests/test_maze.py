@@ -255,7 +255,7 @@ _YAML_VALUES = st.recursive(_YAML_LEAVES, lambda kids: st.lists(kids, max_size=5
                             | st.dictionaries(st.text(max_size=6), kids, max_size=4), max_leaves=20)
 
 
-@settings(max_examples=120, deadline=None)
+@settings(max_examples=200, deadline=None)
 @given(cut=st.integers(0, len(_LAYOUT_BYTES)), flips=st.lists(st.tuples(st.integers(0, len(_LAYOUT_BYTES) - 1),
                                                                         st.integers(0, 255)), max_size=6))
 def test_fuzzed_layout_files_load_or_fail_naming_the_file(tmp_path_factory, cut, flips):

@@ -217,3 +217,23 @@ def test_fuzzed_datasets_load_or_fail_naming_the_file(tmp_path_factory, dataset_
     assert time.perf_counter() - t0 < 5
     assert path.read_bytes() == before  # a failed load changes nothing on disk
 
+
+
+@pytest.mark.slow
+def test_online_collection_on_an_ogbench_maze(tmp_path):
+    """No dataset: the trainer's own collection (a TorchRL collector over GoalGymEnv) fills the replay and graph."""
+    from uvpn_rl.trainers.trainer import UVPNTrainer
+
+    cfg = {"env": {"kind": "gym", "name": MAZE, "max_steps": 1000, "num_envs": 1},
+           "collector": {"kind": "single", "frames_per_batch": 1000},
+           "graph": {"capacity": 200, "r_max": 4.0},
+           "algo": {"metric_steps": 30, "value_steps": 30, "uvpn_steps": 10, "inverse_steps": 10, "gred_steps": 10,
+                    "final_uvpn_steps": 0, "final_gred_steps": 0},
+           "eval": {"num_pairs": 5, "max_steps": 50, "value_pairs": 100, "priorities": ["dijkstra"]},
+           "iterations": 1, "run_dir": str(tmp_path / "run"), "plots": False, "progress": False,
+           "checkpoint_every": 0}
+    trainer = UVPNTrainer(cfg)
+    summary = trainer.train()
+    assert summary["env_frames"] == 1000 and "data_transitions" not in summary
+    assert len(trainer.parts.memory.replay) == 1000 and trainer.parts.graph.num_vertices == 200
+    assert 0.0 <= summary["success_planner"] <= 1.0 and "success_planner_task5" in summary

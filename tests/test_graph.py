@@ -11,6 +11,7 @@ from hypothesis import given, settings, strategies as st
 from tensordict import TensorDict
 from torchrl.data import ReplayBuffer, TensorDictReplayBuffer
 
+from tests.fuzzing import BYTE_MUTATIONS, mutate_bytes
 from uvpn_rl.graph import DensityEvictionWriter, EpisodicMemoryGraph, GoalPairSampler, NoveltyWriter
 from uvpn_rl.graph.invariants import check_invariants as check_invariants_msgs
 
@@ -1192,14 +1193,8 @@ def test_fuzzed_graph_snapshots_load_or_fail_naming_the_directory(tmp_path_facto
         raw = bytearray(_mutate_npz(bytes(raw), data))
     elif kind == "missing":
         raw = None
-    elif kind == "truncate":
-        raw = raw[: data.draw(st.integers(0, max(len(raw) - 1, 0)))]
-    elif kind == "flip" and raw:
-        for _ in range(data.draw(st.integers(1, 8))):
-            raw[data.draw(st.integers(0, len(raw) - 1))] = data.draw(st.integers(0, 255))
     else:
-        at = data.draw(st.integers(0, len(raw)))
-        raw[at:at] = data.draw(st.binary(min_size=1, max_size=32))
+        raw = mutate_bytes(bytes(raw), data, kind if kind in BYTE_MUTATIONS else "splice", max_insert=32)
     path = tmp_path_factory.mktemp("fuzz") / "g"
     path.mkdir()
     for k, v in files.items():

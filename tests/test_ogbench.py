@@ -13,6 +13,7 @@ from torchrl.envs.utils import check_env_specs
 
 pytest.importorskip("ogbench")
 
+from tests.fuzzing import BYTE_MUTATIONS, mutate_bytes
 from uvpn_rl.data import GoalDataset, generate_pointmaze, load_goal_dataset, to_table_actions, write_pointmaze  # noqa: E402
 from uvpn_rl.envs.factory import make_env  # noqa: E402
 from uvpn_rl.envs.gym_goal import GoalGymEnv, ogbench_env_name  # noqa: E402
@@ -196,16 +197,8 @@ def test_fuzzed_datasets_load_or_fail_naming_the_file(tmp_path_factory, dataset_
     else:
         buf = io.BytesIO()
         np.savez(buf, **arrays)
-        raw = bytearray(buf.getvalue())
-        if kind == "truncate":
-            raw = raw[: data.draw(st.integers(0, len(raw) - 1))]
-        elif kind == "flip":
-            for _ in range(data.draw(st.integers(1, 8))):
-                raw[data.draw(st.integers(0, len(raw) - 1))] = data.draw(st.integers(0, 255))
-        elif kind == "splice":
-            at = data.draw(st.integers(0, len(raw)))
-            raw[at:at] = data.draw(st.binary(min_size=1, max_size=64))
-        path.write_bytes(bytes(raw))
+        raw = buf.getvalue()
+        path.write_bytes(mutate_bytes(raw, data, kind) if kind in BYTE_MUTATIONS else raw)
     before = path.read_bytes()
     t0 = time.perf_counter()
     try:

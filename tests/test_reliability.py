@@ -8,6 +8,7 @@ import pytest
 import torch
 from hypothesis import HealthCheck, given, settings
 
+from tests.fuzzing import BYTE_MUTATIONS, mutate_bytes
 from tests.test_trainer import tiny
 from uvpn_rl.envs.factory import make_env
 from uvpn_rl.trainers import UVPNTrainer, load_config
@@ -149,18 +150,9 @@ def checkpoint_bytes(tmp_path_factory):
 def test_fuzzed_checkpoint_files_load_or_fail_naming_the_file(tmp_path_factory, checkpoint_bytes, data):
     from uvpn_rl.trainers import checkpoint as ckpt
 
-    raw = bytearray(checkpoint_bytes)
-    kind = data.draw(st.sampled_from(["truncate", "flip", "splice"]))
-    if kind == "truncate":
-        raw = raw[:data.draw(st.integers(0, len(raw) - 1))]
-    elif kind == "flip":
-        for _ in range(data.draw(st.integers(1, 8))):
-            raw[data.draw(st.integers(0, len(raw) - 1))] = data.draw(st.integers(0, 255))
-    else:
-        at = data.draw(st.integers(0, len(raw)))
-        raw[at:at] = data.draw(st.binary(min_size=1, max_size=64))
+    raw = mutate_bytes(checkpoint_bytes, data, data.draw(st.sampled_from(BYTE_MUTATIONS)))
     path = tmp_path_factory.mktemp("fuzz") / "state.pt"
-    path.write_bytes(bytes(raw))
+    path.write_bytes(raw)
     t0 = time.perf_counter()
     try:
         state = ckpt.load(path)
@@ -169,4 +161,4 @@ def test_fuzzed_checkpoint_files_load_or_fail_naming_the_file(tmp_path_factory, 
     else:
         assert isinstance(state, dict) and "counters" in state
     assert time.perf_counter() - t0 < 5
-    assert path.read_bytes() == bytes(raw)  # a failed load changes nothing on disk
+    assert path.read_bytes() == raw  # a failed load changes nothing on disk

@@ -19,6 +19,7 @@ from torchrl.envs.utils import check_env_specs
 pytest.importorskip("momepy")
 pytest.importorskip("pyrosm")
 
+from tests.fuzzing import BYTE_MUTATIONS, mutate_bytes
 from uvpn_rl.envs import STREET_GYM_ID, StreetEnv, make_env  # noqa: E402
 from uvpn_rl.envs.streets import load_street_map  # noqa: E402
 from uvpn_rl.graph import EpisodicMemoryGraph  # noqa: E402
@@ -283,22 +284,15 @@ def test_fuzzed_graphml_loads_or_fails_naming_the_file(tmp_path_factory, grid_gr
 
     text = grid_graphml_bytes.decode()
     kind = data.draw(st.sampled_from(["truncate", "flip", "splice", "coordinate"]))
-    raw = bytearray(grid_graphml_bytes)
-    if kind == "truncate":
-        raw = raw[: data.draw(st.integers(0, len(raw) - 1))]
-    elif kind == "flip":
-        for _ in range(data.draw(st.integers(1, 8))):
-            raw[data.draw(st.integers(0, len(raw) - 1))] = data.draw(st.integers(0, 255))
-    elif kind == "splice":
-        at = data.draw(st.integers(0, len(raw)))
-        raw[at:at] = data.draw(st.binary(min_size=1, max_size=32))
+    if kind in BYTE_MUTATIONS:
+        raw = mutate_bytes(grid_graphml_bytes, data, kind, max_insert=32)
     else:
         values = list(re.finditer(r'<data key="d\d+">(-?[0-9.]+)</data>', text))
         m = values[data.draw(st.integers(0, len(values) - 1))]
         new = data.draw(st.sampled_from(["1e300", "nan", "inf", "abc", "-1e12", ""]))
-        raw = bytearray((text[: m.start(1)] + new + text[m.end(1):]).encode())
+        raw = (text[: m.start(1)] + new + text[m.end(1):]).encode()
     path = tmp_path_factory.mktemp("fuzz") / "city.graphml"
-    path.write_bytes(bytes(raw))
+    path.write_bytes(raw)
     t0 = time.perf_counter()
     try:
         smap = streets.load_street_map.__wrapped__(str(path), 10.0)
@@ -307,4 +301,4 @@ def test_fuzzed_graphml_loads_or_fails_naming_the_file(tmp_path_factory, grid_gr
     else:
         assert smap.num_views >= 2 and np.isfinite(smap.positions).all()
     assert time.perf_counter() - t0 < 5
-    assert path.read_bytes() == bytes(raw)
+    assert path.read_bytes() == raw

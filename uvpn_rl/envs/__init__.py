@@ -12,10 +12,10 @@ from .dmc import GoalDMControlEnv, make_dmc_env
 from .factory import ActionMode, EnvConfig, EnvFactory, EnvKind, ObsMode, make_env
 from .maze import MazeEnv
 from .street import StreetEnv
-from .gym_goal import GoalGymEnv, make_gym_env
+from .gym_goal import GoalGymEnv
 
 _register_gym()
 
-__all__ = ["MazeEnv", "StreetEnv", "GoalGymEnv", "make_gym_env", "PointMazeGymEnv", "StreetGymEnv", "GYM_ID",
+__all__ = ["MazeEnv", "StreetEnv", "GoalGymEnv", "PointMazeGymEnv", "StreetGymEnv", "GYM_ID",
            "STREET_GYM_ID", "GoalDMControlEnv", "make_dmc_env", "EnvConfig", "EnvFactory", "make_env", "EnvKind",
            "ObsMode", "ActionMode", "Layout", "load_layout", "available_layouts", "GeodesicOracle"]

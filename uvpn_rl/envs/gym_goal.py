@@ -35,7 +35,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-__all__ = ["GoalGymEnv", "make_gym_env", "ogbench_env_name", "RESET_TASK_ID", "RESET_INIT_POSITION",
+__all__ = ["GoalGymEnv", "ogbench_env_name", "RESET_TASK_ID", "RESET_INIT_POSITION",
            "RESET_GOAL_POSITION"]
 
 #: Reset-time request keys (tensordict entries or keyword arguments of ``reset``).
@@ -413,9 +413,3 @@ class _ShiftedOracle:
         d = self.oracle.distance(p, q)
         return d.numpy() if isinstance(d, torch.Tensor) else np.asarray(d)
 
-
-def make_gym_env(name: str, *, action_mode: str = "discrete", num_directions: int = 8, max_steps: int | None = None,
-                 seed: int | None = None, device: Any = "cpu", **kwargs) -> GoalGymEnv:
-    """A :class:`GoalGymEnv` of a gymnasium id or an OGBench env / dataset name."""
-    return GoalGymEnv(name, action_mode=action_mode, num_directions=num_directions, max_steps=max_steps, seed=seed,
-                      device=device, **kwargs)

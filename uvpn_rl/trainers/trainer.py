@@ -219,6 +219,7 @@ class UVPNTrainer:
         n = self.counters
         n.data_transitions = self.parts.memory.store_dataset(data)
         n.max_episode = max(n.max_episode, int(data["episode"].max()))
+        self._data_rows = self._strided(data)  # read once: the graph's rows come from the same load
         return n.data_transitions
 
     def _dataset(self) -> TensorDictBase:
@@ -235,18 +236,19 @@ class UVPNTrainer:
         """The dataset rows the graph is offered, in the order it is offered them: every ``data.graph_stride``-th
         step of each episode (steps renumbered ``step // stride``, so that the trajectory edges link them), the
         episodes in a seeded random order."""
-        if self._data_rows is None:
-            data = self._dataset()
-            k = self.cfg.data.graph_stride
-            step = data["step_count"].reshape(-1)
-            rows = data[step % k == 0]
-            gen = torch.Generator().manual_seed(self.cfg.seed)
-            perm = torch.randperm(int(rows["episode"].max()) + 1, generator=gen)
-            order = np.lexsort((rows["step_count"].reshape(-1).numpy(), perm[rows["episode"]].numpy()))
-            rows = rows[torch.as_tensor(order)]
-            rows["step_count"] = rows["step_count"] // k
-            self._data_rows = rows
+        if self._data_rows is None:  # a resumed run: the replay came from the checkpoint, the rows from the file
+            self._data_rows = self._strided(self._dataset())
         return self._data_rows
+
+    def _strided(self, data: TensorDictBase) -> TensorDictBase:
+        k = self.cfg.data.graph_stride
+        rows = data[data["step_count"].reshape(-1) % k == 0]
+        gen = torch.Generator().manual_seed(self.cfg.seed)
+        perm = torch.randperm(int(rows["episode"].max()) + 1, generator=gen)
+        order = np.lexsort((rows["step_count"].reshape(-1).numpy(), perm[rows["episode"]].numpy()))
+        rows = rows[torch.as_tensor(order)]
+        rows["step_count"] = rows["step_count"] // k
+        return rows
 
     def _offer_data(self) -> None:
         """The next ``graph.insert_per_iteration`` dataset rows offered to the graph (cycling)."""

@@ -312,3 +312,54 @@ def test_priority_registry_and_plan_accepts_enum():
         a = g.plan(live[:2], live[2:4], p, heuristic=h)
         b = g.plan(live[:2], live[2:4], p.value, heuristic=h)
         assert all(torch.equal(a[k], b[k]) for k in a.keys())
+
+
+def test_single_queries_reuse_clean_workspaces_and_match_the_batched_kernel():
+    """One or two queries run on per-thread workspaces that each search resets where it went; a batch of three or
+    more allocates fresh ones per query. Interleaved priorities, goal tests, expansion limits, unreachable goals and
+    inconsistent heuristics (re-opened nodes) give, query by query, what the batched kernel gives."""
+    rng = np.random.default_rng(7)
+    g = random_graph(rng, 60, 400, capacity=70)
+    live = g.live_indices().numpy()
+    cases = []
+    for _ in range(150):
+        s, t = live[rng.integers(0, live.size, 2)]
+        p = PRIORITIES[int(rng.integers(0, len(PRIORITIES)))]
+        h = rng.uniform(0, 3, g.capacity)  # inconsistent: A* re-opens closed nodes
+        kw = dict(heuristic=h, goal_test=["pop", "generate"][int(rng.integers(0, 2))],
+                  max_expansions=[None, 3, 10][int(rng.integers(0, 3))], mask_id=[None, 0][int(rng.integers(0, 2))])
+        cases.append((s, t, p, kw))
+    g.prune(live[:5], live[5:10])
+    src, dst = g.edge_list()[:2]
+    g.mark_visited(src[::3], dst[::3], mask_id=0)
+    for s, t, p, kw in cases:
+        one = g.plan([s], [t], p, **kw)
+        many = g.plan([s, s, s], [t, t, t], p, **kw)  # batched kernel, fresh arrays
+        for key in ("path", "path_hops", "path_length", "reachable", "nodes_expanded", "nodes_generated"):
+            a, b = one[key][0], many[key][0]
+            if key == "path":
+                a, b = a[a >= 0], b[b >= 0]
+            assert torch.equal(a, b), (p, kw, key, a, b)
+
+    # a heap of N + 1 entries (the least that holds every live entry plus one) compacts often: same results
+    from uvpn_rl.graph import kernels as K
+    from uvpn_rl.graph.priorities import Priority
+
+    n, k = g.edge_arrays()["nbr"].shape
+    ws = list(K.new_workspace(n, k))
+    ws[5:9] = [np.empty(n + 1, np.float64), np.empty(n + 1, np.float64), np.empty(n + 1, np.int64),
+               np.empty(n + 1, np.int64)]
+    a = g.edge_arrays()
+    for s, t, p, kw in cases:
+        if kw["goal_test"] != "pop" or kw["mask_id"] is not None:
+            continue
+        paths, lengths, res = np.full((1, n), -1, np.int64), np.empty(1), np.zeros((1, 5), np.int64)
+        K.search_serial(a["nbr"], a["wgt"], a["dis"], a["visited"], np.full(1, -1, np.int64), a["live"],
+                        np.array([s]), np.array([t]), Priority(p).code, kw["heuristic"][None], 1.0,
+                        -1 if kw["max_expansions"] is None else kw["max_expansions"], K.G_POP,
+                        np.zeros((0, 0), np.int8), paths, lengths, res, *ws)
+        ref = g.plan([s, s, s], [t, t, t], p, heuristic=kw["heuristic"], max_expansions=kw["max_expansions"])
+        assert res[0, 2] == int(ref["nodes_expanded"][0]) and res[0, 3] == int(ref["nodes_generated"][0])
+        assert bool(res[0, 0]) == bool(ref["reachable"][0])
+        if res[0, 0]:
+            assert lengths[0] == float(ref["path_length"][0])

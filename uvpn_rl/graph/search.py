@@ -23,6 +23,8 @@ Dijkstra and A* exact; ``generate`` stops as soon as the goal is among the neigh
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import torch
 from tensordict import TensorDict
@@ -90,7 +92,7 @@ def plan(graph, start, goal, priority: Priority | str = "dijkstra", heuristic=No
             h = h[None]
         if h.ndim != 2 or h.shape[1] != N or h.shape[0] not in (1, Q):
             raise ValueError(f"heuristic must have shape [{N}] or [{Q}, {N}], got {tuple(h.shape)}")
-        if np.isnan(h).any():
+        if np.isnan(h.sum()) and np.isnan(h).any():  # a sum is NaN if any entry is (the full test only then)
             raise ValueError("heuristic contains NaN")
         h = np.ascontiguousarray(h, dtype=np.float64)
     else:
@@ -143,10 +145,26 @@ def _run(graph, s, g, code, h, hw, me, m, lcap, goal_test, rec):
     lengths = np.empty(Q, np.float64)
     res = np.zeros((Q, 5), np.int64)
     a = graph.edge_arrays()
-    fn = K.search_serial if Q <= 2 else K.search_batch  # no thread launch for single queries
-    fn(a["nbr"], a["wgt"], a["dis"], a["visited"], m, a["live"], s, g, code, h, hw, me, goal_test, rec,
-       paths, lengths, res)
+    args = (a["nbr"], a["wgt"], a["dis"], a["visited"], m, a["live"], s, g, code, h, hw, me, goal_test, rec, paths,
+            lengths, res)
+    if Q <= 2:  # no thread launch for single queries; per-vertex arrays reused, reset where the search went
+        K.search_serial(*args, *_workspace(*a["nbr"].shape))
+    else:
+        K.search_batch(*args)
     return paths, lengths, res
+
+
+_local = threading.local()
+
+
+def _workspace(n: int, k: int) -> tuple:
+    """This thread's clean search workspaces for ``n`` slots of ``k`` edges
+    (:func:`~uvpn_rl.graph.kernels.search.new_workspace`), made once per thread and shape: the kernels leave them
+    clean, and threads never share one."""
+    ws = getattr(_local, "ws", None)
+    if ws is None or ws[0] != (n, k):
+        ws = _local.ws = ((n, k), K.new_workspace(n, k))
+    return ws[1]
 
 
 def shortest_lengths_from(graph, sources):

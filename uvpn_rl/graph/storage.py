@@ -184,10 +184,18 @@ class EpisodicMemoryGraph(SnapshotMixin, InsertionMixin, MetricEdgesMixin, Short
     def check_live(self, idx: np.ndarray, name="index") -> None:
         """Raise ``IndexError`` naming ``name`` and the first offending entry unless every slot of ``idx`` (a flat
         int64 array) is in ``[0, capacity)`` and holds a live vertex. Package-internal (search, writers)."""
+        live = self._arrays["live"]
+        if idx.shape[0] == 1:  # one query: scalar checks (numpy's small-array ops cost more than the search)
+            i = int(idx[0])
+            if not 0 <= i < self.capacity:
+                raise IndexError(f"{name} {i} out of range [0, {self.capacity})")
+            if not live[i]:
+                raise IndexError(f"{name} {i} is not a live vertex (empty or evicted slot)")
+            return
         bad = (idx < 0) | (idx >= self.capacity)
         if bad.any():
             raise IndexError(f"{name} {int(idx[bad][0])} out of range [0, {self.capacity})")
-        dead = ~self._arrays["live"][idx]
+        dead = ~live[idx]
         if dead.any():
             raise IndexError(f"{name} {int(idx[dead][0])} is not a live vertex (empty or evicted slot)")
 

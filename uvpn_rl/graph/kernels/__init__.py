@@ -32,11 +32,12 @@ never drifts: it equals :meth:`density_from_scratch` to rounding (numba's ``pow`
 from .edges import (_link, _remove_vertex, _row_density, _unlink, add_edges_kernel, clear_region,
                     recompute_all_densities, remove_vertices)
 from .insert import insert_batch, link_knn, reweigh_trajectory
-from .search import (G_GENERATE, G_POP, P_ASTAR, P_BFS, P_DIJKSTRA, P_GREEDY, paths_from_parents, search_batch,
-                     search_serial, sssp_batch)
+from .search import (G_GENERATE, G_POP, P_ASTAR, P_BFS, P_DIJKSTRA, P_GREEDY, new_workspace, paths_from_parents,
+                     search_batch, search_serial, sssp_batch)
 
 __all__ = ["G_GENERATE", "G_POP", "P_ASTAR", "P_BFS", "P_DIJKSTRA", "P_GREEDY", "add_edges_kernel", "clear_region",
-           "insert_batch", "link_knn", "paths_from_parents", "recompute_all_densities", "remove_vertices",
+           "insert_batch", "link_knn", "new_workspace", "paths_from_parents", "recompute_all_densities",
+           "remove_vertices",
            "reweigh_trajectory",
            "search_batch", "search_serial", "sssp_batch", "_link", "_remove_vertex", "_row_density", "_unlink",
            "row_density", "unlink_slot"]

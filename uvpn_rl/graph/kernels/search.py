@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from .heap import _pop, _push
+from .heap import _lcompact, _lpop, _lpush, _pop, _push
 
 INF = np.inf
 
@@ -19,18 +19,39 @@ G_POP, G_GENERATE = 0, 1
 @njit(cache=True, nogil=True)
 def _search_one(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, hw, max_exp, goal_test, rec, rec_row,
                 path_row, res):
-    """One priority search s -> g. res = [reachable, hops, expanded, generated, overflow]; returns length.
-    With ``rec_row >= 0``, ``rec[rec_row, v]`` is set to 1 for generated and 2 for expanded vertices."""
+    """One priority search s -> g on freshly allocated per-vertex arrays (see :func:`_search_ws`)."""
     N = nbr.shape[0]
-    K = nbr.shape[1]
     gc = np.full(N, INF)
     hops = np.full(N, -1, np.int64)
     par = np.full(N, -1, np.int64)
-    state = np.zeros(N, np.int8)  # 0 unseen, 1 open, 2 closed
+    state = np.zeros(N, np.int8)
     pos = np.full(N, -1, np.int64)
-    hk = np.empty(N, np.float64)
-    hc = np.empty(N, np.float64)  # tie-break: FIFO order, or deeper first (-g) for A*
-    hn = np.empty(N, np.int64)
+    H = 4 * N + 16  # see new_workspace
+    hk = np.empty(H, np.float64)
+    hc = np.empty(H, np.float64)
+    hn = np.empty(H, np.int64)
+    hs = np.empty(H, np.int64)
+    touched = np.empty(N, np.int64)
+    return _search_ws(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, hw, max_exp, goal_test, rec,
+                      rec_row, path_row, res, gc, hops, par, state, pos, hk, hc, hn, hs, touched)
+
+
+@njit(cache=True, nogil=True)
+def _search_ws(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, hw, max_exp, goal_test, rec, rec_row,
+               path_row, res, gc, hops, par, state, pos, hk, hc, hn, hs, touched):
+    """One priority search s -> g. res = [reachable, hops, expanded, generated, overflow]; returns length.
+    With ``rec_row >= 0``, ``rec[rec_row, v]`` is set to 1 for generated and 2 for expanded vertices.
+
+    ``gc`` (inf), ``hops`` / ``par`` / ``pos`` (-1) and ``state`` (0: unseen; 1 open, 2 closed) are ``[N]``
+    workspaces that hold those clean values on entry and are left so on return: only the vertices the search
+    generated (listed in ``touched``) are reset, so a query costs what it explores, not ``O(N)``. ``hk`` / ``hc`` /
+    ``hn`` / ``hs`` are the lazy heap's arrays (any length > N; no initial values): ``pos[v]`` is the sequence number
+    of ``v``'s live entry (-1: none), the other entries of ``v`` are stale and skipped, and a full heap is compacted.
+    The order of expansions is the one of an indexed heap with decrease-key."""
+    K = nbr.shape[1]
+    nt = 0
+    touched[nt] = s
+    nt += 1
     cnt = 0
     expanded = 0
     generated = 1
@@ -43,12 +64,18 @@ def _search_one(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, h
         k0 = hw * heur[hrow, s]
     else:
         k0 = 0.0
-    size = _push(hk, hc, hn, pos, 0, k0, 0.0, s)
+    pos[s] = cnt
+    size = _lpush(hk, hc, hn, hs, 0, k0, 0.0, s, cnt)
     cnt += 1
+    H = hk.shape[0]
     found = s == g and goal_test == G_GENERATE
     while size > 0 and not found:
         u = hn[0]
-        size = _pop(hk, hc, hn, pos, size)
+        stale = hs[0] != pos[u]
+        size = _lpop(hk, hc, hn, hs, size)
+        if stale:
+            continue
+        pos[u] = -1
         if u == g:
             found = True
             break
@@ -89,6 +116,8 @@ def _search_one(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, h
                     newkey = ng + hw * heur[hrow, v]  # a closed node is re-opened (inconsistent heuristics)
             if state[v] == 0:
                 generated += 1
+                touched[nt] = v
+                nt += 1
                 if rec_row >= 0:
                     rec[rec_row, v] = 1
             state[v] = 1
@@ -96,7 +125,10 @@ def _search_one(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, h
             hops[v] = hops[u] + 1
             par[v] = u
             tie = -ng if prio == P_ASTAR else float(cnt)
-            size = _push(hk, hc, hn, pos, size, newkey, tie, v)
+            if size == H:
+                size = _lcompact(hk, hc, hn, hs, size, pos)
+            pos[v] = cnt
+            size = _lpush(hk, hc, hn, hs, size, newkey, tie, v, cnt)
             cnt += 1
             if goal_test == G_GENERATE and v == g:
                 found = True
@@ -109,6 +141,7 @@ def _search_one(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, h
         res[0] = 0
         res[1] = -1
         res[4] = 0
+        _reset(touched, nt, gc, hops, par, state, pos)
         return INF
     # path by parents; its length is the sum of its edges (lightest usable edge between consecutive nodes)
     L = 0
@@ -141,7 +174,19 @@ def _search_one(nbr, wgt, dis, visited, mask_id, live, s, g, prio, heur, hrow, h
                 if wgt[a, k] < best:
                     best = wgt[a, k]
         length += best
+    _reset(touched, nt, gc, hops, par, state, pos)
     return length
+
+
+@njit(cache=True, nogil=True)
+def _reset(touched, nt, gc, hops, par, state, pos):
+    for i in range(nt):
+        v = touched[i]
+        gc[v] = INF
+        hops[v] = -1
+        par[v] = -1
+        state[v] = 0
+        pos[v] = -1
 
 
 @njit(cache=True, nogil=True)
@@ -165,10 +210,24 @@ def search_batch(nbr, wgt, dis, visited, mask_ids, live, starts, goals, prio, he
 
 @njit(cache=True, nogil=True)
 def search_serial(nbr, wgt, dis, visited, mask_ids, live, starts, goals, prio, heur, hw, max_exp, goal_test, rec, paths,
-                  lengths, res):
+                  lengths, res, gc, hops, par, state, pos, hk, hc, hn, hs, touched):
+    """The queries one after the other on one thread, in the clean workspaces of :func:`_search_ws` (``[N]`` each;
+    :func:`new_workspace` makes them), reused from query to query."""
     for q in range(starts.shape[0]):
-        _search_query(q, nbr, wgt, dis, visited, mask_ids, live, starts, goals, prio, heur, hw, max_exp, goal_test,
-                      rec, paths, lengths, res)
+        hrow = np.int64(q) if heur.shape[0] == starts.shape[0] and starts.shape[0] > 1 else np.int64(0)
+        rec_row = np.int64(q) if rec.shape[0] == starts.shape[0] else np.int64(-1)
+        lengths[q] = _search_ws(nbr, wgt, dis, visited, mask_ids[q], live, starts[q], goals[q], prio, heur, hrow, hw,
+                                max_exp, goal_test, rec, rec_row, paths[q], res[q], gc, hops, par, state, pos, hk, hc,
+                                hn, hs, touched)
+
+
+def new_workspace(n: int, k: int) -> tuple:
+    """Clean workspaces of :func:`search_serial` for a graph of ``n`` slots of ``k`` edges each: ``(gc, hops, par,
+    state, pos, hk, hc, hn, hs, touched)``; every search leaves them clean again."""
+    h = min(n * k + 1, 4 * n + 16)  # at most n entries are live: a full heap compacts to <= n, amortised O(1)
+    return (np.full(n, INF), np.full(n, -1, np.int64), np.full(n, -1, np.int64), np.zeros(n, np.int8),
+            np.full(n, -1, np.int64), np.empty(h, np.float64), np.empty(h, np.float64), np.empty(h, np.int64),
+            np.empty(h, np.int64), np.empty(n, np.int64))
 
 
 @njit(cache=True, nogil=True)

@@ -1158,9 +1158,11 @@ def _mutate_npz(raw: bytes, data) -> bytes:
     if how == "value" and a.size:
         flat = a.reshape(-1)
         i = data.draw(st.integers(0, flat.size - 1))
-        flat[i] = (data.draw(st.sampled_from([np.nan, np.inf, -1.0, 1e12])) if a.dtype.kind == "f"
-                   else data.draw(st.sampled_from([-7, -1, 1, 29, 30, 10**9])) if a.dtype.kind in "iu"
-                   else not flat[i])
+        if a.dtype.kind in "iu":  # a value the array's integer type holds (10**9 becomes int8's 127)
+            info = np.iinfo(a.dtype)
+            flat[i] = min(max(data.draw(st.sampled_from([-7, -1, 1, 29, 30, 10**9])), info.min), info.max)
+        else:
+            flat[i] = data.draw(st.sampled_from([np.nan, np.inf, -1.0, 1e12])) if a.dtype.kind == "f" else not flat[i]
     elif how == "shape":
         arrays[key] = a.reshape(-1)[: data.draw(st.integers(0, a.size))]
     elif how == "dtype":

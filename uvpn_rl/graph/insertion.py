@@ -46,6 +46,34 @@ def action_indices(value: torch.Tensor, key) -> np.ndarray:
     return np.ascontiguousarray(x.to(torch.int64).argmax(-1).numpy())
 
 
+# the kernel's distance / candidate arguments when unused (placeholders it does not read)
+_NONE_F32 = np.zeros((1, 1), np.float32)
+_NONE_I64 = np.zeros((1, 1), np.int64)
+
+
+class _OneRow:
+    """One vertex row (a TensorDict of batch size ``[]``) read as a batch of one, as insertion reads it: each entry
+    read gets its batch dim then (``unsqueeze(0)`` of the whole TensorDict costs more than inserting the row)."""
+
+    batch_dims = 1
+    shape = torch.Size([1])
+
+    def __init__(self, td):
+        self.td = td
+
+    def get(self, key, default=None):
+        v = self.td.get(key, None)
+        return default if v is None else v.unsqueeze(0)
+
+    def keys(self, *args, **kwargs):
+        return self.td.keys(*args, **kwargs)
+
+    def __getitem__(self, index):
+        if index != 0:
+            raise IndexError(f"index {index!r} of a batch of one row")
+        return self.td
+
+
 class InsertionMixin:
     """Vertex insertion of :class:`~uvpn_rl.graph.EpisodicMemoryGraph` (see its docstring for the linking rules).
     Expects the TorchRL storage (``_storage``, ``_init``, ``set``), the edge state (:class:`EdgeStateMixin`) and
@@ -58,13 +86,15 @@ class InsertionMixin:
         if not isinstance(data, TensorDictBase):
             raise TypeError(f"EpisodicMemoryGraph stores TensorDicts, got {type(data).__name__}")
         if data.batch_dims == 0:
-            data = data.unsqueeze(0)
+            data = _OneRow(data)
         if data.batch_dims != 1:
             raise ValueError(f"expected a TensorDict with one batch dimension, got batch_size {data.batch_size}")
         ek = self.embedding_key
-        if ek not in data.keys(True):
+        emb = data.get(ek, None)
+        if emb is None:
             raise KeyError(f"data has no embedding key {ek!r}")
-        emb = data.get(ek)
+        if not isinstance(emb, torch.Tensor):
+            raise TypeError(f"embedding {ek!r} must be a tensor, got {type(emb).__name__}")
         if not emb.dtype.is_floating_point:
             raise TypeError(f"embedding {ek!r} must be floating point, got dtype {emb.dtype}")
         if emb.ndim != 2:
@@ -77,7 +107,8 @@ class InsertionMixin:
                 raise TypeError(f"embedding dtype {emb.dtype} != stored dtype {ref.dtype}")
         elif emb.dtype != torch.float32:
             raise TypeError(f"embedding {ek!r} must be float32, got {emb.dtype}")
-        if not torch.isfinite(emb).all():
+        finite = np.isfinite(emb.detach().numpy()).all() if emb.device.type == "cpu" else torch.isfinite(emb).all()
+        if not finite:
             raise ValueError(f"embedding {ek!r} contains NaN or inf")
         return data
 
@@ -85,14 +116,13 @@ class InsertionMixin:
         """The action index of each row (:func:`action_indices`), or ``None`` without an action key: checked before
         anything is stored."""
         key = self.action_key
-        if key is None or key not in data.keys(True):
-            return None
-        return action_indices(data.get(key), key)
+        v = None if key is None else data.get(key, None)
+        return None if v is None else action_indices(v, key)
 
     def _int_col(self, data, key, B):
-        if key is None or key not in data.keys(True):
+        v = None if key is None else data.get(key, None)
+        if v is None:
             return None
-        v = data.get(key)
         if v.dtype.is_floating_point:
             v = v.round()
         return np.ascontiguousarray(v.reshape(B, -1)[:, 0].cpu().numpy().astype(np.int64))
@@ -220,7 +250,7 @@ class InsertionMixin:
                     # full scan use the exact L2 in the kernel, so no [B, N] matrix goes to numpy
                     dm = torch.addmm((tab * tab).sum(-1), x, tab.T, alpha=-2.0)
                     use_pre = False
-                    dmat = np.zeros((1, 1), np.float32)
+                    dmat = _NONE_F32
                 else:
                     dm = self._distances(x, tab).float()
                     dmat = np.ascontiguousarray(dm.numpy())
@@ -235,11 +265,10 @@ class InsertionMixin:
                         topd = topd.add_((x * x).sum(-1, keepdim=True)).clamp_min_(0).sqrt_()
                     topd, topi = np.ascontiguousarray(topd.numpy()), np.ascontiguousarray(topi.numpy())
                 else:
-                    topd, topi = np.zeros((1, 1), np.float32), np.zeros((1, 1), np.int64)
+                    topd, topi = _NONE_F32, _NONE_I64
         else:
-            dmat = np.zeros((1, 1), np.float32)
-            dbat = np.zeros((1, 1), np.float32)
-            topd, topi, use_top = np.zeros((1, 1), np.float32), np.zeros((1, 1), np.int64), False
+            dmat = dbat = topd = _NONE_F32
+            topi, use_top = _NONE_I64, False
         new_action = ac if ac is not None else np.full(B, -1, np.int64)
         dup = np.full(B, -1, np.int64) if duplicate_key is None else self._duplicate_refs(data, duplicate_key)
         out = np.empty(B, np.int64)
@@ -255,10 +284,10 @@ class InsertionMixin:
         if rows.size:
             slots_t = torch.from_numpy(out[rows])
             if single is not None:
-                super().set(int(out[0]), single, set_cursor=False)
+                self._write_rows(int(out[0]), single)
             else:
-                super().set(slots_t, data if rows.size == B else data[torch.from_numpy(rows)], set_cursor=False)
-            self._set_last_cursor(slots_t)
+                self._write_rows(slots_t, data if rows.size == B else data[torch.from_numpy(rows)])
+            self._set_last_cursor(int(out[rows[-1]]) if single is not None else slots_t)
             self._len = max(self._len, int(hi) + 1)
         # bookkeeping of the (episode, step) index
         for s in evicted[evicted >= 0]:  # episode/step still hold the evicted vertex's values here
@@ -277,6 +306,21 @@ class InsertionMixin:
         self._bump_edges()
         self._last_evicted = torch.from_numpy(evicted)
         return torch.from_numpy(out)
+
+    def _write_rows(self, cursor, data) -> None:
+        """Write the vertex data ``data`` (rows, or one row for an int ``cursor``) into the storage at ``cursor``.
+        When ``data`` has exactly the stored leaves, each leaf is copied into its storage tensor directly (what
+        TorchRL's ``set`` ends in, without its per-call TensorDict indexing); anything else goes through
+        TorchRL's ``set``."""
+        lead = 0 if isinstance(cursor, int) else 1
+        dests = dict(self._storage.items(include_nested=True, leaves_only=True))
+        vals = dict(data.items(include_nested=True, leaves_only=True))
+        if vals.keys() == dests.keys() and all(
+                isinstance(v, torch.Tensor) and v.shape[lead:] == dests[k].shape[1:] for k, v in vals.items()):
+            for k, v in vals.items():
+                dests[k][cursor] = v
+            return
+        super().set(cursor, data, set_cursor=False)
 
     def bulk_load(self, data) -> torch.Tensor:
         """Write many vertices into free slots at once and link them with one batched kNN

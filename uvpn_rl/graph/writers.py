@@ -66,17 +66,18 @@ class DensityEvictionWriter(JsonStateMixin, Writer):
         novelty_r = self.r_min or (self._storage.density_eps if self.skip_duplicates and not exact else 0.0)
         idx = self._storage.insert_rows(data, evict=self._evict, novelty_r=novelty_r,
                                         duplicate_key=self.duplicate_key if exact else None)
-        n = int((idx >= 0).sum())
-        self._write_count += n
-        if n:
-            self._cursor = int(idx[idx >= 0][-1]) + 1
-            self._storage.notify_written(idx[idx >= 0])
+        o = idx.numpy()
+        written = o[o >= 0]
+        self._write_count += written.size
+        if written.size:
+            self._cursor = int(written[-1]) + 1
+            self._storage.notify_written(torch.from_numpy(written))
         return idx
 
     def add(self, data) -> int:
         if data.batch_dims != 0:
             raise ValueError(f"add() takes a single vertex (batch_size []), got batch_size {data.batch_size}")
-        return int(self.extend(data.unsqueeze(0))[0])
+        return int(self.extend(data)[0])  # insert_rows reads a row of batch size [] as a batch of one
 
     def _empty(self, empty_write_count: bool = True) -> None:
         self._cursor = 0

@@ -66,7 +66,7 @@ def _row_density(nbr, wgt, n_metric, u, p, eps):
             e = wgt[u, k]
             if e < eps:
                 e = eps
-            s += 1.0 / e**p
+            s += 1.0 / (e * e) if p == 2.0 else 1.0 / e**p  # a square, as numpy's ** 2.0 computes it
     return s
 
 

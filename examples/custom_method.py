@@ -50,8 +50,10 @@ def main(argv=None) -> dict:
     quick = args.parse_args(argv).quick
     small = {"iterations": 1, "collector": {"kind": "single", "frames_per_batch": 400}, "graph": {"capacity": 300},
              "env": {"num_envs": 4, "max_steps": 50}, "eval": {"num_pairs": 4, "value_pairs": 100, "max_steps": 30}}
-    cfg = {"algo": {"name": "uvpn_lean"}, "run_dir": "outputs/custom_method", "plots": False,
-           **(small if quick else {})}
+    # --quick: few learning steps, the closing fit included (algo.final_uvpn_steps, 5 x uvpn_steps by default)
+    algo = {"name": "uvpn_lean", **({"metric_steps": 50, "value_steps": 100, "uvpn_steps": 100,
+                                     "final_uvpn_steps": 100} if quick else {})}
+    cfg = {"algo": algo, "run_dir": "outputs/custom_method", "plots": False, **(small if quick else {})}
     trainer = UVPNTrainer(cfg)
     summary = trainer.train()
     return {"losses": list(trainer.parts.losses), **summary}

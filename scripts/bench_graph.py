@@ -6,8 +6,12 @@ Prints a table and writes a flat JSON object of numbers. Keys:
 ``insert_10k_b256_per_s``, ``insert_10k_b1_per_s``, ``insert_100k_b256_per_s`` (steady-state insertion with
 density eviction into a full graph, embedding dim 32, through ``ReplayBuffer.extend`` / ``add``),
 ``query_10k_ms_<priority>`` (latency of one planning query on a 10k-vertex graph, ``graph.plan`` call
-included), ``targets_per_s`` (``GoalPairSampler``), ``expanded_per_step_<priority>`` (nodes expanded per step
-of the returned path on a 100x100 grid graph with a Euclidean heuristic), plus ``generated_per_step_<priority>``.
+included, the heuristic row computed before it: ``query_heuristic_in_timing`` 0), ``dijkstra_10k_ms_scipy_full``
+(scipy's full single-source Dijkstra from the same starts) and ``dijkstra_10k_ratio_to_scipy_full`` (ours, with
+its early exit at the goal, over it), ``astar_10k_ms_networkx`` (networkx's A* on the same queries),
+``matmul_gflops_before`` / ``_after`` (2048^2 float32 matmul, the machine's speed), ``targets_per_s``
+(``GoalPairSampler``), ``expanded_per_step_<priority>`` (nodes expanded per step of the returned path on a 100x100
+grid graph with a Euclidean heuristic), plus ``generated_per_step_<priority>``.
 """
 
 from __future__ import annotations
@@ -23,12 +27,15 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
+# absolute targets hold for a machine at >= 150 GFLOP/s (2048^2 float32 matmul, ``matmul_gflops_*``); on a slower
+# one, judge the rows against the references measured in the same run (scipy's and networkx's searches)
 TARGETS = {
-    "insert_10k_b256_per_s": (">=", 20_000),
+    "insert_10k_b256_per_s": (">=", 30_000),
     "insert_10k_b1_per_s": (">=", 5_000),
-    "insert_100k_b256_per_s": (">=", 3_000),
-    "query_10k_ms_astar": ("<=", 0.2),
-    "query_10k_ms_uvpn_star": ("<=", 0.2),
+    "insert_100k_b256_per_s": (">=", 5_000),
+    "query_10k_ms_astar": ("<=", 0.1),
+    "query_10k_ms_uvpn_star": ("<=", 0.1),
+    "dijkstra_10k_ratio_to_scipy_full": ("<=", 0.5),
     "targets_per_s": (">=", 1_000_000),
 }
 DIM = 32
@@ -108,7 +115,47 @@ def bench_queries(g, rng, n_queries):
             g.plan(s[i:i + 1], t[i:i + 1], p, heuristic=hs[i])
             times.append(time.perf_counter() - t0)
         out[f"query_10k_ms_{p}"] = 1e3 * float(np.median(times))
+    out.update(bench_references(g, s, t, hs))
+    out["dijkstra_10k_ratio_to_scipy_full"] = out["query_10k_ms_dijkstra"] / out["dijkstra_10k_ms_scipy_full"]
+    out["query_heuristic_in_timing"] = 0.0  # each goal's heuristic row is computed before the timed call
     return out
+
+
+def bench_references(g, s, t, hs):
+    """The same queries by scipy (full single-source Dijkstra from each start, in C) and networkx (A* with the
+    same heuristic), on the graph's usable edges: references measured in the same run, for machines of other
+    speeds."""
+    import networkx as nx
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import dijkstra
+
+    src, dst, w, _ = g.edge_list()
+    N = g.capacity
+    pairs = {}
+    for a, b, c in zip(src.tolist(), dst.tolist(), w.tolist()):  # the lightest edge per pair (csgraph sums repeats)
+        if c < pairs.get((a, b), np.inf):
+            pairs[(a, b)] = c
+    a, b = np.array([k[0] for k in pairs]), np.array([k[1] for k in pairs])
+    csr = sp.csr_matrix((np.fromiter(pairs.values(), float), (a, b)), shape=(N, N))
+    dijkstra(csr, indices=int(s[0]))
+    times = []
+    for q in s:
+        t0 = time.perf_counter()
+        dijkstra(csr, indices=int(q))
+        times.append(time.perf_counter() - t0)
+    G = nx.DiGraph()
+    G.add_weighted_edges_from((k[0], k[1], c) for k, c in pairs.items())
+    nx_times = []
+    for i in range(min(len(s), 20)):
+        h = hs[i].numpy()
+        t0 = time.perf_counter()
+        try:
+            nx.astar_path(G, int(s[i]), int(t[i]), heuristic=lambda u, v, h=h: h[u], weight="weight")
+        except nx.NetworkXNoPath:
+            pass
+        nx_times.append(time.perf_counter() - t0)
+    return {"dijkstra_10k_ms_scipy_full": 1e3 * float(np.median(times)),
+            "astar_10k_ms_networkx": 1e3 * float(np.median(nx_times))}
 
 
 def bench_targets(g, reps):
@@ -155,7 +202,9 @@ def main():
     proj = rng.normal(size=(2, DIM)) / np.sqrt(DIM / 2)
     r_max = 0.05  # ~ a few dozen neighbours inside r_max at 10k points of the unit square; 16 kept
     q = args.quick
-    res = {}
+    from uvpn_rl._timing import matmul_gflops
+
+    res = {"matmul_gflops_before": matmul_gflops()}
     t_all = time.perf_counter()
     sec = time.perf_counter()
     res["insert_10k_b256_per_s"], rb10k = bench_insert(10_000, 256, 5_120 if q else 25_600, rng, proj, r_max)
@@ -166,6 +215,7 @@ def main():
     res["targets_per_s"] = bench_targets(rb10k.storage, 3 if q else 20)
     res.update(bench_grid(rng, 50 if q else 300))
     res["wall_s"] = time.perf_counter() - t_all
+    res["matmul_gflops_after"] = matmul_gflops()
     res["graph_10k_mean_out_degree"] = rb10k.storage.num_edges() / rb10k.storage.capacity
     res["threads_torch"] = torch.get_num_threads()
     import numba

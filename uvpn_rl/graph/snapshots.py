@@ -80,10 +80,9 @@ class SnapshotMixin:
         self.density_p, self.density_eps = float(meta["density_p"]), float(meta["density_eps"])
         self.edge_version = int(meta["edge_version"]) + 1
         self._bump_vertices()
-        self._traj_index = {}
         ep, st, live = new["episode"], new["step"], new["live"]
-        for s in np.nonzero(live & (ep >= 0))[0]:
-            self._traj_index[(int(ep[s]), int(st[s]))] = int(s)
+        s = np.nonzero(live & (ep >= 0))[0]  # (episode, step) -> slot; a repeated key keeps its highest slot
+        self._traj_index = dict(zip(zip(ep[s].tolist(), st[s].tolist()), s.tolist()))
 
     def load_state_dict(self, state_dict):
         with self._free_len():

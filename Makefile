@@ -18,10 +18,10 @@ PIP_C := $(if $(CONSTRAINTS),-c $(CONSTRAINTS))
 RUN_EXTRAS :=
 # The tests: pytest & co (test), Ray for the `ray`-marked tests (distributed), the Hydra joblib launcher
 # (launchers) and the Optuna sweeper (optuna) for tests/test_sweeps.py, the street-map readers (street) for
-# tests/test_street.py, OGBench's mazes (ogbench) for tests/test_ogbench.py.
-TEST_EXTRAS := test,distributed,launchers,optuna,street,ogbench
-# The benchmarks: scripts/bench_envs.py measures the Ray collector too.
-BENCH_EXTRAS := distributed
+# tests/test_street.py, OGBench's mazes (ogbench) for tests/test_ogbench.py, the HNSW index (ann) for tests/test_ann.py.
+TEST_EXTRAS := test,distributed,launchers,optuna,street,ogbench,ann
+# The benchmarks: scripts/bench_envs.py measures the Ray collector too, scripts/bench_graph.py the HNSW index.
+BENCH_EXTRAS := distributed,ann
 
 .PHONY: run explore test bench figures venv constraints clean
 

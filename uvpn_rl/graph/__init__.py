@@ -7,8 +7,10 @@
 - :func:`plan` / :class:`Priority` / :data:`PRIORITIES`: batched numba priority search (bfs, dijkstra, greedy,
   astar, uvpn, uvpn_star).
 - :data:`KIND_METRIC`, :data:`KIND_TRAJECTORY`, :data:`KIND_USER`: edge kind codes.
+- :class:`KnnIndex`: how insertion and rebuilds find nearest vertices (an exact scan, or an HNSW index).
 """
 
+from .ann import KnnIndex
 from .priorities import PRIORITIES, Priority
 from .samplers import GoalPairSampler, LiveSamplerWithoutReplacement
 from .search import plan, shortest_lengths_from
@@ -17,4 +19,4 @@ from .writers import DensityEvictionWriter, NoveltyWriter, WriterKind
 
 __all__ = ["EpisodicMemoryGraph", "DensityEvictionWriter", "NoveltyWriter", "WriterKind", "GoalPairSampler",
            "LiveSamplerWithoutReplacement", "PRIORITIES",
-           "Priority", "plan", "shortest_lengths_from", "KIND_METRIC", "KIND_TRAJECTORY", "KIND_USER"]
+           "Priority", "plan", "shortest_lengths_from", "KIND_METRIC", "KIND_TRAJECTORY", "KIND_USER", "KnnIndex"]

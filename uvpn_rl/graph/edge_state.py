@@ -51,6 +51,8 @@ class EdgeStateMixin:
         self._next_vid = 0
         self.pruned_events = 0  # edges made unusable by failures (cumulative)
         self.restored_events = 0  # blocked pairs unblocked by a success (cumulative)
+        self._ann = None  # the HNSW index of knn_index="usearch" (ann.py), built on first use
+        self._ann_synced = -1  # the vertex_data_version it holds
 
     def _new_vids(self, n: int) -> np.ndarray:
         v = np.arange(self._next_vid, self._next_vid + n, dtype=np.int64)
@@ -141,6 +143,8 @@ class EdgeStateMixin:
         a["episode"][idx] = -1
         a["step"][idx] = -1
         a["vid"][idx] = -1
+        if self._ann is not None:
+            self._ann.remove(idx)
         self._bump_vertices(data=False)  # the live slots' rows are unchanged
         self._bump_edges()
 

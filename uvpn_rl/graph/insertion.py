@@ -223,9 +223,12 @@ class InsertionMixin:
                 batch_map[(int(ep[b]), int(st[b]))] = b
         table = self._emb_table()
         new = np.ascontiguousarray(emb.detach().cpu().numpy())
-        use_pre = self.metric != "l2" or B >= 16
+        ann = self._ann_index()
+        use_top = novelty_r <= self.density_eps  # the top-k path also finds each row's nearest (duplicates)
+        use_pre = self.metric != "l2" or B >= 16 or (ann is not None and use_top)
         if use_pre:
-            chunk = max(16, (1 << 25) // self.capacity)
+            # bound the [B, N] distance block (no such block with the index's candidates: only [B, B])
+            chunk = 4096 if ann is not None and use_top else max(16, (1 << 25) // self.capacity)
             if B > chunk:  # bound the [B, N] distance block: insert in chunks of rows (same sequential result)
                 out = torch.cat([self.insert_rows(data[i:i + chunk],
                                                   slots=None if slots is None else slots[i:i + chunk],
@@ -241,10 +244,13 @@ class InsertionMixin:
                 return out
             tab = self._storage.get(self.embedding_key)
             x = emb.detach().to(tab.dtype)
-            use_top = novelty_r <= self.density_eps  # the top-k path also finds each row's nearest (duplicates)
             with torch.no_grad():
                 dbat = np.ascontiguousarray(self._distances(x, x).float().numpy())
-                if use_top and self.metric == "l2":
+                if ann is not None and use_top:  # candidates from the HNSW index (ascending, -1 / inf padded)
+                    use_pre = False
+                    dmat = _NONE_F32
+                    topi, topd = ann.search(new, min(self.max_degree + 9, self.capacity))
+                elif use_top and self.metric == "l2":
                     # rank by |t|^2 - 2 x.t (= squared distance minus a per-row constant): one addmm + one top-k
                     # over [B, N]; the k kept get the constant back and a sqrt. Rows that must fall back to a
                     # full scan use the exact L2 in the kernel, so no [B, N] matrix goes to numpy
@@ -255,7 +261,7 @@ class InsertionMixin:
                     dm = self._distances(x, tab).float()
                     dmat = np.ascontiguousarray(dm.numpy())
                     dm = dm.clone() if use_top else dm
-                if use_top:  # candidate lists by one vectorised top-k (the kernel checks them / falls back)
+                if use_top and ann is None:  # candidate lists by one vectorised top-k (the kernel checks them)
                     dead = ~torch.from_numpy(a["live"])
                     if dead.any():
                         dm.masked_fill_(dead, math.inf)
@@ -264,7 +270,7 @@ class InsertionMixin:
                     if self.metric == "l2":
                         topd = topd.add_((x * x).sum(-1, keepdim=True)).clamp_min_(0).sqrt_()
                     topd, topi = np.ascontiguousarray(topd.numpy()), np.ascontiguousarray(topi.numpy())
-                else:
+                elif not use_top:
                     topd, topi = _NONE_F32, _NONE_I64
         else:
             dmat = dbat = topd = _NONE_F32
@@ -303,9 +309,32 @@ class InsertionMixin:
                     self._traj_index[(int(ep[r]), int(st[r]))] = int(out[r])
         if rows.size or (evicted >= 0).any():
             self._bump_vertices()
+            if ann is not None:  # the index follows: written slots get their vectors, emptied ones leave
+                changed = np.unique(np.concatenate([out[rows], evicted[evicted >= 0]]))
+                gone = ~a["live"][changed]
+                ann.remove(changed[gone])
+                ann.upsert(changed[~gone], table[changed[~gone]])
+                self._ann_synced = self._vertex_data_version
         self._bump_edges()
         self._last_evicted = torch.from_numpy(evicted)
         return torch.from_numpy(out)
+
+    def _ann_index(self):
+        """The HNSW index of ``knn_index="usearch"``, holding exactly the live vertices' current embeddings (rebuilt
+        when the vertex data changed other than through insertion); ``None`` with ``knn_index="exact"`` or before
+        the first write."""
+        from .ann import HnswIndex, KnnIndex
+
+        if self.knn_index is KnnIndex.exact or not self.initialized or self._storage is None:
+            return None
+        if self._ann is None or self._ann_synced != self._vertex_data_version or self._ann.stale:
+            table = self._emb_table()
+            if self._ann is None:
+                self._ann = HnswIndex(table.shape[1], self.capacity)
+            live = np.flatnonzero(self._arrays["live"])
+            self._ann.reset(live, table[live])
+            self._ann_synced = self._vertex_data_version
+        return self._ann
 
     def _write_rows(self, cursor, data) -> None:
         """Write the vertex data ``data`` (rows, or one row for an int ``cursor``) into the storage at ``cursor``.

@@ -1,4 +1,5 @@
-"""Batched k-nearest-neighbour table of a metric-edge rebuild (matmul + top-k in torch)."""
+"""k-nearest-neighbour table of a metric-edge rebuild: batched matmul + top-k in torch (exact), or from the graph's
+HNSW index (:mod:`.ann`)."""
 
 from __future__ import annotations
 
@@ -49,4 +50,26 @@ def knn_table(tab: torch.Tensor, live: torch.Tensor, M: int, r_min: float, r_max
         di = torch.where(torch.isfinite(dv), live[di], torch.full_like(di, -1))
         idx_all[c:c + batch_size, :di.shape[1]] = di.numpy()
         d_all[c:c + batch_size, :dv.shape[1]] = dv.numpy()
+    return idx_all, d_all
+
+
+def ann_knn_table(index, tab: np.ndarray, live: np.ndarray, M: int, r_min: float, r_max: float,
+                  batch_size: int = 65536) -> tuple[np.ndarray, np.ndarray]:
+    """As :func:`knn_table` (L2), the candidates from ``index`` (an :class:`~uvpn_rl.graph.ann.HnswIndex` holding
+    the live vertices): each row's ``M + 8`` nearest by the index, itself and those outside ``(r_min, r_max)``
+    dropped, the first ``M`` kept."""
+    L = live.shape[0]
+    idx_all = np.full((L, M), -1, np.int64)
+    d_all = np.full((L, M), np.inf)
+    kk = min(M + 8, L)
+    for c in range(0, L, batch_size):
+        idx, d = index.search(tab[c:c + batch_size], kk)
+        d = d.astype(np.float64)
+        ok = (idx >= 0) & (idx != live[c:c + batch_size, None]) & (d > r_min) & (d < r_max)
+        d = np.where(ok, d, np.inf)
+        order = np.argsort(d, axis=1, kind="stable")[:, :M]
+        d = np.take_along_axis(d, order, 1)
+        i = np.where(np.isfinite(d), np.take_along_axis(idx, order, 1), -1)
+        idx_all[c:c + batch_size, :i.shape[1]] = i
+        d_all[c:c + batch_size, :d.shape[1]] = d
     return idx_all, d_all

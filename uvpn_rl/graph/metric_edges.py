@@ -13,7 +13,7 @@ import torch
 from . import kernels as K
 from .edge_state import KIND_TRAJECTORY
 from .indices import as_index
-from .knn import knn_table
+from .knn import ann_knn_table, knn_table
 
 
 class MetricEdgesMixin:
@@ -98,8 +98,12 @@ class MetricEdgesMixin:
             self._bump_vertices()
         a = self._arrays
         M = self.max_degree
-        idx_all, d_all = knn_table(ref[live], live, M, self.r_min, self.r_max, batch_size,
-                                   None if self.metric == "l2" else self._distances)
+        ann = self._ann_index()
+        if ann is None:
+            idx_all, d_all = knn_table(ref[live], live, M, self.r_min, self.r_max, batch_size,
+                                       None if self.metric == "l2" else self._distances)
+        else:
+            idx_all, d_all = ann_knn_table(ann, ref[live].numpy(), live.numpy(), M, self.r_min, self.r_max)
         K.clear_region(*self._kargs(), 0, M)
         K.link_knn(*self._kargs(), a["live"], a["density"], M, self.density_p, self.density_eps,
                    live.numpy().astype(np.int64), idx_all, d_all, ref.numpy(), self.metric == "l2",

@@ -34,6 +34,7 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage
 
 from . import search as _search
+from .ann import KnnIndex
 from .edge_state import EDGE_KINDS, KIND_METRIC, KIND_TRAJECTORY, KIND_USER, EdgeStateMixin
 from .failures import FailureRecordsMixin
 from .indices import as_index
@@ -109,6 +110,10 @@ class EpisodicMemoryGraph(SnapshotMixin, InsertionMixin, MetricEdgesMixin, Short
             (:meth:`filter_shortcuts`): a metric edge whose two ends share less than this Jaccard overlap of their
             neighbours is unlinked. Default 0 (off).
         shortcut_passes: how many times the filter recomputes the overlaps on the edges it kept (default 2).
+        knn_index: how insertion and :meth:`rebuild_metric_edges` find the nearest live vertices
+            (:class:`~uvpn_rl.graph.ann.KnnIndex`): ``"exact"`` (default) scans every live embedding; ``"usearch"``
+            searches an HNSW index kept in step with the graph (the ``[ann]`` extra; ``metric="l2"``), for graphs of
+            100k vertices and more, where the scan dominates. Candidates are checked as the exact ones are.
     """
 
     def __init__(self, capacity: int, *, max_degree: int = 16, trajectory_degree: int = 2, r_max: float = math.inf,
@@ -116,7 +121,8 @@ class EpisodicMemoryGraph(SnapshotMixin, InsertionMixin, MetricEdgesMixin, Short
                  step_key="step", action_key="action", trajectory_edges: bool = True, fail_threshold: int = 1,
                  num_masks: int = 1, density_p: float = 2.0, density_eps: float = 1e-6, persistent_pruning: bool = True,
                  reverse_trajectory: bool = False, trajectory_weight: float | None = None,
-                 shortcut_jaccard: float = 0.0, shortcut_passes: int = 2, device="cpu"):
+                 shortcut_jaccard: float = 0.0, shortcut_passes: int = 2, knn_index: KnnIndex | str = "exact",
+                 device="cpu"):
         if isinstance(capacity, bool) or not isinstance(capacity, (int, np.integer)) or capacity <= 0:
             raise ValueError(f"capacity must be a positive int, got {capacity!r}")
         for name, v in (("max_degree", max_degree), ("num_masks", num_masks), ("fail_threshold", fail_threshold)):
@@ -143,6 +149,10 @@ class EpisodicMemoryGraph(SnapshotMixin, InsertionMixin, MetricEdgesMixin, Short
         if (isinstance(shortcut_passes, bool) or not isinstance(shortcut_passes, (int, np.integer))
                 or shortcut_passes < 1):
             raise ValueError(f"shortcut_passes must be an int >= 1, got {shortcut_passes!r}")
+        knn_index = KnnIndex.parse(knn_index, "knn_index")
+        if knn_index is not KnnIndex.exact and metric != "l2":
+            raise ValueError(f"knn_index={knn_index.value!r} searches L2 embeddings; metric must be 'l2', got "
+                             f"{metric!r}")
         if torch.device(device).type != "cpu":
             raise ValueError(f"EpisodicMemoryGraph keeps its edges on the CPU; device must be 'cpu', got {device!r}")
         super().__init__(int(capacity), device=device)
@@ -166,6 +176,7 @@ class EpisodicMemoryGraph(SnapshotMixin, InsertionMixin, MetricEdgesMixin, Short
         self._vertex_version = 0
         self._vertex_data_version = 0
         self.persistent_pruning = bool(persistent_pruning)
+        self.knn_index = knn_index
         self._alloc()
 
     def notify_written(self, index) -> None:

@@ -23,7 +23,7 @@ from typing import Any, Dict, List, Optional
 from .._config import Choice, as_config, check
 from ..collectors import CollectorConfig
 from ..envs.factory import ActionMode, EnvConfig, EnvKind
-from ..graph import Priority, WriterKind
+from ..graph import KnnIndex, Priority, WriterKind
 from ..modules import Encoder, PairFusion
 from ..planners.factory import LowLevel, PlannerConfig
 
@@ -97,6 +97,8 @@ class GraphConfig:
     """The episodic memory graph (``graph``)."""
 
     capacity: int = 1500  # vertices kept (constant size through density eviction)
+    knn_index: KnnIndex = KnnIndex.exact  # exact (scan every vertex) | usearch (an HNSW index, the [ann] extra): how
+    #   insertion and rebuilds find nearest vertices; exact is fastest below ~50k vertices, the index above 100k
     writer: WriterKind = WriterKind.density  # density (evict the densest when full) | novelty (skip near-duplicates)
     density_p: float = 2.0  # p in w_i = sum_j 1 / e_ij^p
     skip_duplicates: bool = False  # density writer: an exact duplicate of a vertex's observation (the same frame or
@@ -129,6 +131,7 @@ class GraphConfig:
 
     def __post_init__(self) -> None:
         self.writer = WriterKind.parse(self.writer, "graph.writer")
+        self.knn_index = KnnIndex.parse(self.knn_index, "graph.knn_index")
         check(self.capacity >= 1, f"graph.capacity must be >= 1, got {self.capacity}")
         check(0.0 <= self.shortcut_jaccard < 1.0, "graph.shortcut_jaccard must be in [0, 1), got "
                                                   f"{self.shortcut_jaccard}")

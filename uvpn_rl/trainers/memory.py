@@ -203,7 +203,8 @@ class Memory:
                                     num_masks=num_masks, density_p=g.density_p,
                                     persistent_pruning=g.persistent_pruning,
                                     reverse_trajectory=g.reverse_trajectory, trajectory_weight=g.trajectory_weight,
-                                    shortcut_jaccard=g.shortcut_jaccard, shortcut_passes=g.shortcut_passes)
+                                    shortcut_jaccard=g.shortcut_jaccard, shortcut_passes=g.shortcut_passes,
+                                    knn_index=g.knn_index)
         writer = g.writer.make(p=g.density_p, r_min=g.r_min, skip_duplicates=g.skip_duplicates,
                                duplicate_key=observation_key)
         graph_rb = TensorDictReplayBuffer(storage=graph, writer=writer,

@@ -1,5 +1,5 @@
-"""Insertion kernels: candidate scans (``_l2`` / ``_sq32`` / ``_offer`` / ``_argmax_density``), sequential batch
-insertion, kNN linking of a rebuild and trajectory-edge reweighing."""
+"""Insertion kernels: candidate scans (``_l2`` / ``_sq32`` / ``_offer``), the densest live vertex (``_argmax_density``;
+per-block maxima in a batch), sequential batch insertion, kNN linking of a rebuild and trajectory-edge reweighing."""
 
 from __future__ import annotations
 
@@ -39,6 +39,63 @@ def _argmax_density(live, density):
             bw = density[u]
             best = u
     return best
+
+
+BLOCK = 1024  # slots per block of the densest-vertex search (insert_batch keeps a maximum per block)
+
+
+@njit(cache=True, nogil=True)
+def _block_max(live, density, bmax, bidx, blk):
+    """The densest live vertex of block ``blk`` (the first slot among equals) into ``bmax`` / ``bidx`` (-1: none)."""
+    best = -1
+    bw = -1.0
+    for u in range(blk * BLOCK, min((blk + 1) * BLOCK, live.shape[0])):
+        if live[u] and density[u] > bw:
+            bw = density[u]
+            best = u
+    bmax[blk] = bw
+    bidx[blk] = best
+
+
+@njit(cache=True, nogil=True)
+def _argmax_blocks(live, density, bmax, bidx, dirty):
+    """:func:`_argmax_density` over the block maxima, recomputing the dirty blocks: the same vertex (the first
+    slot of the highest density), in ``O(N / BLOCK + BLOCK x dirty blocks)``."""
+    best = -1
+    bw = -1.0
+    for b in range(bmax.shape[0]):
+        if dirty[b]:
+            _block_max(live, density, bmax, bidx, b)
+            dirty[b] = False
+        if bmax[b] > bw:
+            bw = bmax[b]
+            best = bidx[b]
+    return best
+
+
+@njit(cache=True, nogil=True)
+def _dirty_around(in_head, in_next, K, dirty, u):
+    """Mark the blocks whose maximum removing vertex ``u`` may lower: ``u``'s and its in-neighbours'."""
+    dirty[u // BLOCK] = True
+    e = in_head[u]
+    while e >= 0:
+        dirty[(e // K) // BLOCK] = True
+        e = in_next[e]
+
+
+@njit(cache=True, nogil=True)
+def _raise_block(live, density, bmax, bidx, dirty, u):
+    """Vertex ``u``'s density changed (or it became live): keep its block's maximum exact (a rise is applied, a fall
+    of the block's densest vertex marks the block dirty)."""
+    b = u // BLOCK
+    if dirty[b]:
+        return
+    w = density[u] if live[u] else -1.0
+    if w > bmax[b] or (w == bmax[b] and u < bidx[b]):
+        bmax[b] = w
+        bidx[b] = u
+    elif bidx[b] == u:
+        dirty[b] = True
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -93,6 +150,10 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
     cand_d = np.empty(M + 1, np.float64)
     alias = np.full(B, -1, np.int64)  # the live vertex a novelty-skipped row is a duplicate of
     hiwater = -1
+    nblk = (N + BLOCK - 1) // BLOCK  # per-block densest live vertex, for eviction (all dirty: computed when needed)
+    bmax = np.empty(nblk, np.float64)
+    bidx = np.empty(nblk, np.int64)
+    dirty = np.ones(nblk, np.bool_)
     for b in range(B):
         out[b] = -1
         evicted[b] = -1
@@ -193,6 +254,7 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
         if fs >= 0:
             s = fs
             if live[s]:
+                _dirty_around(in_head, in_next, K, dirty, s)
                 _remove_vertex(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, density,
                                M, p, eps, s)
                 evicted[b] = s
@@ -210,9 +272,10 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
             if s < 0:
                 if not evict:
                     continue
-                s = _argmax_density(live, density)
+                s = _argmax_blocks(live, density, bmax, bidx, dirty)
                 if s < 0:
                     continue
+                _dirty_around(in_head, in_next, K, dirty, s)
                 _remove_vertex(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, density,
                                M, p, eps, s)
                 evicted[b] = s
@@ -245,7 +308,9 @@ def insert_batch(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_p
             m += 1
             _add_edge(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, t, s, d, -1, 0, 0, M)
             density[t] = _row_density(nbr, wgt, M, t, p, eps)
+            _raise_block(live, density, bmax, bidx, dirty, t)
         density[s] = _row_density(nbr, wgt, M, s, p, eps)
+        _raise_block(live, density, bmax, bidx, dirty, s)
         # ---- trajectory edge prev -> s, carrying the previous step's action
         if link_traj and K > M:
             _link_trajectory(nbr, wgt, act, kind, fail, dis, visited, in_head, in_next, in_prev, live, table,

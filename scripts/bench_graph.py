@@ -11,7 +11,9 @@ included, the heuristic row computed before it: ``query_heuristic_in_timing`` 0)
 its early exit at the goal, over it), ``astar_10k_ms_networkx`` (networkx's A* on the same queries),
 ``matmul_gflops_before`` / ``_after`` (2048^2 float32 matmul, the machine's speed), ``targets_per_s``
 (``GoalPairSampler``), ``expanded_per_step_<priority>`` (nodes expanded per step of the returned path on a 100x100
-grid graph with a Euclidean heuristic), plus ``generated_per_step_<priority>``.
+grid graph with a Euclidean heuristic), plus ``generated_per_step_<priority>``; the scaling table
+``scaling_<N>_<exact|usearch>_<build_s|insert_per_s|query_ms_astar|rss_mb|edge_recall>`` at N = 1k, 10k, 100k
+and 1M vertices (``--quick``: 1k, 10k; needs the [ann] extra).
 """
 
 from __future__ import annotations
@@ -191,6 +193,80 @@ def bench_grid(rng, n_queries, side=100):
     return out
 
 
+def rss_mb() -> float:
+    """Resident memory of this process now (MiB)."""
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def sampled_edge_recall(g, rng, n: int = 1000) -> float:
+    """Share of the exact metric edges (each sampled live vertex's ``max_degree`` nearest live vertices within
+    ``(r_min, r_max)``, by a full scan) that the graph has as metric out-edges."""
+    live = g.live_indices()
+    emb = g.vertex_data("embedding")[live]
+    pick = torch.from_numpy(rng.choice(live.numel(), min(n, live.numel()), replace=False))
+    nbr = g.edge_arrays()["nbr"][:, :g.max_degree]
+    hit = tot = 0
+    for c in range(0, pick.numel(), 100):
+        q = pick[c:c + 100]
+        d = torch.cdist(emb[q], emb)
+        d[torch.arange(q.numel()), q] = float("inf")
+        d[(d <= g.r_min) | (d >= g.r_max)] = float("inf")
+        dv, di = torch.topk(d, g.max_degree, largest=False)
+        for r in range(q.numel()):
+            want = set(live[di[r][torch.isfinite(dv[r])]].tolist())
+            have = set(nbr[int(live[q[r]])].tolist()) - {-1}
+            hit += len(want & have)
+            tot += len(want)
+    return hit / max(tot, 1)
+
+
+def bench_scaling(sizes, rng, proj, r_max_10k):
+    """Per graph size N and candidate search (exact scan / HNSW index): a bulk load of N vertices (one batched
+    kNN; its metric-edge recall against an exact scan, sampled), steady-state insertion with eviction (batches of
+    256), one A* query and the process's resident memory. The exact scan stops at 100k (its bulk kNN is
+    O(N^2)). Keys ``scaling_<N>_<knn>_<figure>``."""
+    from uvpn_rl.graph import DensityEvictionWriter, EpisodicMemoryGraph, GoalPairSampler
+    from torchrl.data import TensorDictReplayBuffer
+
+    out = {}
+    for n in sizes:
+        r_max = r_max_10k * (10_000 / n) ** 0.5  # about as many neighbours within r_max at every size
+        for knn in ("exact", "usearch"):
+            if knn == "exact" and n > 100_000:
+                continue
+            key = f"scaling_{n}_{knn}"
+            g = EpisodicMemoryGraph(n, max_degree=16, r_max=r_max, knn_index=knn)
+            rb = TensorDictReplayBuffer(storage=g, writer=DensityEvictionWriter(p=2.0), sampler=GoalPairSampler(),
+                                        batch_size=256)
+            t0 = time.perf_counter()
+            g.bulk_load(batch(rng, n, proj, 0, 0))
+            out[f"{key}_build_s"] = time.perf_counter() - t0
+            out[f"{key}_edge_recall"] = sampled_edge_recall(g, rng)  # the rebuild's edges: the kNN within r_max
+            tds = [batch(rng, 256, proj, 1, 256 * i) for i in range(9)]
+            rb.extend(tds[0])
+            t0 = time.perf_counter()
+            for td in tds[1:]:
+                rb.extend(td)
+            out[f"{key}_insert_per_s"] = 8 * 256 / (time.perf_counter() - t0)
+            live = g.live_indices().numpy()
+            emb = g.vertex_data("embedding")
+            times = []
+            for _ in range(10):
+                s, t = live[rng.integers(0, live.size, 2)]
+                h = torch.linalg.vector_norm(emb - emb[int(t)], dim=-1).double()
+                t0 = time.perf_counter()
+                g.plan([s], [t], "astar", heuristic=h)
+                times.append(time.perf_counter() - t0)
+            out[f"{key}_query_ms_astar"] = 1e3 * float(np.median(times))
+            out[f"{key}_rss_mb"] = rss_mb()
+            print(f"[scaling {n} {knn}: build {out[f'{key}_build_s']:.1f} s, insert {out[f'{key}_insert_per_s']:.0f}/s,"
+                  f" A* {out[f'{key}_query_ms_astar']:.2f} ms, rss {out[f'{key}_rss_mb']:.0f} MiB, edge recall "
+                  f"{out[f'{key}_edge_recall']:.3f}]", flush=True)
+            del rb, g
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="fewer repetitions (< 1 minute), same keys")
@@ -214,6 +290,11 @@ def main():
     res.update(bench_queries(rb10k.storage, rng, 50 if q else 300))
     res["targets_per_s"] = bench_targets(rb10k.storage, 3 if q else 20)
     res.update(bench_grid(rng, 50 if q else 300))
+    try:
+        import usearch  # noqa: F401
+        res.update(bench_scaling((1_000, 10_000) if q else (1_000, 10_000, 100_000, 1_000_000), rng, proj, r_max))
+    except ImportError:
+        print("[scaling table skipped: usearch is not installed (pip install 'uvpn_rl[ann]')]")
     res["wall_s"] = time.perf_counter() - t_all
     res["matmul_gflops_after"] = matmul_gflops()
     res["graph_10k_mean_out_degree"] = rb10k.storage.num_edges() / rb10k.storage.capacity

@@ -348,6 +348,7 @@ class InsertionMixin:
                 isinstance(v, torch.Tensor) and v.shape[lead:] == dests[k].shape[1:] for k, v in vals.items()):
             for k, v in vals.items():
                 dests[k][cursor] = v
+            self._bump_mutation_revision()  # as TorchRL's set: samplers' caches of the contents are stale
             return
         super().set(cursor, data, set_cursor=False)
 

@@ -1,8 +1,8 @@
 """Approximate nearest-neighbour candidates for insertion and metric-edge rebuilds of large graphs.
 
 :class:`KnnIndex` names how the graph finds a vertex's nearest live vertices (``EpisodicMemoryGraph(knn_index=...)``,
-``graph.knn_index``): ``exact`` scans every live embedding (a matmul and a top-k; the default, exact and fastest up to
-some tens of thousands of vertices), ``usearch`` asks an HNSW index (`usearch <https://github.com/unum-cloud/usearch>`_,
+``graph.knn_index``): ``exact`` scans every live embedding (a matmul and a top-k; the default, exact, and the faster
+of the two at 10k vertices), ``usearch`` asks an HNSW index (the usearch package,
 the ``[ann]`` extra) kept in step with every insertion, eviction and embedding change, so that a candidate search
 costs about ``log N`` instead of ``N``. The kernels check every candidate (live, not overwritten in the batch, inside
 ``(r_min, r_max)``) and the exact weights, so the index only chooses which vertices are looked at.
@@ -23,8 +23,8 @@ __all__ = ["KnnIndex", "HnswIndex"]
 class KnnIndex(Choice):
     """How the graph finds nearest live vertices (``graph.knn_index``): an exact scan, or an HNSW index."""
 
-    exact = "exact"  # every live embedding scanned (matmul + top-k): exact, best up to ~50k vertices
-    usearch = "usearch"  # HNSW (usearch, the [ann] extra), kept in step with the graph: ~log N per search
+    exact = "exact"  # every live embedding scanned (matmul + top-k): exact; the faster at 10k vertices
+    usearch = "usearch"  # HNSW (usearch, the [ann] extra), kept in step with the graph: the faster at 100k
 
 
 class HnswIndex:

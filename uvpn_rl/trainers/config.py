@@ -98,7 +98,7 @@ class GraphConfig:
 
     capacity: int = 1500  # vertices kept (constant size through density eviction)
     knn_index: KnnIndex = KnnIndex.exact  # exact (scan every vertex) | usearch (an HNSW index, the [ann] extra): how
-    #   insertion and rebuilds find nearest vertices; exact is fastest below ~50k vertices, the index above 100k
+    #   insertion and rebuilds find nearest vertices; the scan is the faster at 10k vertices, the index at 100k
     writer: WriterKind = WriterKind.density  # density (evict the densest when full) | novelty (skip near-duplicates)
     density_p: float = 2.0  # p in w_i = sum_j 1 / e_ij^p
     skip_duplicates: bool = False  # density writer: an exact duplicate of a vertex's observation (the same frame or

@@ -6,7 +6,7 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-# Interpreter teardown, after the last test. At stop 32 CI printed "277 passed", then the interpreter died with
+# Interpreter teardown, after the last test. A CI run once printed "277 passed", then the interpreter died with
 # SIGSEGV while tearing down (make: Error 139), so a run whose every test passed failed. The crash was not
 # reproduced here (the suite's runs on this machine exit 0). The suite's process holds native state that Python
 # frees in no set order at finalisation: dm-control's OpenGL contexts and render threads, ray's driver, numba's
@@ -29,7 +29,7 @@ def pytest_collection_modifyitems(config, items):
     # `make test` runs the suite on two pytest-xdist workers (`--dist loadgroup`), which take the tests in this order,
     # one or two queued ahead. The `slow`-marked tests (over ~15 s each on 2 CPUs) go first, so the run does not end
     # with one worker on a long test while the other has nothing left. The `ray`-marked tests each start a local
-    # Ray instance sized to the machine (2 CPUs here) and time out under load (stop 40: two hit the 300-s timeout
+    # Ray instance sized to the machine (2 CPUs here) and time out under load (two once hit the 300-s timeout
     # beside a training run): as one xdist group they run one after the other on one worker, beside at most one
     # other test.
     for item in items:

@@ -22,8 +22,8 @@ def small(run_dir, loop: bool, seed: int):
 
 @pytest.mark.slow
 def test_loop_removes_edges_through_a_one_move_wall(tmp_path, seed=0):
-    # Seed 1 passed at stop 25 and fails at stop 26, at the same commit, on a freshly installed venv. Measured at
-    # stop 26 (with the loop / without: last wall-crossing share, value r):
+    # Seed 1 has passed and failed at the same commit on two freshly installed venvs. Measured (with the loop /
+    # without: last wall-crossing share, value r):
     # seed 0 0.000 / 0.047, r 0.90 / 0.80; seed 1 0.054 / 0.069, r 0.78 / 0.78; seed 2 0.000 / 0.047, r 0.85 / 0.81;
     # seed 3 0.000 / 0.042, r 0.70 / 0.83. The loop removes the edges on 3 of 4 seeds and helps V on 2 of 4.
     on = UVPNTrainer(small(tmp_path / "on", True, seed)).train()

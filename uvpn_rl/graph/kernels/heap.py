@@ -82,6 +82,14 @@ def _pop(hk, hc, hn, pos, size):
 # lazy min-heap on (key, tie): a node may be queued more than once; each entry carries the sequence number ``hs``
 # of its push, and the caller keeps the number of a node's live entry, so an entry whose number is not the node's
 # is stale and skipped when popped. Sifts move no position array (cheaper than decrease-key in the searches).
+@njit(cache=True, nogil=True, inline="always")
+def _lput(hk, hc, hn, hs, i, key, tie, v, seq):
+    hk[i] = key
+    hc[i] = tie
+    hn[i] = v
+    hs[i] = seq
+
+
 @njit(cache=True, nogil=True)
 def _lpush(hk, hc, hn, hs, size, key, tie, v, seq):
     """Queue ``v`` with ``(key, tie)`` and sequence number ``seq``. Returns the new size (``<= hk.shape[0]``)."""
@@ -89,17 +97,11 @@ def _lpush(hk, hc, hn, hs, size, key, tie, v, seq):
     while i > 0:
         par = (i - 1) >> 1
         if key < hk[par] or (key == hk[par] and tie < hc[par]):
-            hk[i] = hk[par]
-            hc[i] = hc[par]
-            hn[i] = hn[par]
-            hs[i] = hs[par]
+            _lput(hk, hc, hn, hs, i, hk[par], hc[par], hn[par], hs[par])
             i = par
         else:
             break
-    hk[i] = key
-    hc[i] = tie
-    hn[i] = v
-    hs[i] = seq
+    _lput(hk, hc, hn, hs, i, key, tie, v, seq)
     return size + 1
 
 
@@ -113,17 +115,11 @@ def _lsift_down(hk, hc, hn, hs, i, size):
         if c + 1 < size and (hk[c + 1] < hk[c] or (hk[c + 1] == hk[c] and hc[c + 1] < hc[c])):
             c += 1
         if hk[c] < key or (hk[c] == key and hc[c] < tie):
-            hk[i] = hk[c]
-            hc[i] = hc[c]
-            hn[i] = hn[c]
-            hs[i] = hs[c]
+            _lput(hk, hc, hn, hs, i, hk[c], hc[c], hn[c], hs[c])
             i = c
         else:
             break
-    hk[i] = key
-    hc[i] = tie
-    hn[i] = v
-    hs[i] = seq
+    _lput(hk, hc, hn, hs, i, key, tie, v, seq)
 
 
 @njit(cache=True, nogil=True)
@@ -131,10 +127,7 @@ def _lpop(hk, hc, hn, hs, size):
     """Remove the root (read its entry before calling). Returns the new size."""
     size -= 1
     if size > 0:
-        hk[0] = hk[size]
-        hc[0] = hc[size]
-        hn[0] = hn[size]
-        hs[0] = hs[size]
+        _lput(hk, hc, hn, hs, 0, hk[size], hc[size], hn[size], hs[size])
         _lsift_down(hk, hc, hn, hs, 0, size)
     return size
 
@@ -145,10 +138,7 @@ def _lcompact(hk, hc, hn, hs, size, live_seq):
     n = 0
     for i in range(size):
         if hs[i] == live_seq[hn[i]]:
-            hk[n] = hk[i]
-            hc[n] = hc[i]
-            hn[n] = hn[i]
-            hs[n] = hs[i]
+            _lput(hk, hc, hn, hs, n, hk[i], hc[i], hn[i], hs[i])
             n += 1
     for i in range(n // 2 - 1, -1, -1):
         _lsift_down(hk, hc, hn, hs, i, n)

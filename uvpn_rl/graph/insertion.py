@@ -13,6 +13,7 @@ import torch
 from tensordict import TensorDictBase
 
 from . import kernels as K
+from .ann import HnswIndex, KnnIndex
 from .indices import as_index
 
 
@@ -323,8 +324,6 @@ class InsertionMixin:
         """The HNSW index of ``knn_index="usearch"``, holding exactly the live vertices' current embeddings (rebuilt
         when the vertex data changed other than through insertion); ``None`` with ``knn_index="exact"`` or before
         the first write."""
-        from .ann import HnswIndex, KnnIndex
-
         if self.knn_index is KnnIndex.exact or not self.initialized or self._storage is None:
             return None
         if self._ann is None or self._ann_synced != self._vertex_data_version or self._ann.stale:

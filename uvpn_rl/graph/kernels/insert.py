@@ -1,5 +1,5 @@
-"""Insertion kernels: candidate scans (``_l2`` / ``_sq32`` / ``_offer``), the densest live vertex (``_argmax_density``;
-per-block maxima in a batch), sequential batch insertion, kNN linking of a rebuild and trajectory-edge reweighing."""
+"""Insertion kernels: candidate scans (``_l2`` / ``_sq32`` / ``_offer``), the densest live vertex (per-block maxima,
+``_argmax_blocks``), sequential batch insertion, kNN linking of a rebuild and trajectory-edge reweighing."""
 
 from __future__ import annotations
 
@@ -30,17 +30,6 @@ def _sq32(x, table, t):
     return s
 
 
-@njit(cache=True, nogil=True)
-def _argmax_density(live, density):
-    best = -1
-    bw = -1.0
-    for u in range(live.shape[0]):
-        if live[u] and density[u] > bw:
-            bw = density[u]
-            best = u
-    return best
-
-
 BLOCK = 1024  # slots per block of the densest-vertex search (insert_batch keeps a maximum per block)
 
 
@@ -59,8 +48,8 @@ def _block_max(live, density, bmax, bidx, blk):
 
 @njit(cache=True, nogil=True)
 def _argmax_blocks(live, density, bmax, bidx, dirty):
-    """:func:`_argmax_density` over the block maxima, recomputing the dirty blocks: the same vertex (the first
-    slot of the highest density), in ``O(N / BLOCK + BLOCK x dirty blocks)``."""
+    """The densest live vertex (the first slot of the highest density; -1: none) from the block maxima, recomputing
+    the dirty blocks: ``O(N / BLOCK + BLOCK x dirty blocks)`` instead of a scan of every slot."""
     best = -1
     bw = -1.0
     for b in range(bmax.shape[0]):

@@ -90,6 +90,27 @@ def test_priorities_agree_on_reachability_and_value_needs_a_net():
     assert lengths["dijkstra"] / SCALE >= 2.2  # goes around the wall (the geodesic is ~2.36)
 
 
+def test_value_heuristic_measures_toward_the_goal_vertex_or_the_goal_observation():
+    from uvpn_rl.modules import DistanceValue
+
+    env, g, pts = grid_graph("c_maze")
+    value = DistanceValue(torch.nn.Linear(2, 2, bias=False))
+    with torch.no_grad():
+        value.encoder.weight.copy_(torch.eye(2) * SCALE)  # V = the straight-line distance in steps
+    goal = torch.tensor([[-0.47, -0.52]])  # between grid vertices
+    td = TensorDict(observation=torch.tensor([[-0.5, 0.5]]), goal=goal, batch_size=[1])
+    by_vertex = GraphPlanner(g, Embed(), value=value, priority="uvpn_star")
+    by_obs = GraphPlanner(g, Embed(), value=value, priority="uvpn_star", heuristic_goal="observation")
+    gi = by_vertex.localize(goal)
+    h_v, h_o = by_vertex.heuristic(gi, goal), by_obs.heuristic(gi, goal)
+    assert h_v[0, gi].item() == 0.0 and h_o[0, gi].item() > 0  # the search ends at the vertex: h is 0 there
+    torch.testing.assert_close(h_v, value.distance_from_embeddings(pts[None] * SCALE, pts[gi][:, None] * SCALE))
+    torch.testing.assert_close(h_o, value.distance_from_embeddings(pts[None] * SCALE, goal[:, None] * SCALE))
+    assert float(by_vertex(td.clone())["plan_length"]) == pytest.approx(float(by_obs(td.clone())["plan_length"]))
+    with pytest.raises(ValueError, match="unknown planner heuristic_goal 'goal'"):
+        GraphPlanner(g, Embed(), value=value, priority="uvpn_star", heuristic_goal="goal")
+
+
 def test_pruning_makes_the_next_plan_avoid_the_edge():
     env, g, pts = grid_graph("open")
     planner = GraphPlanner(g, Embed(), priority="dijkstra")

@@ -9,7 +9,7 @@ from typing import Any, List
 from .._config import Choice, as_config, check
 from ..graph import EpisodicMemoryGraph, Priority
 from ..graph.search import GoalTest
-from .graph_planner import GraphPlanner
+from .graph_planner import GraphPlanner, HeuristicGoal
 from .plan_following import PlanFollowingPolicy
 
 __all__ = ["LowLevel", "PlannerConfig", "make_planner", "make_plan_following"]
@@ -30,6 +30,8 @@ class PlannerConfig:
 
     priority: Priority = Priority.uvpn_star  # bfs | dijkstra | greedy | astar | uvpn | uvpn_star
     heuristic_weight: float = 1.0  # w in D + w * H
+    heuristic_goal: HeuristicGoal = HeuristicGoal.vertex  # uvpn / uvpn_star: V toward the goal vertex, where the
+    #   search ends (vertex), or toward the goal observation (observation); the search's goal is the vertex
     goal_test: GoalTest = GoalTest.pop  # stop the search when the goal is: pop (popped, exact) |
     #   generate (paper Fig. 5)
     low_level: LowLevel = LowLevel.inverse  # waypoint -> action: inverse (inverse model) | advantage (UVPN head) |
@@ -60,6 +62,7 @@ class PlannerConfig:
         self.priority = Priority.parse(self.priority, "planner.priority")
         self.goal_test = GoalTest.parse(self.goal_test, "planner.goal_test")
         self.low_level = LowLevel.parse(self.low_level, "planner.low_level")
+        self.heuristic_goal = HeuristicGoal.parse(self.heuristic_goal, "planner.heuristic_goal")
         check(self.fail_steps >= 1, f"planner.fail_steps must be >= 1, got {self.fail_steps}")
         check(self.heuristic_weight >= 0, f"planner.heuristic_weight must be >= 0, got {self.heuristic_weight}")
         for k in ("reach_radius", "prune_radius", "horizon"):
@@ -78,7 +81,7 @@ def make_planner(cfg: Any, graph: EpisodicMemoryGraph, embed, *, value=None, pri
     return GraphPlanner(graph, embed, value=value, priority=priority or p.priority,
                         heuristic_weight=p.heuristic_weight, observation_key=observation_key, goal_key=goal_key,
                         vertex_observation_key=observation_key, chunk_size=chunk_size,
-                        goal_test=goal_test or p.goal_test)
+                        goal_test=goal_test or p.goal_test, heuristic_goal=p.heuristic_goal)
 
 
 def make_plan_following(cfg: Any, planner: GraphPlanner, low_level, *, num_envs: int, active_key=None,

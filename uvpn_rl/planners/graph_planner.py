@@ -13,14 +13,22 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import nn
 
+from .._config import Choice
 from ..graph import EpisodicMemoryGraph, Priority
 from ..graph.search import GoalTest
 
-__all__ = ["GraphPlanner", "PLAN_KEYS"]
+__all__ = ["GraphPlanner", "HeuristicGoal", "PLAN_KEYS"]
 
 #: Keys a planner writes (besides the waypoint observation).
 PLAN_KEYS = ("waypoint_index", "start_index", "goal_index", "plan_hops", "plan_length", "reachable",
              "nodes_expanded", "nodes_generated")
+
+
+class HeuristicGoal(Choice):
+    """What the value heuristic of ``uvpn`` / ``uvpn_star`` measures toward (``planner.heuristic_goal``)."""
+
+    vertex = "vertex"  # the goal vertex, where the search ends (its phi is cached with every vertex's)
+    observation = "observation"  # the goal observation itself
 
 
 class _Embed(nn.Module):
@@ -44,7 +52,9 @@ class GraphPlanner(TensorDictModuleBase):
     * ``greedy``, ``astar``: the local-metric distance ``||psi_v - psi_goal||``;
     * ``uvpn``, ``uvpn_star``: the learned value ``V(v, goal) = ||phi_v - phi_goal||`` of a
       :class:`~uvpn_rl.modules.DistanceValue`, from value embeddings ``phi`` cached for all vertices in one batched
-      pass (recomputed when the graph's vertices change, or on :meth:`refresh`).
+      pass (recomputed when the graph's vertices change, or on :meth:`refresh`). ``phi_goal`` is the goal vertex's
+      (``heuristic_goal="vertex"``, the default: the search ends there, so its heuristic estimates the path length
+      to it, as the local-metric heuristic does) or the goal observation's (``"observation"``).
 
     The networks are sub-modules (``metric``, ``value``), so ``state_dict()``, ``.to()`` and weight sync reach them.
 
@@ -60,6 +70,7 @@ class GraphPlanner(TensorDictModuleBase):
         value: a value network with ``embed`` and ``distance_from_embeddings``; needed by ``uvpn``/``uvpn_star``.
         priority: a :class:`~uvpn_rl.graph.Priority` or its name.
         heuristic_weight: ``w`` in ``D + w * H``.
+        heuristic_goal: ``"vertex"`` (default) or ``"observation"``: what the value heuristic measures toward.
         goal_test: ``"pop"`` (stop when the goal is popped: exact) or ``"generate"`` (as soon as it is generated,
             the paper's Fig. 5 step 4); see :class:`~uvpn_rl.graph.search.GoalTest`.
         mask_key: optional key of an int64 ``[*B]`` entry choosing the visited-edge mask of each row.
@@ -70,8 +81,9 @@ class GraphPlanner(TensorDictModuleBase):
                  heuristic_weight: float = 1.0, observation_key: NestedKey = "observation",
                  goal_key: NestedKey = "goal", waypoint_key: NestedKey = "waypoint",
                  vertex_observation_key: NestedKey = "observation", mask_key: NestedKey | None = None,
-                 chunk_size: int = 4096, goal_test: str = "pop") -> None:
+                 chunk_size: int = 4096, goal_test: str = "pop", heuristic_goal: str = "vertex") -> None:
         super().__init__()
+        self.heuristic_goal = HeuristicGoal.parse(heuristic_goal, "planner heuristic_goal")
         priority = Priority.parse(priority, "planner priority")
         self.goal_test = GoalTest.parse(goal_test, "planner goal_test")
         if priority.heuristic == "value" and value is None:
@@ -122,8 +134,11 @@ class GraphPlanner(TensorDictModuleBase):
         """Per-vertex heuristic toward each query's goal ``[Q, capacity]`` (None for bfs/dijkstra)."""
         if self.priority.heuristic == "value":
             phi = self.value_embeddings()
-            with torch.no_grad():
-                phi_g = self.value.embed(goal_obs)
+            if self.heuristic_goal == HeuristicGoal.vertex:
+                phi_g = phi[goal_index]
+            else:
+                with torch.no_grad():
+                    phi_g = self.value.embed(goal_obs)
             return self.value.distance_from_embeddings(phi.unsqueeze(0), phi_g.unsqueeze(1)).float()
         if self.priority.heuristic == "metric":
             psi = self.graph.vertex_data(self.graph.embedding_key)

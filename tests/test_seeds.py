@@ -1,4 +1,5 @@
-"""scripts/seeds.py (a config over seeds, the mean and spread of every summary figure) and scripts/refit_head.py."""
+"""scripts/seeds.py (a config over seeds, the mean and spread of every summary figure), scripts/refit_head.py and
+scripts/diagnose_heuristic.py."""
 
 import importlib.util
 import json
@@ -52,6 +53,11 @@ def test_refit_head_fits_a_policy_head_and_v_again_on_a_finished_run(tmp_path):
                     "--weights", "1", "1.5"])
     assert {"expanded_per_step_w1", "plan_length_ratio_w1.5", "value_pearson_r"} <= set(v)
     assert len((tmp_path / "refits.jsonl").read_text().splitlines()) == 1
+    h = _script("diagnose_heuristic").main(["--run-dir", str(run), "--weights", "1", "1.25", "--embedding-fit", "4:1",
+                                            "--fit-steps", "5", "--vertex-pairs", "20"])
+    assert h["expanded_per_step_exact"] <= h["expanded_per_step_dijkstra"] and h["plan_length_ratio_exact"] == 1.0
+    assert {"expanded_per_step_value_vertex_w1.25", "plan_length_ratio_value_observation_w1", "value_error_std_2_5",
+            "expanded_per_step_geodesic", "expanded_per_step_exact_rel0.02", "error_std_embedding_d4_p1"} <= set(h)
     assert {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file()} == before
     with pytest.raises(SystemExit, match="UVPNLoss has no attribute 'nope'"):
         refit.main(["--run-dir", str(run), "--head", "uvpn", "--steps", "2", "--set", "nope=1"])

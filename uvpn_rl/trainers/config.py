@@ -346,6 +346,8 @@ class EvalConfig:
     seed: int = 1234  # seed of the pairs
     value_pairs: int = 1000  # held-out pairs scoring V against the geodesic oracle
     priorities: List[Priority] = field(default_factory=lambda: list(Priority))  # planning cost measured for these
+    heuristic_weights: List[float] = field(default_factory=lambda: [1.1])  # UVPN*'s cost also at these weights w
+    #   of D + w V (keys <figure>_uvpn_star_w<w>), measured only: what the agent plans with is planner.heuristic_weight
     every: int = 0  # evaluate every k iterations (0: only at the end)
 
     def __post_init__(self) -> None:
@@ -355,6 +357,8 @@ class EvalConfig:
         check(self.max_steps >= 1, f"eval.max_steps must be >= 1, got {self.max_steps}")
         check(self.value_pairs >= 2, f"eval.value_pairs must be >= 2, got {self.value_pairs}")
         check(self.every >= 0, f"eval.every must be >= 0, got {self.every}")
+        bad = [w for w in self.heuristic_weights if not (math.isfinite(float(w)) and float(w) >= 0)]
+        check(not bad, f"eval.heuristic_weights must be finite and >= 0, got {bad[0] if bad else None}")
 
 
 @dataclass

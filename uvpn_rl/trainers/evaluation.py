@@ -33,6 +33,7 @@ from tensordict import TensorDict
 from .._stats import pearson, steps_array, success_curve
 from ..envs.factory import EnvKind, make_env
 from ..envs.geodesic import wall_crossing_share
+from ..graph import Priority
 from ..planners import Baseline, make_baseline_policy
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -275,7 +276,7 @@ def evaluate(parts: "Parts", run_dir: str | Path | None = None, details: dict | 
             idx, info = parts.memory.path_sampler.sample(graph, n)
             s_obs = graph.vertex_data(spec.obs_key, idx)
             g_obs = graph.vertex_data(spec.obs_key, info["goal_index"])
-        cost = planning_cost(parts, s_obs, g_obs, c.eval.priorities)
+        cost = planning_cost(parts, s_obs, g_obs, c.eval.priorities, c.eval.heuristic_weights)
         out.update(cost)
         if c.env.kind == EnvKind.street:  # the paper's Fig. 2: opposite corners, the map, the embedding
             from .street_study import street_study
@@ -380,24 +381,32 @@ def _value_accuracy(parts: "Parts", oracle_env) -> dict:
 
 
 @torch.no_grad()
-def planning_cost(parts: "Parts", start_obs: torch.Tensor, goal_obs: torch.Tensor, priorities) -> dict:
-    """Nodes expanded / generated per path step and length relative to Dijkstra, per priority."""
+def planning_cost(parts: "Parts", start_obs: torch.Tensor, goal_obs: torch.Tensor, priorities,
+                  heuristic_weights=()) -> dict:
+    """Nodes expanded / generated per path step and length relative to Dijkstra, per priority; and for UVPN* at
+    each of ``heuristic_weights`` (``D + w V``, keys ``<figure>_uvpn_star_w<w>``) when the priorities include it."""
     base = parts.planner("dijkstra")
     s, g = base.localize(start_obs), base.localize(goal_obs)
     ref = base.plan_indices(s, g, goal_obs)
     out = {}
-    for prio in priorities:
-        res = parts.planner(prio).plan_indices(s, g, goal_obs)
+    runs = [(p, Priority.parse(p, "priority").value, None) for p in priorities]
+    if any(name == Priority.uvpn_star.value for _, name, _ in runs):
+        runs += [(Priority.uvpn_star, f"{Priority.uvpn_star.value}_w{w:g}", float(w)) for w in heuristic_weights]
+    for prio, name, weight in runs:
+        planner = parts.planner(prio)
+        if weight is not None:
+            planner.heuristic_weight = weight
+        res = planner.plan_indices(s, g, goal_obs)
         ok = res["reachable"] & ref["reachable"] & (ref["path_hops"] > 0)
         hops = res["path_hops"].clamp_min(1).double()
         if ok.any():
-            out[f"expanded_per_step_{prio}"] = float((res["nodes_expanded"][ok] / hops[ok]).mean())
-            out[f"generated_per_step_{prio}"] = float((res["nodes_generated"][ok] / hops[ok]).mean())
-            out[f"plan_length_ratio_{prio}"] = float((res["path_length"][ok] / ref["path_length"][ok]).mean())
+            out[f"expanded_per_step_{name}"] = float((res["nodes_expanded"][ok] / hops[ok]).mean())
+            out[f"generated_per_step_{name}"] = float((res["nodes_generated"][ok] / hops[ok]).mean())
+            out[f"plan_length_ratio_{name}"] = float((res["path_length"][ok] / ref["path_length"][ok]).mean())
         else:
-            out[f"expanded_per_step_{prio}"] = out[f"generated_per_step_{prio}"] = float("nan")
-            out[f"plan_length_ratio_{prio}"] = float("nan")
-        out[f"reachable_{prio}"] = float(res["reachable"].double().mean())
+            out[f"expanded_per_step_{name}"] = out[f"generated_per_step_{name}"] = float("nan")
+            out[f"plan_length_ratio_{name}"] = float("nan")
+        out[f"reachable_{name}"] = float(res["reachable"].double().mean())
     return out
 
 

@@ -99,8 +99,8 @@ def test_value_heuristic_measures_toward_the_goal_vertex_or_the_goal_observation
         value.encoder.weight.copy_(torch.eye(2) * SCALE)  # V = the straight-line distance in steps
     goal = torch.tensor([[-0.47, -0.52]])  # between grid vertices
     td = TensorDict(observation=torch.tensor([[-0.5, 0.5]]), goal=goal, batch_size=[1])
-    by_vertex = GraphPlanner(g, Embed(), value=value, priority="uvpn_star")
-    by_obs = GraphPlanner(g, Embed(), value=value, priority="uvpn_star", heuristic_goal="observation")
+    by_vertex = GraphPlanner(g, Embed(), value=value, priority="uvpn_star", heuristic_goal="vertex")
+    by_obs = GraphPlanner(g, Embed(), value=value, priority="uvpn_star")
     gi = by_vertex.localize(goal)
     h_v, h_o = by_vertex.heuristic(gi, goal), by_obs.heuristic(gi, goal)
     assert h_v[0, gi].item() == 0.0 and h_o[0, gi].item() > 0  # the search ends at the vertex: h is 0 there

@@ -57,10 +57,9 @@ def test_smoke_maze_outputs(tmp_path):
     assert (tmp_path / "uvpn" / "scalars" / "time" / "collect_s.csv").exists()
     assert (tmp_path / "uvpn" / "scalars" / "eval" / "success_planner.csv").exists()
     assert summary["plan_length_ratio_astar"] == pytest.approx(1.0)  # A* finds Dijkstra's path lengths here
-    # eval.heuristic_weights (default [1.1]): UVPN* measured at D + 1.1 V too, its plans at most 1.1x the shortest
-    # while V does not overestimate
-    assert {"expanded_per_step_uvpn_star_w1.1", "generated_per_step_uvpn_star_w1.1"} <= set(summary)
-    assert summary["plan_length_ratio_uvpn_star_w1.1"] >= 1.0 - 1e-9
+    # eval.heuristic_weights (default [1.25]): UVPN* measured at D + 1.25 V too
+    assert {"expanded_per_step_uvpn_star_w1.25", "generated_per_step_uvpn_star_w1.25"} <= set(summary)
+    assert summary["plan_length_ratio_uvpn_star_w1.25"] >= 1.0 - 1e-9
 
 
 def test_a_network_trained_zero_steps_gets_no_success_figure(tmp_path):

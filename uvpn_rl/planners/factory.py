@@ -30,8 +30,9 @@ class PlannerConfig:
 
     priority: Priority = Priority.uvpn_star  # bfs | dijkstra | greedy | astar | uvpn | uvpn_star
     heuristic_weight: float = 1.0  # w in D + w * H
-    heuristic_goal: HeuristicGoal = HeuristicGoal.vertex  # uvpn / uvpn_star: V toward the goal vertex, where the
-    #   search ends (vertex), or toward the goal observation (observation); the search's goal is the vertex
+    heuristic_goal: HeuristicGoal = HeuristicGoal.observation  # uvpn / uvpn_star: V toward the goal observation
+    #   (observation) or toward the goal vertex, where the search ends (vertex: fewer expansions, but collection
+    #   planned so gave a lower planner success on the C-maze, docs/acting.md)
     goal_test: GoalTest = GoalTest.pop  # stop the search when the goal is: pop (popped, exact) |
     #   generate (paper Fig. 5)
     low_level: LowLevel = LowLevel.inverse  # waypoint -> action: inverse (inverse model) | advantage (UVPN head) |

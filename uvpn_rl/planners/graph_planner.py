@@ -52,9 +52,9 @@ class GraphPlanner(TensorDictModuleBase):
     * ``greedy``, ``astar``: the local-metric distance ``||psi_v - psi_goal||``;
     * ``uvpn``, ``uvpn_star``: the learned value ``V(v, goal) = ||phi_v - phi_goal||`` of a
       :class:`~uvpn_rl.modules.DistanceValue`, from value embeddings ``phi`` cached for all vertices in one batched
-      pass (recomputed when the graph's vertices change, or on :meth:`refresh`). ``phi_goal`` is the goal vertex's
-      (``heuristic_goal="vertex"``, the default: the search ends there, so its heuristic estimates the path length
-      to it, as the local-metric heuristic does) or the goal observation's (``"observation"``).
+      pass (recomputed when the graph's vertices change, or on :meth:`refresh`). ``phi_goal`` is the goal
+      observation's (``heuristic_goal="observation"``, the default) or the goal vertex's (``"vertex"``: the search
+      ends there, so the heuristic then estimates the path length to it, as the local-metric heuristic does).
 
     The networks are sub-modules (``metric``, ``value``), so ``state_dict()``, ``.to()`` and weight sync reach them.
 
@@ -70,7 +70,7 @@ class GraphPlanner(TensorDictModuleBase):
         value: a value network with ``embed`` and ``distance_from_embeddings``; needed by ``uvpn``/``uvpn_star``.
         priority: a :class:`~uvpn_rl.graph.Priority` or its name.
         heuristic_weight: ``w`` in ``D + w * H``.
-        heuristic_goal: ``"vertex"`` (default) or ``"observation"``: what the value heuristic measures toward.
+        heuristic_goal: ``"observation"`` (default) or ``"vertex"``: what the value heuristic measures toward.
         goal_test: ``"pop"`` (stop when the goal is popped: exact) or ``"generate"`` (as soon as it is generated,
             the paper's Fig. 5 step 4); see :class:`~uvpn_rl.graph.search.GoalTest`.
         mask_key: optional key of an int64 ``[*B]`` entry choosing the visited-edge mask of each row.
@@ -81,7 +81,7 @@ class GraphPlanner(TensorDictModuleBase):
                  heuristic_weight: float = 1.0, observation_key: NestedKey = "observation",
                  goal_key: NestedKey = "goal", waypoint_key: NestedKey = "waypoint",
                  vertex_observation_key: NestedKey = "observation", mask_key: NestedKey | None = None,
-                 chunk_size: int = 4096, goal_test: str = "pop", heuristic_goal: str = "vertex") -> None:
+                 chunk_size: int = 4096, goal_test: str = "pop", heuristic_goal: str = "observation") -> None:
         super().__init__()
         self.heuristic_goal = HeuristicGoal.parse(heuristic_goal, "planner heuristic_goal")
         priority = Priority.parse(priority, "planner priority")

@@ -346,8 +346,9 @@ class EvalConfig:
     seed: int = 1234  # seed of the pairs
     value_pairs: int = 1000  # held-out pairs scoring V against the geodesic oracle
     priorities: List[Priority] = field(default_factory=lambda: list(Priority))  # planning cost measured for these
-    heuristic_weights: List[float] = field(default_factory=lambda: [1.1])  # UVPN*'s cost also at these weights w
-    #   of D + w V (keys <figure>_uvpn_star_w<w>), measured only: what the agent plans with is planner.heuristic_weight
+    heuristic_weights: List[float] = field(default_factory=lambda: [1.25])  # UVPN*'s cost also at these weights w
+    #   of D + w V (keys <figure>_uvpn_star_w<w>), measured only (the agent plans with planner.heuristic_weight):
+    #   collecting with w > 1 changed what was learned, measuring it on the final graph changes nothing
     every: int = 0  # evaluate every k iterations (0: only at the end)
 
     def __post_init__(self) -> None:

@@ -154,14 +154,20 @@ def plot_value(v: np.ndarray, truth: np.ndarray, path: Path, xlabel: str = "geod
 
 @torch.no_grad()
 def plot_embedding(value, pixels: bool, env, path: Path, n: int = 40) -> Path:
-    """The value embedding phi of a grid of free positions, coloured by position (x -> red, y -> green)."""
+    """The value embedding phi of a grid of free positions, coloured by position (x -> red, y -> green); an
+    embedding of more than three dimensions is drawn on its three principal components."""
     plt = _plt()
     s = env.size
     xs = torch.linspace(-s * 0.98, s * 0.98, n)
     grid = torch.stack(torch.meshgrid(xs, xs, indexing="xy"), -1).reshape(-1, 2)
     grid = grid[env.in_free_space(grid)]
     obs = env.render_points(grid) if pixels else grid
-    phi = value.embed(obs).numpy()
+    phi = value.embed(obs).double().numpy()
+    dim, title = phi.shape[1], f"value embedding phi ({phi.shape[1]}-D)"
+    if dim > 3:  # the three principal directions
+        centred = phi - phi.mean(0)
+        phi = centred @ np.linalg.svd(centred, full_matrices=False)[2][:3].T
+        title = f"value embedding phi ({dim}-D, 3 principal components)"
     col = np.stack([(grid[:, 0] + s) / (2 * s), (grid[:, 1] + s) / (2 * s), 0.5 * np.ones(len(grid))], -1)
     fig = plt.figure(figsize=(9, 4.5))
     ax0 = fig.add_subplot(1, 2, 1)
@@ -173,7 +179,7 @@ def plot_embedding(value, pixels: bool, env, path: Path, n: int = 40) -> Path:
     else:
         ax1 = fig.add_subplot(1, 2, 2)
         ax1.scatter(phi[:, 0], phi[:, 1] if phi.shape[1] > 1 else np.zeros(len(phi)), c=col, s=8)
-    ax1.set_title(f"value embedding phi ({phi.shape[1]}-D)")
+    ax1.set_title(title)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)

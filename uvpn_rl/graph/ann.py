@@ -97,16 +97,24 @@ class HnswIndex:
                        threads=self._threads(slots.size))
         self.keys[slots] = keys
 
-    def search(self, x: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    def search(self, x: np.ndarray, k: int, expansion: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The ``k`` nearest indexed vertices of each row of ``x`` ``[B, dim]``: ``(slots int64 [B, k], L2
-        distances float32 [B, k])``, ascending, padded with -1 / inf."""
+        distances float32 [B, k])``, ascending, padded with -1 / inf. ``expansion``: HNSW's ``ef`` for this call
+        (at least the index's ``expansion_search``): a wider search, for rebuilds, where recall matters more than
+        the time of one insertion."""
         x = np.ascontiguousarray(x, dtype=np.float32)
         B = x.shape[0]
         idx = np.full((B, k), -1, np.int64)
         dist = np.full((B, k), np.inf, np.float32)
         if B == 0 or len(self) == 0:
             return idx, dist
-        m = self.index.search(x, 2 * k, threads=self._threads(B))  # twice k: room for stale entries
+        base = self.index.expansion_search
+        if expansion is not None and expansion > base:
+            self.index.expansion_search = int(expansion)
+        try:
+            m = self.index.search(x, 2 * k, threads=self._threads(B))  # twice k: room for stale entries
+        finally:
+            self.index.expansion_search = base
         keys = np.asarray(m.keys, dtype=np.int64).reshape(B, -1)
         d2 = np.asarray(m.distances, dtype=np.float32).reshape(B, -1)
         counts = np.asarray(getattr(m, "counts", [keys.shape[1]])).reshape(-1)

@@ -56,14 +56,15 @@ def knn_table(tab: torch.Tensor, live: torch.Tensor, M: int, r_min: float, r_max
 def ann_knn_table(index, tab: np.ndarray, live: np.ndarray, M: int, r_min: float, r_max: float,
                   batch_size: int = 65536) -> tuple[np.ndarray, np.ndarray]:
     """As :func:`knn_table` (L2), the candidates from ``index`` (an :class:`~uvpn_rl.graph.ann.HnswIndex` holding
-    the live vertices): each row's ``M + 8`` nearest by the index, itself and those outside ``(r_min, r_max)``
-    dropped, the first ``M`` kept."""
+    the live vertices): each row's ``M + 8`` nearest by the index (searched with ``ef = 8 (M + 8)``: a rebuild
+    is rare and every edge it misses stays missing), itself and those outside ``(r_min, r_max)`` dropped, the
+    first ``M`` kept."""
     L = live.shape[0]
     idx_all = np.full((L, M), -1, np.int64)
     d_all = np.full((L, M), np.inf)
     kk = min(M + 8, L)
     for c in range(0, L, batch_size):
-        idx, d = index.search(tab[c:c + batch_size], kk)
+        idx, d = index.search(tab[c:c + batch_size], kk, expansion=8 * kk)
         d = d.astype(np.float64)
         ok = (idx >= 0) & (idx != live[c:c + batch_size, None]) & (d > r_min) & (d < r_max)
         d = np.where(ok, d, np.inf)

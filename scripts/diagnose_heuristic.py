@@ -112,7 +112,7 @@ def diagnose(run_dir: str | Path, weights=(1.0,), noise_rel=(0.02, 0.05), noise_
     dist, _, _ = shortest_lengths_from(graph, torch.from_numpy(live))  # [L, N] from each live vertex
     exact = np.full((len(g), N), 1e9)  # path length from every live vertex to each goal vertex (dead slots: far)
     col = {int(v): k for k, v in enumerate(live)}
-    exact[:, live] = dist[:, g.numpy()].T[:, :]
+    exact[:, live] = dist[:, g.numpy()].T
     exact[~np.isfinite(exact)] = 1e9
     out: dict = {"run_dir": str(run_dir), "pairs": int(search.ok.sum()), "vertices": int(len(live))}
 
